@@ -1,0 +1,245 @@
+"""The ``pdrbf`` command. It parses, calls the library, prints, and maps errors to exit 2.
+
+Only this module imports click and only this module prints or exits.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+import click
+
+from .errors import PdrbfError
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+#: Exit status for bad input (files, fields, values), as for click's usage errors.
+EXIT_BAD_INPUT = 2
+#: Exit status of a check that ran and failed.
+EXIT_CHECK_FAILED = 1
+
+
+def _fail(message: str) -> None:
+    click.echo(f"pdrbf: error: {message}", err=True)
+    sys.exit(EXIT_BAD_INPUT)
+
+
+def handle_errors(function: F) -> F:
+    """Turn the toolkit's errors (and a user's Ctrl-C) into one line on stderr, exit 2."""
+
+    @functools.wraps(function)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return function(*args, **kwargs)
+        except PdrbfError as exc:
+            _fail(str(exc))
+        except KeyboardInterrupt:
+            _fail("interrupted")
+
+    return wrapper  # type: ignore[return-value]
+
+
+def _load_arm(urdf: str | None, robot: str | None) -> Any:
+    from .model import ArmModel
+
+    if urdf is None and robot is None:
+        urdf = str(Path(__file__).resolve().parent.parent / "urdf" / "arm2dof.urdf")
+    if urdf is not None and robot is not None:
+        raise click.UsageError("give --urdf or --robot, not both")
+    return ArmModel.load(urdf=urdf, robot=robot)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="pdrbf-pin")
+def main() -> None:
+    """Adaptive PD+G and RBF-network control of robot manipulators, on Pinocchio."""
+
+
+@main.command("robots")
+def robots_command() -> None:
+    """List the example-robot-data robots usable by name."""
+    from .model import ROBOTS
+
+    for entry in ROBOTS.values():
+        click.echo(f"{entry.name:<16} {entry.description}")
+
+
+# ---------------------------------------------------------------------------- verify
+
+
+@main.group("verify")
+def verify_group() -> None:
+    """Numerical checks of the dynamics properties the paper relies on."""
+
+
+@verify_group.command("skew")
+@click.option("--urdf", type=str, default=None, help="URDF file of the arm.")
+@click.option("--robot", type=str, default=None, help="example-robot-data name (see `robots`).")
+@click.option("--samples", type=int, default=100, show_default=True, help="Random states.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--speed", type=float, default=2.0, show_default=True, help="Max |q̇| [rad/s].")
+@click.option("--tolerance", type=float, default=1e-6, show_default=True)
+@click.option(
+    "--demo-counterexample",
+    is_flag=True,
+    help="Also check a valid but non-skew-compatible C′ (C′q̇ = Cq̇) and show it is rejected.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print JSON only.")
+@handle_errors
+def verify_skew(
+    urdf: str | None,
+    robot: str | None,
+    samples: int,
+    seed: int,
+    speed: float,
+    tolerance: float,
+    demo_counterexample: bool,
+    as_json: bool,
+) -> None:
+    """Check that Ḋ - 2C is skew-symmetric (Ḋ by finite differences, independent of C).
+
+    Exit 0 when every residual is within tolerance, 1 when not.
+    """
+    from .verification import check_skew_symmetry, counterexample_coriolis
+
+    arm = _load_arm(urdf, robot)
+    report = check_skew_symmetry(arm, samples=samples, seed=seed, speed=speed, tolerance=tolerance)
+    reports = [report]
+    if demo_counterexample:
+        reports.append(
+            check_skew_symmetry(
+                arm,
+                samples=samples,
+                seed=seed,
+                speed=speed,
+                tolerance=tolerance,
+                coriolis=counterexample_coriolis(arm),
+                label="counterexample",
+            )
+        )
+    if as_json:
+        payload: dict[str, Any] = {"pinocchio": report.to_dict()}
+        if demo_counterexample:
+            payload["counterexample"] = reports[1].to_dict()
+        click.echo(json.dumps(payload, indent=2))
+    else:
+        click.echo(
+            f"{arm.name}: {arm.n} DOF, {samples} states (seed {seed}, |q̇| ≤ {speed:g} rad/s), "
+            f"Ḋ by 4th-order central differences (step {report.fd_step:.2e})"
+        )
+        for item in reports:
+            verdict = "PASS" if item.passed else "FAIL"
+            click.echo(f"  C = {item.coriolis}: {verdict} (tolerance {item.tolerance:g})")
+            click.echo(f"    max |xᵀ(Ḋ-2C)x|/(‖x‖²‖Ḋ‖) = {item.quadratic:.3e}")
+            click.echo(f"    max ‖N+Nᵀ‖/‖Ḋ‖            = {item.antisymmetry:.3e}")
+            click.echo(f"    max ‖Ḋ-(C+Cᵀ)‖/‖Ḋ‖        = {item.identity:.3e}")
+            click.echo(f"    max ‖Ḋ_analytic-Ḋ_fd‖/‖Ḋ‖  = {item.analytic_vs_fd:.3e}")
+        if demo_counterexample:
+            rejected = not reports[1].passed
+            click.echo(f"  counterexample {'rejected' if rejected else 'NOT rejected'}")
+    if not report.passed or (demo_counterexample and reports[1].passed):
+        sys.exit(EXIT_CHECK_FAILED)
+
+
+# ---------------------------------------------------------------------------- perturb
+
+
+def _assignments(items: tuple[str, ...], option: str) -> dict[str, float]:
+    from .errors import PerturbationError
+
+    values: dict[str, float] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise PerturbationError(f"expected ELEMENT.PARAM=VALUE, got {item!r}", field=option)
+        try:
+            values[key.strip()] = float(text)
+        except ValueError:
+            raise PerturbationError(
+                f"expected a number, got {text!r}", field=f"{option} {key}"
+            ) from None
+    return values
+
+
+@main.command("perturb")
+@click.argument("source", required=False, type=str)
+@click.option("--out", "out", type=str, default=None, help="Output URDF (a folder with --random).")
+@click.option("--spec", type=str, default=None, help="Perturbation spec file (TOML).")
+@click.option("--set", "sets", multiple=True, help="ELEMENT.PARAM=VALUE, e.g. link1.mass=1.2")
+@click.option(
+    "--scale", "scales", multiple=True, help="ELEMENT.PARAM=FACTOR, e.g. joint1.damping=0.7"
+)
+@click.option("--random", "fraction", type=float, default=None, help="Uniform ±P relative draws.")
+@click.option("--count", type=int, default=1, show_default=True, help="Samples with --random.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed with --random.")
+@click.option("--lengths", is_flag=True, help="With --random, perturb link lengths too.")
+@handle_errors
+def perturb_command(
+    source: str | None,
+    out: str | None,
+    spec: str | None,
+    sets: tuple[str, ...],
+    scales: tuple[str, ...],
+    fraction: float | None,
+    count: int,
+    seed: int,
+    lengths: bool,
+) -> None:
+    """Write a perturbed copy of the URDF SOURCE (overrides, scales, a spec, or random draws).
+
+    Parameters are ELEMENT.PARAM: links have mass, com_x/y/z, ixx..izz; joints have damping,
+    friction, origin_x/y/z (a joint's origin is the length of the link before it).
+    """
+    from .urdf_tools import (
+        Perturbation,
+        PerturbationSpec,
+        RandomPerturbation,
+        perturb_random,
+        perturb_urdf,
+    )
+
+    if spec is not None:
+        loaded = PerturbationSpec.load(spec)
+        extra = Perturbation.from_tables(
+            _assignments(sets, "--set"), _assignments(scales, "--scale")
+        )
+        merged = Perturbation(
+            {**loaded.perturbation.values, **extra.values},
+            {**loaded.perturbation.scales, **extra.scales},
+        )
+        target = Path(out) if out else loaded.output
+        values = perturb_urdf(source or loaded.source, target, merged, note=loaded.note)
+        click.echo(f"wrote {target} ({len(values)} parameters changed)")
+        return
+    if source is None:
+        raise click.UsageError("give SOURCE (or --spec)")
+    if out is None:
+        raise click.UsageError("give --out")
+    if fraction is not None:
+        if sets or scales:
+            raise click.UsageError("--random does not combine with --set/--scale")
+        rows = perturb_random(
+            source,
+            out,
+            RandomPerturbation(fraction, include_lengths=lengths),
+            count=count,
+            seed=seed,
+        )
+        click.echo(f"wrote {len(rows)} URDFs and manifest.csv/json to {out}")
+        return
+    perturbation = Perturbation.from_tables(
+        _assignments(sets, "--set"), _assignments(scales, "--scale")
+    )
+    values = perturb_urdf(source, out, perturbation)
+    for key, value in values.items():
+        click.echo(f"  {key} = {value:g}")
+    click.echo(f"wrote {out}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

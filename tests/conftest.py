@@ -1,0 +1,23 @@
+"""Shared fixtures. The paper's closed-form dynamics live in ``paper_equations.py``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from pdrbf_pin.model import ArmModel
+
+REPO = Path(__file__).resolve().parent.parent
+PAPER_URDF = REPO / "urdf" / "arm2dof.urdf"
+TABLE7_URDF = REPO / "urdf" / "arm2dof_table7.urdf"
+
+
+@pytest.fixture(scope="session")
+def paper_arm() -> ArmModel:
+    return ArmModel.from_urdf(PAPER_URDF)
+
+
+@pytest.fixture(scope="session")
+def table7_arm() -> ArmModel:
+    return ArmModel.from_urdf(TABLE7_URDF)
