@@ -241,5 +241,127 @@ def perturb_command(
     click.echo(f"wrote {out}")
 
 
+# ---------------------------------------------------------------------------- run
+
+
+@main.command("run")
+@click.argument("file", type=str)
+@click.option("--out", type=str, default=None, help="Results directory [default: results/NAME].")
+@click.option("--set", "overrides", multiple=True, help="KEY=VALUE (TOML), e.g. duration=5.0")
+@click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON only.")
+@click.option("--no-figures", is_flag=True, help="Skip the PNG figures.")
+@click.option("--jobs", type=int, default=1, show_default=True, help="Worker processes.")
+@handle_errors
+def run_command(
+    file: str,
+    out: str | None,
+    overrides: tuple[str, ...],
+    as_json: bool,
+    no_figures: bool,
+    jobs: int,
+) -> None:
+    """Run the experiment FILE with each of its controllers and write a results directory."""
+    from .experiments import Experiment, format_table, metrics_table, run_experiment, save_run
+
+    experiment = Experiment.load(file, overrides)
+    experiment.check()
+    run = run_experiment(experiment, jobs=jobs)
+    target = Path(out) if out else Path("results") / experiment.name
+    save_run(run, target, figures=not no_figures)
+    if as_json:
+        payload = run.metrics_dict()
+        payload["results_dir"] = str(target)
+        click.echo(json.dumps(payload, indent=2))
+        return
+    click.echo(f"{experiment.config.title or experiment.name}")
+    click.echo(format_table(metrics_table(run)))
+    for name, controller_run in run.runs.items():
+        if controller_run.result.diverged:
+            click.echo(
+                f"warning: {name} diverged at t = {controller_run.result.diverged_at:g} s "
+                f"({controller_run.result.reason})",
+                err=True,
+            )
+    click.echo(f"results: {target}")
+
+
+# ---------------------------------------------------------------------------- reproduce
+
+
+@main.command("reproduce")
+@click.option("--out", type=str, default="results/paper", show_default=True)
+@click.option(
+    "--experiments", "experiments_dir", type=str, default=None, help="Folder of the four files."
+)
+@click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes.")
+@click.option("--no-sensitivity", is_flag=True, help="Skip the sensitivity study.")
+@handle_errors
+def reproduce_command(
+    out: str, experiments_dir: str | None, jobs: int, no_sensitivity: bool
+) -> None:
+    """Reproduce the paper's Tables 4, 5, 6, 8, 9 and Figures 5-8 into OUT/report.md."""
+    from .reproduction import reproduce
+
+    bar: Any = None
+
+    def start(total: int) -> None:
+        nonlocal bar
+        bar = click.progressbar(length=total, label="simulating", file=sys.stderr, show_eta=True)
+        bar.__enter__()
+
+    def advance(count: int) -> None:
+        if bar is not None:
+            bar.update(count)
+
+    try:
+        result = reproduce(
+            out,
+            experiments_dir=experiments_dir,
+            jobs=jobs,
+            sensitivity=not no_sensitivity,
+            progress=advance,
+            on_total=start,
+        )
+    finally:
+        if bar is not None:
+            bar.__exit__(None, None, None)
+    for line in result.summary_lines():
+        click.echo(line)
+    click.echo(f"report: {Path(out) / 'report.md'}")
+
+
+@main.command("fit-steps")
+@click.argument("file", type=str)
+@click.option(
+    "--aggregation",
+    type=click.Choice(["sum", "mean", "norm", "all"]),
+    default="sum",
+    show_default=True,
+)
+@click.option("--json", "as_json", is_flag=True)
+@handle_errors
+def fit_steps_command(file: str, aggregation: str, as_json: bool) -> None:
+    """Fit the step amplitudes of FILE to the PD+G row of the paper's Table 4."""
+    from dataclasses import asdict
+
+    from .experiments import Experiment
+    from .reproduction import fit_step_amplitudes
+
+    experiment = Experiment.load(file)
+    experiment.check()
+    choices = ["sum", "mean", "norm"] if aggregation == "all" else [aggregation]
+    fits = [fit_step_amplitudes(experiment, aggregation=choice) for choice in choices]
+    if as_json:
+        click.echo(json.dumps([asdict(fit) for fit in fits], indent=2))
+        return
+    for fit in fits:
+        amplitude = ", ".join(f"{a:.4f}" for a in fit.amplitude)
+        relative = ", ".join(f"{k.upper()} {100 * v:+.2f} %" for k, v in fit.relative.items())
+        click.echo(
+            f"{fit.aggregation:>4}: amplitude = [{amplitude}] rad; {relative}; "
+            f"RMS log-residual {fit.residual_rms:.4f} ({fit.evaluations} runs)"
+        )
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -1,0 +1,784 @@
+"""The reproduction report: the paper's four tests, side by side with Tables 4, 5, 6, 8, 9.
+
+``reproduce()`` runs ``experiments/paper/*.toml``, compares every published number with the
+computed one (relative difference, flagged beyond 5 %), and, for each test that does not
+reproduce, runs a sensitivity study over the choices the paper leaves open. A variant that
+brings a test within 5 % is reported as a *diagnosis*; it never replaces the as-printed result.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._io import atomic_write_text
+from .controllers.rbf import PAPER_ALPHA
+from .errors import ConfigError
+from .experiments import (
+    Experiment,
+    ExperimentRun,
+    improvement,
+    run_controller,
+    run_experiments,
+    save_run,
+)
+from .metrics import aggregate_indices
+from .paper import FIGURES, INDICES, RESULT_TABLES, TABLE4, TABLE9, PaperTable
+
+#: Relative difference beyond which a value is flagged as not reproduced.
+FLAG_THRESHOLD = 0.05
+#: For published zeros (overshoot 0.00 %), the absolute difference flagged instead.
+ZERO_TOLERANCE = 0.05
+TESTS = ("step", "sinusoid", "disturbance", "uncertainty")
+TABLE_OF = {table.experiment: table.number for table in RESULT_TABLES}
+INDEX_LABELS = {"itae": "ITAE", "ise": "ISE", "iae": "IAE", "rmse": "RMSE"}
+CONTROLLER_LABELS = {"pdg": "PD+G", "pdg_rbfnn": "Proposed"}
+
+
+def default_experiments_dir() -> Path:
+    """``experiments/paper`` of the source tree."""
+    return Path(__file__).resolve().parent.parent / "experiments" / "paper"
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """One published value next to the computed one."""
+
+    table: int
+    test: str
+    controller: str
+    quantity: str
+    paper: float
+    ours: float | None
+
+    @property
+    def relative_difference(self) -> float | None:
+        if self.ours is None or self.paper == 0.0:
+            return None
+        return (self.ours - self.paper) / abs(self.paper)
+
+    @property
+    def flagged(self) -> bool:
+        if self.ours is None or not math.isfinite(self.ours):
+            return True
+        if self.paper == 0.0:
+            return abs(self.ours) > ZERO_TOLERANCE
+        relative = self.relative_difference
+        return relative is None or abs(relative) > FLAG_THRESHOLD
+
+
+def compare_table(run: ExperimentRun, table: PaperTable) -> list[Comparison]:
+    """Every value of a results table against ``run`` (aggregates, then per-joint rows)."""
+    rows: list[Comparison] = []
+    for controller, published in table.aggregate.items():
+        controller_run = run.runs.get(controller)
+        for index in INDICES:
+            ours = (
+                None
+                if controller_run is None
+                else getattr(controller_run.metrics.aggregate, index)
+            )
+            rows.append(
+                Comparison(
+                    table.number,
+                    table.experiment,
+                    controller,
+                    INDEX_LABELS[index],
+                    published[index],
+                    ours,
+                )
+            )
+    for controller, joints in table.joints.items():
+        controller_run = run.runs.get(controller)
+        for joint, (settling, overshoot) in enumerate(joints):
+            metrics = None if controller_run is None else controller_run.metrics.joints[joint]
+            rows.append(
+                Comparison(
+                    table.number,
+                    table.experiment,
+                    controller,
+                    f"θ{joint + 1} settling time [s]",
+                    settling,
+                    None if metrics is None else metrics.settling_time_s,
+                )
+            )
+            rows.append(
+                Comparison(
+                    table.number,
+                    table.experiment,
+                    controller,
+                    f"θ{joint + 1} overshoot [%]",
+                    overshoot,
+                    None if metrics is None else metrics.overshoot_pct,
+                )
+            )
+    return rows
+
+
+def compare_improvements(runs: dict[str, ExperimentRun]) -> list[Comparison]:
+    """Table 9: % improvement of the proposed controller over PD+G, per test."""
+    rows = []
+    for test, published in TABLE9.items():
+        computed = improvement(runs[test]).get("pdg_rbfnn", {}) if test in runs else {}
+        for index in INDICES:
+            rows.append(
+                Comparison(
+                    9,
+                    test,
+                    "pdg_rbfnn",
+                    INDEX_LABELS[index],
+                    published[index],
+                    computed.get(index),
+                )
+            )
+    return rows
+
+
+# ---------------------------------------------------------------------------- amplitude fit
+
+
+@dataclass(frozen=True)
+class StepFit:
+    """Least-squares fit of the step amplitudes to Table 4's PD+G row.
+
+    Attributes:
+        amplitude: Fitted amplitudes [rad].
+        aggregation: Joint aggregation used for the indices.
+        residual_rms: RMS of log(ours / paper) over ITAE, ISE, IAE.
+        relative: Index → relative difference at the fit.
+        evaluations: Simulations run.
+    """
+
+    amplitude: tuple[float, ...]
+    aggregation: str
+    residual_rms: float
+    relative: dict[str, float]
+    evaluations: int
+
+
+FIT_INDICES = ("itae", "ise", "iae")
+
+
+def _fit_residuals(
+    experiment: Experiment,
+    amplitude: Sequence[float] | np.ndarray,
+    aggregation: str,
+    controller: str,
+) -> np.ndarray:
+    values = ", ".join(f"{a:.17g}" for a in amplitude)
+    trial = experiment.with_overrides(
+        [f"reference.amplitude=[{values}]", f'aggregation="{aggregation}"']
+    )
+    aggregate = run_controller(trial, controller).metrics.aggregate
+    published = TABLE4.aggregate[controller]
+    return np.array([math.log(getattr(aggregate, key) / published[key]) for key in FIT_INDICES])
+
+
+def fit_step_amplitudes(
+    experiment: Experiment,
+    *,
+    aggregation: str = "sum",
+    start: Sequence[float] | None = None,
+    controller: str = "pdg",
+) -> StepFit:
+    """Fit ``reference.amplitude`` so the ``controller`` run matches Table 4 (that row only).
+
+    Minimises Σ log(index / published)² over ITAE, ISE and IAE (RMSE follows from ISE) with
+    scipy's trust-region least squares, amplitudes bounded to [0.01, 3] rad.
+    """
+    from scipy.optimize import least_squares
+
+    reference = experiment.config.reference
+    if reference.kind != "step":
+        raise ConfigError(
+            "the amplitude fit needs a step reference",
+            source=experiment.source,
+            field="reference.kind",
+        )
+    if controller not in experiment.config.controllers:
+        raise ConfigError(
+            f"no controller {controller!r} to fit", source=experiment.source, field="controllers"
+        )
+    x0 = np.asarray(start if start is not None else reference.amplitude, dtype=float)
+    evaluations = 0
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        nonlocal evaluations
+        evaluations += 1
+        return _fit_residuals(experiment, x, aggregation, controller)
+
+    solution = least_squares(
+        residuals, x0, bounds=(0.01, 3.0), diff_step=1e-4, xtol=1e-10, ftol=1e-12
+    )
+    final = residuals(solution.x)
+    return StepFit(
+        amplitude=tuple(float(a) for a in solution.x),
+        aggregation=aggregation,
+        residual_rms=float(np.sqrt(np.mean(final**2))),
+        relative={
+            key: float(math.expm1(value)) for key, value in zip(FIT_INDICES, final, strict=True)
+        },
+        evaluations=evaluations,
+    )
+
+
+def fit_residual(run: ExperimentRun, controller: str = "pdg") -> dict[str, float]:
+    """Relative difference of a step run's ``controller`` row from Table 4, per fitted index."""
+    aggregate = run.runs[controller].metrics.aggregate
+    published = TABLE4.aggregate[controller]
+    relative = {key: getattr(aggregate, key) / published[key] - 1.0 for key in FIT_INDICES}
+    logs = [math.log1p(value) for value in relative.values()]
+    return {**relative, "rms_log": float(np.sqrt(np.mean(np.square(logs))))}
+
+
+# ---------------------------------------------------------------------------- sensitivity
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One alternative reading of a choice the paper leaves open.
+
+    Attributes:
+        choice: The open choice (e.g. "network layout").
+        label: This alternative.
+        overrides: ``--set`` assignments applied to the test's file.
+        aggregation: Recompute the indices with this aggregation instead (no new run).
+    """
+
+    choice: str
+    label: str
+    overrides: tuple[str, ...] = ()
+    aggregation: str | None = None
+
+
+def variants_for(
+    test: str, experiment: Experiment, variant_urdfs: dict[str, Path]
+) -> list[Variant]:
+    """The sensitivity study's alternatives for one test."""
+    config = experiment.config
+    rbf = "controllers.pdg_rbfnn"
+    alpha = getattr(config.controllers.get("pdg_rbfnn"), "alpha", PAPER_ALPHA)
+    per_second = alpha * config.control_period
+    out = [
+        Variant(
+            "network layout",
+            "one stacked network on [e; ė]",
+            (f'{rbf}.layout="stacked"', f"{rbf}.widths=1.0"),
+        ),
+        Variant("adaptation rate", "α × 10 (0.1)", (f"{rbf}.alpha=0.1",)),
+        Variant("adaptation rate", "α / 10 (0.001)", (f"{rbf}.alpha=0.001",)),
+        Variant(
+            "adaptation rate",
+            f"α per second, not per sample (α·T_c = {per_second:g} per sample)",
+            (f"{rbf}.alpha={per_second!r}",),
+        ),
+        Variant("control period", "T_c = 0.1 ms (α per sample kept)", ("control_period=0.0001",)),
+        Variant("control period", "T_c = 10 ms", ("control_period=0.01", "plant_step=0.001")),
+        Variant("integrator step", "RK4, plant step 0.1 ms", ("plant_step=0.0001",)),
+        Variant(
+            "integrator step", "semi-implicit Euler, 1 ms", ('integrator="semi_implicit_euler"',)
+        ),
+        Variant("metric aggregation", "mean over joints", aggregation="mean"),
+        Variant("metric aggregation", "norm of the error vector", aggregation="norm"),
+    ]
+    printed = variant_urdfs.get("printed_eq2" if test != "uncertainty" else "printed_eq2_table7")
+    nominal_printed = variant_urdfs.get("printed_eq2")
+    if printed is not None and nominal_printed is not None:
+        out.append(
+            Variant(
+                "printed eq. (2) vs rigid-body dynamics",
+                "plant with D11 as printed (no I2)",
+                (f'plant.urdf="{printed}"', f'nominal.urdf="{nominal_printed}"'),
+            )
+        )
+    if config.reference.kind == "step":
+        amplitude = np.asarray(config.reference.amplitude)
+        for factor in (0.8, 1.2):
+            values = ", ".join(f"{a * factor:.6g}" for a in amplitude)
+            out.append(
+                Variant(
+                    "step amplitudes",
+                    f"amplitudes × {factor:g}",
+                    (f"reference.amplitude=[{values}]",),
+                )
+            )
+    if test != "step":
+        out.append(Variant("run length", "15 s (as the step test)", ("duration=15.0",)))
+    if test == "sinusoid":
+        slow = "reference.frequency=[0.15915494309189535, 0.15915494309189535]"
+        out += [
+            Variant("reference frequency", "0.5 Hz", ("reference.frequency=[0.5, 0.5]",)),
+            Variant("reference frequency", "1/(2π) Hz (θ_d = 0.5 sin t)", (slow,)),
+            Variant("reference amplitude", "0.25 rad", ("reference.amplitude=[0.25, 0.25]",)),
+            Variant(
+                "initial state",
+                "start on the reference (q = q_d(0), q̇ = q̇_d(0))",
+                _start_on_reference(experiment),
+            ),
+            Variant(
+                "reference frequency and initial state",
+                "θ_d = 0.5 sin t, starting on the reference",
+                (slow, *_start_on_reference(experiment.with_overrides([slow]))),
+            ),
+        ]
+    if test in ("disturbance", "uncertainty"):
+        out.append(
+            Variant(
+                "reference of the test",
+                "sinusoid of eqs. (41)-(42) instead of the steps",
+                (
+                    'reference={kind="sinusoid", amplitude=[0.5, 0.5], frequency=[1.0, 1.0], '
+                    "phase=[0.0, 1.5707963267948966]}",
+                ),
+            )
+        )
+    if test == "disturbance":
+        out.append(
+            Variant(
+                "disturbance sign",
+                "τ_d on the left of eq. (1): plant input τ - τ_d",
+                ("disturbance.amplitude=[-3.0, -3.0]",),
+            )
+        )
+    return out
+
+
+def _start_on_reference(experiment: Experiment) -> tuple[str, ...]:
+    q_d, v_d, _ = experiment.reference().at(0.0)
+    q = ", ".join(f"{value:.17g}" for value in q_d)
+    v = ", ".join(f"{value:.17g}" for value in v_d)
+    return (f"initial.q=[{q}]", f"initial.v=[{v}]")
+
+
+@dataclass(frozen=True)
+class SensitivityRow:
+    """A variant's agreement with the test's table."""
+
+    test: str
+    variant: Variant
+    comparisons: tuple[Comparison, ...]
+    diverged: tuple[str, ...] = ()
+
+    @property
+    def within(self) -> int:
+        return sum(not row.flagged for row in self.comparisons)
+
+    @property
+    def worst(self) -> float:
+        values = [
+            abs(row.relative_difference)
+            for row in self.comparisons
+            if row.relative_difference is not None
+        ]
+        return max(values) if values else math.inf
+
+    @property
+    def reproduces(self) -> bool:
+        return self.within == len(self.comparisons) and not self.diverged
+
+
+def _with_aggregation(run: ExperimentRun, aggregation: str) -> ExperimentRun:
+    """The same runs with indices recomputed under another joint aggregation."""
+    from dataclasses import replace
+
+    changed = ExperimentRun(run.experiment)
+    for name, controller_run in run.runs.items():
+        result = controller_run.result
+        aggregate = aggregate_indices(result.t, result.error, aggregation)
+        metrics = replace(controller_run.metrics, aggregate=aggregate)
+        changed.runs[name] = replace(controller_run, metrics=metrics)
+    return changed
+
+
+# ---------------------------------------------------------------------------- the report
+
+
+@dataclass
+class Reproduction:
+    """Everything the report shows."""
+
+    runs: dict[str, ExperimentRun]
+    comparisons: list[Comparison]
+    improvements: list[Comparison]
+    fit: dict[str, float]
+    sensitivity: dict[str, list[SensitivityRow]] = field(default_factory=dict)
+    out_dir: Path = Path()
+
+    def test_reproduces(self, test: str) -> bool:
+        return not any(row.flagged for row in self.comparisons if row.test == test)
+
+    def summary_lines(self) -> list[str]:
+        lines = []
+        for table in RESULT_TABLES:
+            rows = [row for row in self.comparisons if row.table == table.number]
+            within = sum(not row.flagged for row in rows)
+            count = f"{within}/{len(rows)}"
+            lines.append(f"Table {table.number} ({table.experiment}): {count} values within 5 %")
+        within = sum(not row.flagged for row in self.improvements)
+        lines.append(
+            f"Table 9 (improvement %): {within}/{len(self.improvements)} values within 5 %"
+        )
+        for test, variant_rows in self.sensitivity.items():
+            fixes = [row.variant.label for row in variant_rows if row.reproduces]
+            lines.append(
+                f"  {test}: no single variant brings every value within 5 %"
+                if not fixes
+                else f"  {test}: within 5 % under {'; '.join(fixes)} (diagnosis only)"
+            )
+        return lines
+
+
+def _variant_urdfs(out_dir: Path) -> dict[str, Path]:
+    """URDFs emulating the printed eq. (2) (D11 without I2), written under ``out_dir``."""
+    from .urdf_tools import Perturbation, perturb_urdf, read_parameters
+
+    root = Path(__file__).resolve().parent.parent / "urdf"
+    made = {}
+    for key, source in (
+        ("printed_eq2", root / "arm2dof.urdf"),
+        ("printed_eq2_table7", root / "arm2dof_table7.urdf"),
+    ):
+        if not source.is_file():
+            continue
+        values = read_parameters(source)
+        # D11 = m1 d1² + I1 + … + I2 in rigid-body dynamics; the print drops I2. Lowering link 1's
+        # axis inertia by I2 reproduces the printed D11 exactly, and leaves D12, D22, C, G as
+        # they are. A positive floor keeps the tensor valid where I1 = I2.
+        axis = max(values["link1.iyy"] - values["link2.iyy"], 1e-9)
+        tensor = {"iyy": axis, "izz": axis, "ixx": min(values["link1.ixx"], axis)}
+        target = out_dir / "variants" / f"arm2dof_{key}.urdf"
+        perturb_urdf(
+            source,
+            target,
+            Perturbation.from_tables({"link1": tensor}),
+            note="printed eq. (2) emulation",
+        )
+        made[key] = target
+    return made
+
+
+def reproduce(
+    out_dir: str | Path,
+    *,
+    experiments_dir: str | Path | None = None,
+    jobs: int = 2,
+    sensitivity: bool = True,
+    progress: Callable[[int], None] | None = None,
+    on_total: Callable[[int], None] | None = None,
+) -> Reproduction:
+    """Run the four tests, compare with the paper, study sensitivity, write ``out_dir``.
+
+    Args:
+        out_dir: Results folder (``report.md``, one results directory per test, figures).
+        experiments_dir: Folder of ``step.toml`` … ``uncertainty.toml``.
+        jobs: Worker processes.
+        sensitivity: Whether to run the sensitivity study for tests that do not reproduce.
+        progress: Called with 1 after each finished run.
+        on_total: Called once the number of runs is known (before they start).
+    """
+    out_dir = Path(out_dir)
+    folder = Path(experiments_dir) if experiments_dir is not None else default_experiments_dir()
+    experiments = {test: Experiment.load(folder / f"{test}.toml") for test in TESTS}
+    for experiment in experiments.values():
+        experiment.check()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    variant_urdfs = _variant_urdfs(out_dir) if sensitivity else {}
+    candidates = (
+        {test: variants_for(test, experiments[test], variant_urdfs) for test in TESTS}
+        if sensitivity
+        else {}
+    )
+    base_count = sum(len(e.config.controllers) for e in experiments.values())
+    variant_count = sum(
+        len(experiments[test].config.controllers)
+        for test, variants in candidates.items()
+        for v in variants
+        if v.overrides
+    )
+    if on_total is not None:
+        on_total(base_count + variant_count)
+
+    base_runs = dict(
+        zip(
+            TESTS,
+            run_experiments(list(experiments.values()), jobs=jobs, progress=progress),
+            strict=True,
+        )
+    )
+    comparisons = [
+        row for table in RESULT_TABLES for row in compare_table(base_runs[table.experiment], table)
+    ]
+    result = Reproduction(
+        runs=base_runs,
+        comparisons=comparisons,
+        improvements=compare_improvements(base_runs),
+        fit=fit_residual(base_runs["step"]),
+        out_dir=out_dir,
+    )
+    studied = [test for test in TESTS if not result.test_reproduces(test)] if sensitivity else []
+    tables = {table.experiment: table for table in RESULT_TABLES}
+    planned = [(test, variant) for test in studied for variant in candidates[test]]
+    to_run = [
+        (test, variant, experiments[test].with_overrides(variant.overrides))
+        for test, variant in planned
+        if variant.overrides
+    ]
+    variant_runs = (
+        iter(run_experiments([item[2] for item in to_run], jobs=jobs, progress=progress))
+        if to_run
+        else iter(())
+    )
+    for test, variant in planned:
+        run = (
+            next(variant_runs)
+            if variant.overrides
+            else _with_aggregation(base_runs[test], str(variant.aggregation))
+        )
+        rows = tuple(compare_table(run, tables[test]))
+        diverged = tuple(
+            name for name, controller_run in run.runs.items() if controller_run.result.diverged
+        )
+        result.sensitivity.setdefault(test, []).append(
+            SensitivityRow(test, variant, rows, diverged)
+        )
+    _write(result, experiments)
+    return result
+
+
+def _fmt(value: float | None, digits: int = 4) -> str:
+    if value is None:
+        return "–"
+    if not math.isfinite(value):
+        return str(value)
+    return f"{value:.{digits}g}"
+
+
+def _comparison_table(rows: Sequence[Comparison]) -> list[str]:
+    lines = [
+        "| controller | quantity | paper | reproduced | rel. diff. | |",
+        "|---|---|---:|---:|---:|---|",
+    ]
+    for row in rows:
+        relative = row.relative_difference
+        diff = "–" if relative is None else f"{100 * relative:+.1f} %"
+        flag = "**≠**" if row.flagged else "ok"
+        lines.append(
+            f"| {CONTROLLER_LABELS.get(row.controller, row.controller)} | {row.quantity} | "
+            f"{_fmt(row.paper)} | {_fmt(row.ours)} | {diff} | {flag} |"
+        )
+    return lines
+
+
+def assumptions(experiments: dict[str, Experiment], fit: dict[str, float]) -> list[str]:
+    """Every choice the paper leaves open, with the value used."""
+    step = experiments["step"].config
+    rbf = step.controllers["pdg_rbfnn"]
+    layout = getattr(rbf, "layout", "?")
+    alpha = getattr(rbf, "alpha", float("nan"))
+    amplitude = ", ".join(f"{a:g}" for a in step.reference.amplitude)
+    period_ms = step.control_period * 1e3
+    return [
+        "Dynamics: rigid-body dynamics of `urdf/arm2dof.urdf` (Table 1) by Pinocchio. Eq. (2) "
+        "as printed omits I2 from D11; the simulation uses the rigid-body D11 "
+        "(docs/paper-notes.md).",
+        "Joint axes: θ = 0 horizontal, positive angles lift the arm; g = 9.81 m/s² (eq. 4).",
+        "Out-of-plane link inertia (ixx = 0.002 kg·m², izz = iyy): no effect on planar motion.",
+        f"Step amplitudes: [{amplitude}] rad at t = [0, 5] s, fitted to Table 4's PD+G row "
+        f"(RMS log-residual {fit['rms_log']:.3g}); the arm starts at rest at q = 0.",
+        f"Run lengths: step test {step.duration:g} s (RMSE²·T = ISE in Table 4); others 20 s.",
+        "Sinusoid test (eqs. 41-42): θ1d = 0.5 sin(2πt), θ2d = 0.5 sin(2πt + π/2); the arm "
+        "starts at rest at q = 0.",
+        "Disturbance test: the step test's staggered steps; [3, 3] N·m added to the "
+        "controller's torque from t = 8 s.",
+        "Model-uncertainty test: staggered steps; the plant is `urdf/arm2dof_table7.urdf` "
+        "(Table 7); the controllers keep the nominal model (Ĝ of Table 1).",
+        f"Controller: discrete, sampled every {period_ms:g} ms, torque held between samples; "
+        "RK4 plant integration at the same step.",
+        f"RBFNN: layout `{layout}` (one 5-neuron network per joint on [e_j, ė_j]), Table 3's "
+        "centres (columns = neurons), σ = 1, initial weights 0 (Table 3 lists none), "
+        f"α = {alpha:g} per control sample, W updated after each sample's torque.",
+        "Indices: trapezoidal rule on the control-rate samples over [0, T]; ITAE, ISE, IAE "
+        "summed over the joints, RMSE = √(ISE/T) (the aggregation that fits Table 4).",
+        "Settling time: 2 % band of the step amplitude, from each joint's step instant, within "
+        "the window before the next step; overshoot relative to the step amplitude.",
+        "Table 9: improvement = 100·(PD+G − proposed)/PD+G of the aggregate indices.",
+    ]
+
+
+def _table_section(result: Reproduction, table: PaperTable) -> list[str]:
+    rows = [row for row in result.comparisons if row.table == table.number]
+    figure = f"figure{FIGURES[table.experiment]}_{table.experiment}.png"
+    lines = [f"## Table {table.number}: {table.caption}", "", *_comparison_table(rows), ""]
+    for name, controller_run in result.runs[table.experiment].runs.items():
+        run = controller_run.result
+        if run.diverged:
+            lines.append(f"- {name} diverged at t = {run.diverged_at:g} s: {run.reason}")
+    return [
+        *lines,
+        f"![Figure {FIGURES[table.experiment]}]({figure})",
+        "",
+        f"Run details: [`{table.experiment}/`]({table.experiment}/README.md).",
+        "",
+    ]
+
+
+def _fit_section(result: Reproduction, experiments: dict[str, Experiment]) -> list[str]:
+    fit = result.fit
+    deviations = ", ".join(f"{key.upper()} {100 * fit[key]:+.2f} %" for key in FIT_INDICES)
+    return [
+        "## Step amplitudes (fit to Table 4, PD+G row only)",
+        "",
+        f"Amplitudes used: {experiments['step'].config.reference.amplitude} rad. Relative "
+        f"difference of the PD+G row at these values: {deviations}; RMS log-residual "
+        f"{fit['rms_log']:.4f}. Refit with `pdrbf fit-steps experiments/paper/step.toml`.",
+        "",
+    ]
+
+
+def _worst(rows: Sequence[Comparison]) -> float:
+    values = [abs(r.relative_difference) for r in rows if r.relative_difference is not None]
+    return max(values, default=math.inf)
+
+
+def _sensitivity_section(result: Reproduction) -> list[str]:
+    if not result.sensitivity:
+        return []
+    lines = [
+        "## Sensitivity study (diagnosis only)",
+        "",
+        "For each test that does not reproduce, each alternative reading of an open choice is",
+        "run (both controllers) and compared with the published table. *within* counts values",
+        "within 5 %; *worst* is the largest relative difference. A variant that reproduces a",
+        "table hints at what the authors did; it does not replace the as-printed result above.",
+        "",
+    ]
+    for test, rows in result.sensitivity.items():
+        base = [row for row in result.comparisons if row.test == test]
+        lines += [
+            f"### {test} (Table {TABLE_OF[test]})",
+            "",
+            "| choice | variant | within 5 % | worst | PD+G ITAE | proposed ITAE |",
+            "|---|---|---:|---:|---:|---:|",
+            _sensitivity_row("(as in the file)", "—", base),
+        ]
+        for row in rows:
+            note = f" (diverged: {', '.join(row.diverged)})" if row.diverged else ""
+            label = f"{row.variant.label}{note}"
+            lines.append(_sensitivity_row(row.variant.choice, label, row.comparisons))
+        fixes = [row.variant.label for row in rows if row.reproduces]
+        best = min(rows, key=lambda row: (-row.within, row.worst))
+        verdict = (
+            f"within 5 % under {'; '.join(fixes)}"
+            if fixes
+            else "no single variant reproduces the table"
+        )
+        lines += [
+            "",
+            f"Diagnosis: {verdict}; closest: {best.variant.label} "
+            f"({best.within}/{len(best.comparisons)} within 5 %).",
+            "",
+        ]
+    return lines
+
+
+def _sensitivity_row(choice: str, label: str, rows: Sequence[Comparison]) -> str:
+    within = sum(not row.flagged for row in rows)
+    return (
+        f"| {choice} | {label} | {within}/{len(rows)} | {_fmt(_worst(rows), 3)} | "
+        f"{_fmt(_itae(rows, 'pdg'))} | {_fmt(_itae(rows, 'pdg_rbfnn'))} |"
+    )
+
+
+def _comparison_json(row: Comparison) -> dict[str, Any]:
+    return {
+        "test": row.test,
+        "controller": row.controller,
+        "quantity": row.quantity,
+        "paper": row.paper,
+        "reproduced": row.ours,
+        "relative_difference": row.relative_difference,
+        "flagged": row.flagged,
+    }
+
+
+def _write(result: Reproduction, experiments: dict[str, Experiment]) -> None:
+    from .plots import save_figure, tracking_figure
+
+    out = result.out_dir
+    for test, run in result.runs.items():
+        save_run(run, out / test)
+        results = {name: controller_run.result for name, controller_run in run.runs.items()}
+        title = f"Figure {FIGURES[test]} (reproduced): {run.experiment.config.title}"
+        save_figure(tracking_figure(results, title), out / f"figure{FIGURES[test]}_{test}.png")
+    lines = [
+        "# Reproduction of the paper's Tables 4, 5, 6, 8, 9 and Figures 5-8",
+        "",
+        "Generated by `pdrbf reproduce` from `experiments/paper/*.toml`. *paper* columns are",
+        "the published values (`pdrbf_pin/paper.py`); *reproduced* columns are computed here.",
+        f"A value is flagged **≠** when it differs by more than {FLAG_THRESHOLD:.0%} (published",
+        f"zeros: by more than {ZERO_TOLERANCE} in absolute terms).",
+        "",
+        "## Summary",
+        "",
+        *[f"- {line.strip()}" for line in result.summary_lines()],
+        "",
+        "## Assumptions",
+        "",
+        *[f"- {item}" for item in assumptions(experiments, result.fit)],
+        "",
+    ]
+    for table in RESULT_TABLES:
+        lines += _table_section(result, table)
+    lines += [
+        "## Table 9: % improvement of the proposed controller over PD+G",
+        "",
+        *_comparison_table(result.improvements),
+        "",
+        *_fit_section(result, experiments),
+        *_sensitivity_section(result),
+        "Conclusions: see `docs/paper-notes.md`.",
+        "",
+    ]
+    atomic_write_text(out / "report.md", "\n".join(lines))
+    summary = {
+        "tables": {
+            str(number): [
+                _comparison_json(row)
+                for row in [*result.comparisons, *result.improvements]
+                if row.table == number
+            ]
+            for number in (4, 5, 6, 8, 9)
+        },
+        "fit": result.fit,
+        "sensitivity": {
+            test: [
+                {
+                    "choice": row.variant.choice,
+                    "variant": row.variant.label,
+                    "overrides": list(row.variant.overrides),
+                    "aggregation": row.variant.aggregation,
+                    "within": row.within,
+                    "total": len(row.comparisons),
+                    "worst": row.worst if math.isfinite(row.worst) else None,
+                    "diverged": list(row.diverged),
+                    "values": [_comparison_json(item) for item in row.comparisons],
+                }
+                for row in rows
+            ]
+            for test, rows in result.sensitivity.items()
+        },
+    }
+    atomic_write_text(out / "reproduction.json", json.dumps(summary, indent=2) + "\n")
+
+
+def _itae(rows: Sequence[Comparison], controller: str) -> float | None:
+    return next(
+        (row.ours for row in rows if row.controller == controller and row.quantity == "ITAE"),
+        None,
+    )
