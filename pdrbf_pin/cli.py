@@ -363,5 +363,66 @@ def fit_steps_command(file: str, aggregation: str, as_json: bool) -> None:
         )
 
 
+# ---------------------------------------------------------------------------- view
+
+
+@main.command("view")
+@click.argument("results_dir", type=str)
+@click.option("--host", default="127.0.0.1", show_default=True, help="Address to listen on.")
+@click.option("--port", type=int, default=None, help="Web port [default: 7000, or the next free].")
+@click.option("--speed", type=float, default=1.0, show_default=True, help="Playback speed.")
+@click.option("--loop", is_flag=True, help="Play again and again until Ctrl-C.")
+@click.option(
+    "--layout", type=click.Choice(["side", "overlay"]), default="side", show_default=True
+)
+@click.option("--html", "html_file", type=str, default=None, help="Write a self-contained page.")
+@click.option("--fps", type=float, default=25.0, show_default=True, help="Frames/s of --html.")
+@click.option("--wait/--no-wait", default=True, show_default=True, help="Wait for a browser.")
+@click.option(
+    "--geometry",
+    type=click.Choice(["auto", "visual", "collision"]),
+    default="auto",
+    show_default=True,
+    help="Meshes to draw (auto: visual unless over 2 MB, then collision).",
+)
+@handle_errors
+def view_command(
+    results_dir: str,
+    host: str,
+    port: int | None,
+    speed: float,
+    loop: bool,
+    layout: str,
+    html_file: str | None,
+    fps: float,
+    wait: bool,
+    geometry: str,
+) -> None:
+    """Play the runs of RESULTS_DIR in meshcat: live in a browser, or as a saved page."""
+    from .viewer import Recording, Viewer, ViewerError
+
+    if not (speed > 0 and fps > 0):
+        raise ViewerError("expected positive --speed and --fps")
+    recording = Recording.load(results_dir)
+    viewer = Viewer(recording, host=host, port=port, layout=layout, geometry=geometry)
+    with viewer:
+        if html_file is not None:
+            path = viewer.save_html(html_file, fps=fps)
+            size = path.stat().st_size / 1e6
+            click.echo(f"wrote {path} ({size:.1f} MB, {fps:g} frames/s); open it from disk")
+            return
+        if viewer.server.note:
+            click.echo(viewer.server.note)
+        click.echo(f"meshcat viewer: {viewer.url}", nl=True)
+        sys.stdout.flush()
+        try:
+            if wait:
+                click.echo("waiting for a browser to open the page (Ctrl-C to stop)...")
+                viewer.wait_for_browser()
+            viewer.play(speed=speed, loop=loop)
+        except KeyboardInterrupt:
+            click.echo("stopped")
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

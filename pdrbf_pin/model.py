@@ -101,10 +101,11 @@ def robot_source(name: str) -> tuple[RobotSource, RobotEntry]:
     loader = erd.ROBOTS[entry.loader]
     subpath = str(Path(loader.path) / loader.urdf_subpath / loader.urdf_filename)
     robots_dir = Path(getModelPath(subpath)).resolve()
-    # ``package://ur_description/...`` resolves against the folder holding the packages.
+    # Mesh paths read ``package://example-robot-data/robots/ur_description/...``: they resolve
+    # against the folder above ``example-robot-data`` (older releases name the package alone).
     source = RobotSource(
         urdf=robots_dir / subpath,
-        package_dirs=(robots_dir, robots_dir.parent),
+        package_dirs=(robots_dir.parent.parent, robots_dir),
         locked_joints=entry.locked_joints,
         robot=name,
     )

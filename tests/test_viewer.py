@@ -1,0 +1,284 @@
+"""meshcat playback: loopback-only server, errors, and real-browser checks of the pictures."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import browser
+import numpy as np
+import pytest
+from conftest import REPO
+
+from pdrbf_pin.errors import ModelError, ResultsError
+from pdrbf_pin.experiments import Experiment, run_experiment, save_run
+from pdrbf_pin.viewer import ARM_COLOURS, Recording, Viewer, ViewerError, ViewerServer, choose_port
+
+BLUE, RED = ARM_COLOURS[0][:3], ARM_COLOURS[1][:3]
+
+
+@pytest.fixture(scope="module")
+def results_dir(tmp_path_factory):
+    experiment = Experiment.load(
+        REPO / "experiments/paper/step.toml", ["duration=2.0", "reference.step_time=[0.0, 1.0]"]
+    )
+    out = tmp_path_factory.mktemp("view") / "step"
+    save_run(run_experiment(experiment), out, figures=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def context():
+    yield from browser.launch()
+
+
+def listening_addresses(port: int) -> set[str]:
+    """Local addresses in LISTEN state on ``port``, from /proc/net/tcp and tcp6."""
+    found = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        if not os.path.exists(table):
+            continue
+        for line in Path(table).read_text().splitlines()[1:]:
+            fields = line.split()
+            address, port_hex = fields[1].rsplit(":", 1)
+            if int(port_hex, 16) == port and fields[3] == "0A":
+                found.add(address)
+    return found
+
+
+def test_server_listens_on_loopback_only():
+    with ViewerServer() as server:
+        zmq_port = int(server.zmq_url.rsplit(":", 1)[1])
+        for port in (server.port, zmq_port):
+            addresses = listening_addresses(port)
+            assert addresses == {"0100007F"}, (port, addresses)  # 127.0.0.1, and nothing else
+        with urllib.request.urlopen(server.web_url, timeout=5) as response:
+            assert response.status == 200
+    assert listening_addresses(server.port) == set()
+
+
+def test_busy_port_is_named(tmp_path):
+    with socket.socket() as holder:
+        holder.bind(("127.0.0.1", 0))
+        holder.listen()
+        busy = holder.getsockname()[1]
+        with pytest.raises(
+            ViewerError,
+            match=rf"--port: port {busy} on 127.0.0.1 is already in use; port \d+ is free",
+        ):
+            choose_port("127.0.0.1", busy)
+
+
+def test_busy_default_port_moves_on_and_says_so():
+    with socket.socket() as holder:
+        holder.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            holder.bind(("127.0.0.1", 7000))
+        except OSError:
+            pytest.skip("port 7000 is taken on this machine")
+        holder.listen()
+        port, note = choose_port("127.0.0.1", None)
+    assert port > 7000
+    assert note == f"port 7000 is in use; serving on port {port}"
+
+
+@pytest.mark.parametrize(
+    ("host", "message"),
+    [
+        ("no.such.host.invalid", "cannot resolve host"),
+        ("192.0.2.1", "cannot listen on host '192.0.2.1'"),
+    ],
+)
+def test_bad_host(host, message):
+    with pytest.raises(ViewerError, match=f"--host: {message}"):
+        choose_port(host, None)
+
+
+def test_results_errors(tmp_path):
+    with pytest.raises(ResultsError, match="no such results directory"):
+        Recording.load(tmp_path / "absent")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ResultsError, match=r"no trajectories/\*\.npz"):
+        Recording.load(tmp_path / "empty")
+
+
+def test_missing_meshes(tmp_path, results_dir):
+    urdf = (
+        (REPO / "urdf/arm2dof.urdf")
+        .read_text()
+        .replace('<box size="1.0 0.05 0.05"/>', '<mesh filename="meshes/absent.stl"/>')
+    )
+    path = tmp_path / "meshy.urdf"
+    path.write_text(urdf)
+    from pdrbf_pin.model import ArmModel
+
+    recording = Recording.load(results_dir)
+    recording.arm = ArmModel.from_urdf(path)
+    with pytest.raises(ModelError, match=r"meshy\.urdf: cannot load the visual meshes"):
+        Viewer(recording).start()
+
+
+def assert_arms_drawn(image):
+    assert browser.colour_pixels(image, BLUE) > 150, "the PD+G arm (blue) is not drawn"
+    assert browser.colour_pixels(image, RED) > 150, "the RBFNN arm (red) is not drawn"
+
+
+def test_live_page_draws_and_moves(context, results_dir):
+    with Viewer(Recording.load(results_dir)) as viewer:
+        page = context.new_page()
+        page.goto(viewer.url)
+        deadline = time.time() + 20
+        while viewer.connections == 0 and time.time() < deadline:
+            time.sleep(0.1)
+        assert viewer.connections == 1
+        viewer.show(0.0)
+        time.sleep(1.5)
+        start = browser.screenshot(page)
+        viewer.show(1.6)  # joint 2 has stepped at t = 1 s
+        time.sleep(1.0)
+        later = browser.screenshot(page)
+        page.close()
+    assert_arms_drawn(start)
+    assert_arms_drawn(later)
+    assert np.abs(start - later).mean() > 1e-3
+
+
+def test_saved_page_plays_offline(context, results_dir, tmp_path):
+    with Viewer(Recording.load(results_dir)) as viewer:
+        page_path = viewer.save_html(tmp_path / "step.html")
+    assert page_path.stat().st_size < 3_000_000
+    page = context.new_page()
+    page.goto(page_path.as_uri())
+    page.wait_for_function(
+        "typeof viewer !== 'undefined' && viewer.animator !== undefined", timeout=20_000
+    )
+    page.evaluate("viewer.animator.pause(); viewer.animator.seek(0.05)")
+    time.sleep(1.0)
+    start = browser.screenshot(page)
+    page.evaluate("viewer.animator.seek(1.8)")
+    time.sleep(1.0)
+    later = browser.screenshot(page)
+    page.close()
+    assert_arms_drawn(start)
+    assert np.abs(start - later).mean() > 1e-3
+
+
+@pytest.mark.parametrize("robot", ["ur5", "panda"])
+def test_example_robot_data_meshes(context, tmp_path, robot):
+    experiment = Experiment.load(
+        REPO / "experiments/paper/step.toml",
+        [
+            f'plant.robot="{robot}"',
+            f'nominal.robot="{robot}"',
+            "duration=0.2",
+            "reference.amplitude=0.1",
+            "reference.step_time=0.0",
+            "controllers.pdg.kp=50.0",
+            "controllers.pdg.kd=5.0",
+            "controllers.pdg_rbfnn.kp=50.0",
+            "controllers.pdg_rbfnn.kd=5.0",
+            "controllers.pdg_rbfnn.widths=1.0",
+            "initial={}",
+            f'reference={{kind="step", amplitude={[0.1] * (6 if robot == "ur5" else 7)}, step_time={[0.0] * (6 if robot == "ur5" else 7)}}}',
+        ],
+    )
+    out = tmp_path / robot
+    save_run(run_experiment(experiment), out, figures=False)
+    with Viewer(Recording.load(out)) as viewer:
+        page_path = viewer.save_html(tmp_path / f"{robot}.html", fps=10)
+    page = context.new_page()
+    page.goto(page_path.as_uri())
+    page.wait_for_function("typeof viewer !== 'undefined'", timeout=20_000)
+    time.sleep(3.0)  # meshes are parsed in the page
+    image = browser.screenshot(page)
+    page.close()
+    assert browser.colour_pixels(image, BLUE) > 100
+    assert browser.colour_pixels(image, RED) > 100
+
+
+def cli(*args):
+    return subprocess.Popen(
+        [sys.executable, "-m", "pdrbf_pin.cli", "view", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+    )
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def wait_for_url(process) -> str:
+    line = process.stdout.readline()
+    assert line.startswith("meshcat viewer: http://127.0.0.1:"), line + process.stderr.read()
+    return line.split(": ", 1)[1].strip()
+
+
+def test_cli_ctrl_c_shuts_everything_down(results_dir):
+    port = free_port()
+    process = cli(str(results_dir), "--port", str(port), "--loop", "--no-wait")
+    try:
+        url = wait_for_url(process)
+        with urllib.request.urlopen(url, timeout=5) as response:
+            assert response.status == 200
+        process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=10) == 0
+        assert "stopped" in process.stdout.read()
+    finally:
+        process.kill()
+    assert listening_addresses(port) == set()
+
+
+def test_cli_killed_parent_leaves_no_server(results_dir):
+    port = free_port()
+    process = cli(str(results_dir), "--port", str(port), "--loop", "--no-wait")
+    wait_for_url(process)
+    children = subprocess.run(
+        ["ps", "-o", "pid=", "--ppid", str(process.pid)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert children.stdout.strip() == ""  # the server is a thread, not a child process
+    process.kill()
+    process.wait(timeout=10)
+    time.sleep(0.2)
+    assert listening_addresses(port) == set()
+
+
+def test_cli_html_and_bad_input(results_dir, tmp_path):
+    out = tmp_path / "page.html"
+    done = subprocess.run(
+        [sys.executable, "-m", "pdrbf_pin.cli", "view", str(results_dir), "--html", str(out)],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "MeshCat" in out.read_text()
+    for args, message in (
+        ([str(tmp_path / "nothing")], "no such results directory"),
+        ([str(results_dir), "--port", "0"], "--port: expected a port in 1-65535, got 0"),
+        ([str(results_dir), "--speed", "-1"], "expected positive --speed and --fps"),
+    ):
+        bad = subprocess.run(
+            [sys.executable, "-m", "pdrbf_pin.cli", "view", *args],
+            capture_output=True,
+            text=True,
+            cwd=REPO,
+            check=False,
+        )
+        assert bad.returncode == 2
+        assert message in bad.stderr
+        assert "Traceback" not in bad.stderr
