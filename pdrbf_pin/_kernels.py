@@ -156,21 +156,22 @@ def rbf_stacked(
 
 @njit(cache=True)
 def rbf_update_per_joint(
-    weights: np.ndarray, phi: np.ndarray, signal: np.ndarray, alpha: float
+    weights: np.ndarray, phi: np.ndarray, signal: np.ndarray, alpha: float, leakage: float
 ) -> None:
-    """W_jm += α · signal_j · φ_jm (eq. 12 with signal = PD)."""
+    """W_jm += α · (signal_j · φ_jm - leakage · W_jm) (eq. 12 with signal = PD; leakage is
+    the σ-modification, 0 in the paper)."""
     for j in range(weights.shape[0]):
         scaled = alpha * signal[j]
         for m in range(weights.shape[1]):
-            weights[j, m] += scaled * phi[j, m]
+            weights[j, m] += scaled * phi[j, m] - alpha * leakage * weights[j, m]
 
 
 @njit(cache=True)
 def rbf_update_stacked(
-    weights: np.ndarray, phi: np.ndarray, signal: np.ndarray, alpha: float
+    weights: np.ndarray, phi: np.ndarray, signal: np.ndarray, alpha: float, leakage: float
 ) -> None:
-    """W_mj += α · φ_m · signal_j (eq. 12 with signal = PD)."""
+    """W_mj += α · (φ_m · signal_j - leakage · W_mj) (eq. 12 with signal = PD)."""
     for m in range(weights.shape[0]):
         scaled = alpha * phi[m]
         for j in range(weights.shape[1]):
-            weights[m, j] += scaled * signal[j]
+            weights[m, j] += scaled * signal[j] - alpha * leakage * weights[m, j]

@@ -46,7 +46,13 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from ._io import atomic_directory, atomic_write_text
-from .controllers import CONTROLLER_KINDS, Controller
+from .controllers import (
+    CONTROLLER_KINDS,
+    ComputedTorqueController,
+    Controller,
+    FilteredRBFController,
+    default_joint_gains,
+)
 from .controllers.pd import PDController, PDGravityController
 from .controllers.rbf import PAPER_ALPHA, PAPER_CENTRES, RBFNNController
 from .errors import ConfigError, PdrbfError
@@ -60,6 +66,7 @@ from .simulation import (
     StepDisturbance,
     simulate,
 )
+from .urdf_tools import Perturbation, perturb_urdf
 
 Number = float | int
 Vector = list[float]
@@ -70,10 +77,14 @@ class _Strict(BaseModel):
 
 
 class ModelSourceConfig(_Strict):
-    """Exactly one of ``urdf`` (path) or ``robot`` (example-robot-data name)."""
+    """Exactly one of ``urdf`` (path) or ``robot`` (example-robot-data name), optionally
+    perturbed on load: ``set`` / ``scale`` tables as in perturbation spec files, e.g. an
+    unknown payload ``set = {ee_link = {mass = 2.0}}`` on the plant only."""
 
     urdf: str | None = None
     robot: str | None = None
+    set: dict[str, dict[str, float]] | None = None
+    scale: dict[str, dict[str, float]] | None = None
 
     @model_validator(mode="after")
     def _exactly_one(self) -> ModelSourceConfig:
@@ -82,7 +93,37 @@ class ModelSourceConfig(_Strict):
         return self
 
     def load(self) -> ArmModel:
-        return ArmModel.load(urdf=self.urdf, robot=self.robot)
+        arm = ArmModel.load(urdf=self.urdf, robot=self.robot)
+        if not (self.set or self.scale):
+            return arm
+        return perturbed_arm(arm, Perturbation.from_tables(self.set, self.scale))
+
+
+def perturbed_arm(arm: ArmModel, perturbation: Perturbation) -> ArmModel:
+    """``arm`` with ``perturbation`` applied, through a URDF cached by content in the temp dir.
+
+    The cached file keeps the source's mesh paths; the arm keeps its package dirs, locked
+    joints and end effector.
+    """
+    import hashlib
+    import tempfile
+
+    key = json.dumps(
+        [str(arm.source.urdf), dict(perturbation.values), dict(perturbation.scales)],
+        sort_keys=True,
+    )
+    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
+    cache = Path(tempfile.gettempdir()) / "pdrbf-perturbed"
+    target = cache / f"{arm.source.urdf.stem}-{digest}.urdf"
+    if not target.is_file():
+        perturb_urdf(arm.source.urdf, target, perturbation, note="perturbed on load")
+    return ArmModel.from_urdf(
+        target,
+        locked_joints=arm.source.locked_joints,
+        package_dirs=arm.source.package_dirs,
+        end_effector=arm.end_effector,
+        robot=f"{arm.name} (perturbed)",
+    )
 
 
 class InitialConfig(_Strict):
@@ -90,19 +131,23 @@ class InitialConfig(_Strict):
     v: Vector | None = None  # [rad/s]
 
 
+PerJoint = Vector | float  # a number applies to every joint
+
+
 class StepReferenceConfig(_Strict):
     kind: Literal["step"]
-    amplitude: Vector  # [rad]
-    step_time: Vector  # [s]
-    initial: Vector | None = None  # [rad]
+    amplitude: PerJoint  # [rad]
+    step_time: PerJoint  # [s]
+    initial: PerJoint | None = None  # [rad]
 
 
 class SinusoidReferenceConfig(_Strict):
     kind: Literal["sinusoid"]
-    amplitude: Vector  # [rad]
-    frequency: Vector  # [Hz]
-    phase: Vector | None = None  # [rad]
-    offset: Vector | None = None  # [rad]
+    amplitude: PerJoint  # [rad]
+    frequency: PerJoint  # [Hz]
+    phase: PerJoint | None = None  # [rad]
+    phase_per_joint: float = 0.0  # [rad] added to joint j's phase j times
+    offset: PerJoint | Literal["initial"] | None = None  # [rad]; "initial": around initial.q
 
 
 class NoDisturbanceConfig(_Strict):
@@ -115,26 +160,63 @@ class StepDisturbanceConfig(_Strict):
     amplitude: Vector  # [N·m]
 
 
+Gains = Vector | float | None  # None: defaulted from the nominal model (default_joint_gains)
+Centres = list[list[float]] | list[list[list[float]]]
+ErrorScale = float | Vector | list[Vector] | Literal["auto"]
+
+
+def _paper_centres() -> Centres:
+    return [list(row) for row in PAPER_CENTRES]
+
+
 class PDConfig(_Strict):
     type: Literal["pd", "pdg"]
-    kp: Vector | float  # [N·m/rad]
-    kd: Vector | float  # [N·m·s/rad]
+    kp: Gains = None  # [N·m/rad]
+    kd: Gains = None  # [N·m·s/rad]
+
+
+class ComputedTorqueConfig(_Strict):
+    type: Literal["ctc"]
+    kp: Gains = None  # [1/s²], default ω² = 100
+    kd: Gains = None  # [1/s], default 2ζω = 20
 
 
 class RBFNNConfig(_Strict):
     type: Literal["pdg_rbfnn"]
-    kp: Vector | float
-    kd: Vector | float
+    kp: Gains = None
+    kd: Gains = None
     alpha: float = PAPER_ALPHA
-    centres: list[list[float]] | list[list[list[float]]] = Field(
-        default_factory=lambda: [list(row) for row in PAPER_CENTRES]
-    )
+    centres: Centres = Field(default_factory=_paper_centres)
     widths: Vector | float | list[Vector] = 1.0
     layout: Literal["per_joint", "stacked"] = "per_joint"
     initial_weights: float | list[Vector] = 0.0
+    leakage: float = 0.0  # σ-modification, 0 = the paper's law
+    error_scale: ErrorScale = 1.0  # [rad, rad/s] per joint, or "auto"
 
 
-ControllerConfig = Annotated[PDConfig | RBFNNConfig, Field(discriminator="type")]
+class FilteredRBFConfig(_Strict):
+    type: Literal["rbfnn_filtered"]
+    kd: Gains = None  # [N·m·s/rad]
+    lam: Vector | float | None = None  # Λ [1/s]; default K_p/K_d of the default gains
+    gamma: float = 10.0
+    sigma: float = 0.0
+    centres: Centres = Field(default_factory=_paper_centres)
+    widths: Vector | float | list[Vector] = 1.0
+    error_scale: ErrorScale = 1.0
+    initial_weights: float | list[Vector] = 0.0
+
+
+ControllerConfig = Annotated[
+    PDConfig | ComputedTorqueConfig | RBFNNConfig | FilteredRBFConfig,
+    Field(discriminator="type"),
+]
+CONTROLLER_CONFIGS: dict[str, type[BaseModel]] = {
+    "pd": PDConfig,
+    "pdg": PDConfig,
+    "ctc": ComputedTorqueConfig,
+    "pdg_rbfnn": RBFNNConfig,
+    "rbfnn_filtered": FilteredRBFConfig,
+}
 
 
 class ExperimentConfig(_Strict):
@@ -176,7 +258,7 @@ def _format_validation_error(exc: ValidationError, source: str | Path | None) ->
     error = exc.errors()[0]
     location = [str(part) for part in error["loc"]]
     # Drop pydantic's union-branch tags ("step", "pdg_rbfnn", ...) from the dotted key.
-    tags = {"step", "sinusoid", "none", "pd", "pdg", "pdg_rbfnn", "function-after"}
+    tags = {"step", "sinusoid", "none", "function-after", *CONTROLLER_CONFIGS}
     cleaned: list[str] = []
     for index, part in enumerate(location):
         if part in tags and index > 0 and location[index - 1] in {"reference", "disturbance"}:
@@ -203,9 +285,8 @@ def _valid_keys(parent: Sequence[str], location: Sequence[str]) -> list[str]:
         return list(ExperimentConfig.model_fields)
     head = parent[0]
     if head == "controllers" and len(parent) >= 2:
-        kind = next((part for part in location if part in ("pd", "pdg", "pdg_rbfnn")), "pdg")
-        model = RBFNNConfig if kind == "pdg_rbfnn" else PDConfig
-        return list(model.model_fields)
+        kind = next((part for part in location if part in CONTROLLER_CONFIGS), "pdg")
+        return list(CONTROLLER_CONFIGS[kind].model_fields)
     nested: dict[str, type[BaseModel]] = {
         "plant": ModelSourceConfig,
         "nominal": ModelSourceConfig,
@@ -369,16 +450,42 @@ class Experiment:
             )
         return plant, nominal
 
-    def reference(self) -> Reference:
+    def reference(self, n: int | None = None) -> Reference:
+        """The reference for an ``n``-joint arm (numbers in the file apply to every joint)."""
         r = self.config.reference
+        if n is None:
+            lengths = [len(v) for v in r.model_dump().values() if isinstance(v, list)]
+            if not lengths:
+                raise ConfigError(
+                    "every reference field is a number: the joint count comes from the arm",
+                    source=self.source,
+                    field="reference",
+                )
+            n = lengths[0]
+
+        def per_joint(value: Any) -> Any:
+            return [float(value)] * n if isinstance(value, int | float) else value
+
         if isinstance(r, StepReferenceConfig):
             return _wrap(
-                self.source, "", lambda: StepReference.create(r.amplitude, r.step_time, r.initial)
+                self.source,
+                "",
+                lambda: StepReference.create(
+                    per_joint(r.amplitude), per_joint(r.step_time), per_joint(r.initial)
+                ),
             )
+        phase = np.asarray(per_joint(r.phase if r.phase is not None else 0.0), dtype=float)
+        if phase.shape == (n,):
+            phase = phase + r.phase_per_joint * np.arange(n)
+        offset = r.offset
+        if offset == "initial":
+            offset = self.config.initial.q if self.config.initial.q is not None else 0.0
         return _wrap(
             self.source,
             "",
-            lambda: SinusoidReference.create(r.amplitude, r.frequency, r.phase, r.offset),
+            lambda: SinusoidReference.create(
+                per_joint(r.amplitude), per_joint(r.frequency), phase, per_joint(offset)
+            ),
         )
 
     def disturbance(self) -> Disturbance | None:
@@ -388,16 +495,23 @@ class Experiment:
         return None
 
     def controller(self, name: str, nominal: ArmModel) -> Controller:
+        """Controller ``name``, built on the nominal model (defaults from it where unset)."""
         if name not in self.config.controllers:
             raise ConfigError(
                 f"no controller {name!r}; the file has {', '.join(self.config.controllers)}",
                 source=self.source,
                 field="controllers",
             )
+        q0, _ = self.initial_state(nominal.n)
+        start = np.zeros(nominal.n) if q0 is None else q0
+        times = np.linspace(0.0, self.config.duration, 2001)
+        reference = self.reference(nominal.n)
         return _wrap(
             self.source,
             f"controllers.{name}",
-            lambda: build_controller(self.config.controllers[name], nominal),
+            lambda: build_controller(
+                self.config.controllers[name], nominal, q0=start, reference=reference, times=times
+            ),
         )
 
     def initial_state(self, n: int) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -418,7 +532,7 @@ class Experiment:
         """Build everything once, so that bad input fails before any run or write."""
         self.settings()
         plant, nominal = self.models()
-        reference = self.reference()
+        reference = self.reference(plant.n)
         if reference.n != plant.n:
             raise ConfigError(
                 f"the reference has {reference.n} joints, the arm {plant.n}",
@@ -445,22 +559,72 @@ def _wrap(source: Path | None, prefix: str, build: Any) -> Any:
         raise ConfigError(exc.message, source=source, field=field) from None
 
 
-def build_controller(config: PDConfig | RBFNNConfig, nominal: ArmModel) -> Controller:
-    """A controller from its validated table; the nominal model supplies Ĝ."""
+def expected_error_scale(reference: Reference, q0: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """``error_scale = "auto"``: per joint (s_e [rad], s_ė [rad/s]), ``(n, 2)``.
+
+    s_e = max(max_t |q_d(t) - q0|, 0.05 rad): the largest error the joint can see (its
+    distance to the reference); s_ė = max(max_t |q̇_d(t)|, 2 s⁻¹ · s_e). Table 3's unit
+    centres then span the expected error range of each joint.
+    """
+    q_d, v_d, _ = reference.evaluate(times)
+    error = np.maximum(np.abs(q_d - q0).max(axis=0), 0.05)
+    rate = np.maximum(np.abs(v_d).max(axis=0), 2.0 * error)
+    return np.column_stack([error, rate])
+
+
+def build_controller(
+    config: PDConfig | ComputedTorqueConfig | RBFNNConfig | FilteredRBFConfig,
+    nominal: ArmModel,
+    *,
+    q0: np.ndarray,
+    reference: Reference,
+    times: np.ndarray,
+) -> Controller:
+    """A controller from its validated table, on the nominal model.
+
+    Unset PD gains default to :func:`~pdrbf_pin.controllers.default_joint_gains` at ``q0``;
+    ``error_scale = "auto"`` to :func:`expected_error_scale` of ``reference`` over ``times``.
+    """
+    if isinstance(config, ComputedTorqueConfig):
+        return ComputedTorqueController(nominal, config.kp, config.kd)
+    default_kp, default_kd = default_joint_gains(nominal, q0)
+    kd = default_kd if config.kd is None else config.kd
+    if isinstance(config, PDConfig | RBFNNConfig):
+        kp = default_kp if config.kp is None else config.kp
+    scale: Any = 1.0
+    if isinstance(config, RBFNNConfig | FilteredRBFConfig):
+        scale = config.error_scale
+        if scale == "auto":
+            scale = expected_error_scale(reference, q0, times)
     if isinstance(config, RBFNNConfig):
         return RBFNNController(
             nominal,
-            config.kp,
-            config.kd,
+            kp,
+            kd,
             alpha=config.alpha,
             centres=config.centres,
             widths=config.widths,
             layout=config.layout,
             initial_weights=config.initial_weights,
+            leakage=config.leakage,
+            error_scale=scale,
+        )
+    if isinstance(config, FilteredRBFConfig):
+        lam = default_kp / default_kd if config.lam is None else config.lam
+        return FilteredRBFController(
+            nominal,
+            kd,
+            lam,
+            gamma=config.gamma,
+            sigma=config.sigma,
+            centres=config.centres,
+            widths=config.widths,
+            error_scale=scale,
+            initial_weights=config.initial_weights,
         )
     if config.type == "pdg":
-        return PDGravityController(nominal, config.kp, config.kd)
-    return PDController(nominal.n, config.kp, config.kd)
+        return PDGravityController(nominal, kp, kd)
+    return PDController(nominal.n, kp, kd)
 
 
 # ---------------------------------------------------------------------------- running
@@ -525,7 +689,7 @@ def run_controller(experiment: Experiment, name: str) -> ControllerRun:
     """Build and run one controller of ``experiment``."""
     settings = experiment.settings()
     plant, nominal = experiment.models()
-    reference = experiment.reference()
+    reference = experiment.reference(plant.n)
     q0, v0 = experiment.initial_state(plant.n)
     controller = experiment.controller(name, nominal)
     result = simulate(
@@ -627,10 +791,20 @@ def metrics_table(run: ExperimentRun) -> list[list[str]]:
 
     A diverged run adds a one-cell row saying when and why.
     """
-    rows = [["controller", "ITAE", "ISE", "IAE", "RMSE", "joint", "settling [s]", "overshoot [%]"]]
+    steps = any(
+        joint.settling_time_s is not None or joint.overshoot_pct is not None
+        for controller_run in run.runs.values()
+        for joint in controller_run.metrics.joints
+    )
+    rows = [["controller", "ITAE", "ISE", "IAE", "RMSE"]]
+    if steps:
+        rows[0] += ["joint", "settling [s]", "overshoot [%]"]
     for name, controller_run in run.runs.items():
         aggregate = controller_run.metrics.aggregate
-        for index, joint in enumerate(controller_run.metrics.joints):
+        if not steps:
+            values = (aggregate.itae, aggregate.ise, aggregate.iae, aggregate.rmse)
+            rows.append([name, *(f"{v:.4g}" for v in values)])
+        for index, joint in enumerate(controller_run.metrics.joints if steps else ()):
             values = (aggregate.itae, aggregate.ise, aggregate.iae, aggregate.rmse)
             head = [name, *(f"{v:.4g}" for v in values)] if index == 0 else [""] * 5
             settling = "-" if joint.settling_time_s is None else f"{joint.settling_time_s:.3f}"

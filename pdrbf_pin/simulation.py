@@ -31,7 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import _kernels
-from .controllers.base import Controller
+from .controllers.base import ContinuousController, Controller
 from .errors import ResultsError, SimulationError
 from .model import ArmModel
 from .references import Reference
@@ -304,6 +304,54 @@ def _initial_state(values: np.ndarray | None, n: int, name: str) -> np.ndarray:
     return array
 
 
+class _ContinuousStepper:
+    """One plant step of [q, q̇, z] for a continuous-time controller (law at every stage)."""
+
+    def __init__(
+        self,
+        plant: ArmModel,
+        controller: ContinuousController,
+        reference: Reference,
+        h: float,
+        rk4: bool,
+    ):
+        self.model, self.data, self.damping = plant.model, plant.new_data(), plant.damping
+        self.controller, self.reference, self.h, self.rk4 = controller, reference, h, rk4
+
+    def _slopes(
+        self, t: float, q: np.ndarray, v: np.ndarray, z: np.ndarray, disturbance: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        q_d, v_d, a_d = self.reference.at(t)
+        tau, z_dot = self.controller.evaluate(q, v, q_d, v_d, a_d, z)
+        a = pin.aba(self.model, self.data, q, v, tau + disturbance - self.damping * v)
+        return v, a, z_dot
+
+    def advance(self, t: float, q: np.ndarray, v: np.ndarray, disturbance: np.ndarray) -> float:
+        """Advance q, q̇ (in place) and the controller's state by one step; return ‖q̇‖∞."""
+        h, z = self.h, self.controller.state
+        if self.rk4:
+            k1 = self._slopes(t, q, v, z, disturbance)
+            k2 = self._slopes(
+                t + h / 2, q + h / 2 * k1[0], v + h / 2 * k1[1], z + h / 2 * k1[2], disturbance
+            )
+            k3 = self._slopes(
+                t + h / 2, q + h / 2 * k2[0], v + h / 2 * k2[1], z + h / 2 * k2[2], disturbance
+            )
+            k4 = self._slopes(t + h, q + h * k3[0], v + h * k3[1], z + h * k3[2], disturbance)
+            steps = [(k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) * (h / 6) for i in range(3)]
+            q += steps[0]
+            v += steps[1]
+            z += steps[2]
+        else:
+            _, a, z_dot = self._slopes(t, q, v, z, disturbance)
+            v += h * a
+            q += h * v
+            z += h * z_dot
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v)) and np.all(np.isfinite(z))):
+            return math.inf
+        return float(np.abs(v).max())
+
+
 def simulate(
     plant: ArmModel,
     controller: Controller,
@@ -364,6 +412,13 @@ def simulate(
     diverged_reason: str | None = None
     last = samples
     speed = 0.0
+    continuous = None
+    if isinstance(controller, ContinuousController):
+        if delay:
+            raise SimulationError(
+                "a continuous-time controller cannot run with a delay", field="delay_samples"
+            )
+        continuous = _ContinuousStepper(plant, controller, reference, h, rk4)
 
     for k in range(samples + 1):
         q_log[k] = q
@@ -382,7 +437,10 @@ def simulate(
             break
         for sub in range(substeps):
             u = tau + torque_disturbance[k * substeps + sub] if has_disturbance else tau
-            if rk4:
+            if continuous is not None:
+                t_sub = float(times[k]) + sub * h
+                speed = continuous.advance(t_sub, q, v, torque_disturbance[k * substeps + sub])
+            elif rk4:
                 stage(q, v, v, v, 0.0, u, damping, q_stage, v2, tau_eff)
                 a1 = aba(model, data, q, v, tau_eff)
                 stage(q, v, v, a1, half, u, damping, q_stage, v2, tau_eff)

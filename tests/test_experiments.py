@@ -61,7 +61,7 @@ def test_overrides_parse_toml_and_bare_words():
         ),
         (
             ['controllers.pdg.type="lqr"'],
-            r"controllers.pdg.type: unknown controller type 'lqr'; expected one of pd, pdg, pdg_rbfnn",
+            r"controllers.pdg.type: unknown controller type 'lqr'; expected one of pd, pdg, ctc, pdg_rbfnn, rbfnn_filtered",
         ),
         (["duration=-1"], r"duration: expected a positive number, got -1.0"),
         (

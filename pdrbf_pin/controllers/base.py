@@ -18,6 +18,23 @@ import numpy as np
 
 from ..errors import ConfigError
 
+#: Natural frequency [rad/s] and damping ratio of the default joint gains.
+DEFAULT_OMEGA = 10.0
+DEFAULT_ZETA = 1.0
+
+
+def default_joint_gains(
+    nominal: object, q0: np.ndarray, omega: float = DEFAULT_OMEGA, zeta: float = DEFAULT_ZETA
+) -> tuple[np.ndarray, np.ndarray]:
+    """PD gains for an arm given none: K_p,i = ω²·D_ii(q0), K_d,i = 2ζω·D_ii(q0).
+
+    Each joint, seen alone with its diagonal inertia, then behaves as a second-order system of
+    natural frequency ω [rad/s] and damping ratio ζ (defaults 10 rad/s, 1). Returns
+    (K_p [N·m/rad], K_d [N·m·s/rad]), each ``(n,)``.
+    """
+    inertia = np.diag(nominal.mass_matrix(q0))  # type: ignore[attr-defined]
+    return omega**2 * inertia, 2.0 * zeta * omega * inertia
+
 
 def gain_vector(values: object, n: int, name: str, *, positive: bool = True) -> np.ndarray:
     """A per-joint gain as an ``(n,)`` array; a scalar is broadcast to every joint."""
@@ -96,3 +113,35 @@ class Controller(ABC):
     def describe(self) -> dict[str, object]:
         """Parameters, for the resolved experiment and the report."""
         return {"kind": self.kind}
+
+
+class ContinuousController(Controller):
+    """A controller with a continuous-time internal state z (e.g. adaptive weights Ẇ = ...).
+
+    The simulator integrates [q, q̇, z] together with the plant's integrator, evaluating the
+    law at every integrator stage (no zero-order hold): the continuous law is integrated
+    correctly alongside the plant. :meth:`compute` (used for logging at the samples) evaluates
+    the law at the current state.
+
+    Subclasses implement :meth:`evaluate` and own :attr:`state` (a flat ``(p,)`` array).
+    """
+
+    state: np.ndarray
+
+    @abstractmethod
+    def evaluate(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        q_d: np.ndarray,
+        v_d: np.ndarray,
+        a_d: np.ndarray,
+        state: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(τ [N·m] ``(n,)``, ż ``(p,)``) at this state; also updates :attr:`signals`."""
+
+    def _torque(
+        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
+    ) -> np.ndarray:
+        tau, _ = self.evaluate(q, v, q_d, v_d, a_d, self.state)
+        return tau

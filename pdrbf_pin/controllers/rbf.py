@@ -7,6 +7,7 @@ Per control sample:
 3. τ_NN = Wᵀ φ(x)                                                               (eq. 10)
 4. τ = K_p e + K_d ė + Ĝ(q) + τ_NN                                              (eq. 13)
 5. W ← W + α · PD · φ(x), with PD = K_p e + K_d ė (the PD torque)               (eq. 12)
+   (optionally with the σ-modification: W ← W + α · (PD · φ(x) - σ W))
 
 The update (5) runs after the torque (4) of the same sample, once per sample: α is a gain
 per control sample, so its effect scales with the control rate.
@@ -102,6 +103,10 @@ class RBFNNController(PDGravityController):
         widths: σ > 0; default Table 3 (1 for every neuron).
         layout: ``"per_joint"`` or ``"stacked"``.
         initial_weights: W(0) [N·m], a number or an array of W's shape; default 0.
+        leakage: σ ≥ 0 of the σ-modification W ← W + α(PD·φ - σW); 0 is the paper's law.
+        error_scale: Per joint (s_e [rad], s_ė [rad/s]) dividing the network's inputs, so that
+            Table 3's unit centres cover the expected error range; ``(n, 2)``, ``(2,)`` or a
+            number (default 1: the paper's setting).
     """
 
     kind: ClassVar[str] = "pdg_rbfnn"
@@ -117,8 +122,16 @@ class RBFNNController(PDGravityController):
         widths: object = 1.0,
         layout: str = "per_joint",
         initial_weights: object = 0.0,
+        leakage: float = 0.0,
+        error_scale: object = 1.0,
     ):
         super().__init__(nominal, kp, kd)
+        if not np.isfinite(leakage) or leakage < 0.0:
+            raise ConfigError(f"expected a finite leakage >= 0, got {leakage}", field="leakage")
+        self.leakage = float(leakage)  # σ of the σ-modification (0: the paper's law)
+        self.error_scale = _widths(error_scale, (self.n, 2), "error_scale")  # [rad, rad/s]
+        self._scaled = bool(np.any(self.error_scale != 1.0))
+        self._scaled_error, self._scaled_rate = np.zeros(self.n), np.zeros(self.n)
         if layout not in LAYOUTS:
             raise ConfigError(
                 f"unknown layout {layout!r}; expected one of {LAYOUTS}", field="layout"
@@ -171,6 +184,9 @@ class RBFNNController(PDGravityController):
     def _network(
         self, error: np.ndarray, error_rate: np.ndarray, phi: np.ndarray, tau_nn: np.ndarray
     ) -> None:
+        if self._scaled:  # the network sees [e_j / s_e,j, ė_j / s_ė,j]
+            error = np.divide(error, self.error_scale[:, 0], out=self._scaled_error)
+            error_rate = np.divide(error_rate, self.error_scale[:, 1], out=self._scaled_rate)
         if self.layout == "per_joint":
             rbf_per_joint(error, error_rate, self.centres, self._gamma, self.weights, phi, tau_nn)
         else:
@@ -189,9 +205,9 @@ class RBFNNController(PDGravityController):
     def _adapt(self) -> None:
         # α·PD(t)·φ(x), PD = K_p e + K_d ė of this sample (eq. 12).
         if self.layout == "per_joint":
-            rbf_update_per_joint(self.weights, self.phi, self.tau_pd, self.alpha)
+            rbf_update_per_joint(self.weights, self.phi, self.tau_pd, self.alpha, self.leakage)
         else:
-            rbf_update_stacked(self.weights, self.phi, self.tau_pd, self.alpha)
+            rbf_update_stacked(self.weights, self.phi, self.tau_pd, self.alpha, self.leakage)
 
     def reset(self) -> None:
         super().reset()
@@ -203,4 +219,5 @@ class RBFNNController(PDGravityController):
             "alpha": self.alpha,
             "layout": self.layout,
             "neurons": self.neurons,
+            "leakage": self.leakage,
         }
