@@ -146,6 +146,121 @@ def verify_skew(
         sys.exit(EXIT_CHECK_FAILED)
 
 
+@verify_group.command("energy")
+@click.argument("results_dir", type=str)
+@click.option("--tolerance", type=float, default=1e-4, show_default=True)
+@click.option("--json", "as_json", is_flag=True)
+@handle_errors
+def verify_energy(results_dir: str, tolerance: float, as_json: bool) -> None:
+    """Check ΔE = ∫q̇ᵀ(τ + τ_dist - Bq̇)dt along each run of RESULTS_DIR (exit 1 if not)."""
+    from .experiments import load_results
+    from .verification import energy_balance
+
+    experiment, runs = load_results(results_dir)
+    plant, _ = experiment.models()
+    reports = [energy_balance(run, plant, tolerance) for run in runs.values()]
+    if as_json:
+        click.echo(json.dumps({r.controller: r.to_dict() for r in reports}, indent=2))
+    else:
+        for r in reports:
+            click.echo(
+                f"{r.controller}: ΔE = {r.delta_energy:.6g} J, W_τ = {r.work_torque:.6g} J, "
+                f"W_dist = {r.work_disturbance:.6g} J, dissipated = {r.dissipated:.6g} J; "
+                f"relative residual {r.relative_residual:.2e} "
+                f"({'PASS' if r.passed else 'FAIL'}, tolerance {r.tolerance:g})"
+            )
+    if not all(r.passed for r in reports):
+        sys.exit(EXIT_CHECK_FAILED)
+
+
+@verify_group.command("bound")
+@click.argument("results_dir", type=str)
+@click.option(
+    "--controller", "names", multiple=True, help="Runs to check [default: learning ones]."
+)
+@click.option(
+    "--window", type=float, default=0.5, show_default=True, help="Final share of the run."
+)
+@click.option("--json", "as_json", is_flag=True)
+@handle_errors
+def verify_bound(results_dir: str, names: tuple[str, ...], window: float, as_json: bool) -> None:
+    """Evaluate the ultimate bound of eqs. (22)-(36) along the learning runs of RESULTS_DIR.
+
+    Writes figures/bound_NAME.png (‖s(t)‖ against ε̄/λmin(K_d)). Exit 1 where ‖s‖ does not
+    ultimately stay inside the bound.
+    """
+    from .bound import check_bound_in_results
+
+    reports = check_bound_in_results(results_dir, names, window)
+    if as_json:
+        click.echo(json.dumps({r.controller: r.to_dict() for r in reports}, indent=2))
+    else:
+        for r in reports:
+            s_verdict = "holds" if r.s_holds else "does NOT hold"
+            e_verdict = "holds" if r.e_holds else "does NOT hold"
+            click.echo(
+                f"{r.controller}: ε̄ = {r.epsilon_bar:.4g} N·m (fit R² {r.fit_r2:.3f}); "
+                f"‖s‖ bound {r.s_bound:.4g} rad/s, final max ‖s‖ {r.s_final_max:.4g} "
+                f"({s_verdict}); ‖e‖ bound {r.e_bound:.4g} rad, final max ‖e‖ "
+                f"{r.e_final_max:.4g} ({e_verdict}); inside {100 * r.inside_fraction:.1f} % "
+                "of the run"
+            )
+        click.echo(f"figures: {Path(results_dir) / 'figures'}/bound_*.png")
+    if not all(r.s_holds for r in reports):
+        sys.exit(EXIT_CHECK_FAILED)
+
+
+# ---------------------------------------------------------------------------- sweeps
+
+
+@main.group("sweep")
+def sweep_group() -> None:
+    """Many runs of one experiment with one setting varied."""
+
+
+@sweep_group.command("delay")
+@click.argument("file", type=str)
+@click.option("--max-ms", type=float, required=True, help="Largest delay [ms].")
+@click.option("--step-ms", type=float, default=None, help="Delay step [ms; default T_c].")
+@click.option("--threshold", type=float, default=2.0, show_default=True, help="ITAE × limit.")
+@click.option("--set", "overrides", multiple=True, help="KEY=VALUE applied to FILE.")
+@click.option("--out", type=str, default=None, help="Folder [default: results/NAME_delay].")
+@click.option("--jobs", type=int, default=2, show_default=True)
+@click.option("--json", "as_json", is_flag=True)
+@handle_errors
+def sweep_delay(
+    file: str,
+    max_ms: float,
+    step_ms: float | None,
+    threshold: float,
+    overrides: tuple[str, ...],
+    out: str | None,
+    jobs: int,
+    as_json: bool,
+) -> None:
+    """For each controller of FILE, the largest sensor-to-actuator delay it tolerates."""
+    from .experiments import Experiment
+    from .sweeps import delay_sweep, save_delay_sweep
+
+    experiment = Experiment.load(file, overrides)
+    experiment.check()
+    sweep = delay_sweep(experiment, max_ms=max_ms, step_ms=step_ms, threshold=threshold, jobs=jobs)
+    target = Path(out) if out else Path("results") / f"{experiment.name}_delay"
+    figure = save_delay_sweep(sweep, target)
+    if as_json:
+        click.echo(json.dumps(sweep.to_dict(), indent=2))
+        return
+    for name in sweep.itae:
+        margin = sweep.margin_ms(name)
+        text = "none (fails without delay)" if margin is None else f"{margin:g} ms"
+        click.echo(
+            f"{name}: tolerates delays up to {text} (ITAE ≤ {threshold:g}× its delay-free value)"
+        )
+    for name, why in sweep.skipped.items():
+        click.echo(f"{name}: skipped ({why})")
+    click.echo(f"figure: {figure}")
+
+
 # ---------------------------------------------------------------------------- perturb
 
 

@@ -55,7 +55,7 @@ from .controllers import (
 )
 from .controllers.pd import PDController, PDGravityController
 from .controllers.rbf import PAPER_ALPHA, PAPER_CENTRES, RBFNNController
-from .errors import ConfigError, PdrbfError
+from .errors import ConfigError, PdrbfError, ResultsError
 from .metrics import Metrics, compute_metrics
 from .model import ArmModel
 from .references import Reference, SinusoidReference, StepReference
@@ -63,6 +63,7 @@ from .simulation import (
     Disturbance,
     SimulationResult,
     SimulationSettings,
+    SinusoidDisturbance,
     StepDisturbance,
     simulate,
 )
@@ -160,6 +161,13 @@ class StepDisturbanceConfig(_Strict):
     amplitude: Vector  # [N·m]
 
 
+class SinusoidDisturbanceConfig(_Strict):
+    kind: Literal["sinusoid"]
+    amplitude: Vector  # [N·m]
+    frequency: float  # [Hz]
+    phase: float = 0.0  # [rad]
+
+
 Gains = Vector | float | None  # None: defaulted from the nominal model (default_joint_gains)
 Centres = list[list[float]] | list[list[list[float]]]
 ErrorScale = float | Vector | list[Vector] | Literal["auto"]
@@ -239,7 +247,8 @@ class ExperimentConfig(_Strict):
         StepReferenceConfig | SinusoidReferenceConfig, Field(discriminator="kind")
     ]
     disturbance: Annotated[
-        NoDisturbanceConfig | StepDisturbanceConfig, Field(discriminator="kind")
+        NoDisturbanceConfig | StepDisturbanceConfig | SinusoidDisturbanceConfig,
+        Field(discriminator="kind"),
     ] = NoDisturbanceConfig()
     controllers: dict[str, ControllerConfig]
     provenance: dict[str, str | float | int | list[float] | list[str]] = Field(
@@ -492,6 +501,8 @@ class Experiment:
         d = self.config.disturbance
         if isinstance(d, StepDisturbanceConfig):
             return StepDisturbance(d.time, tuple(d.amplitude))
+        if isinstance(d, SinusoidDisturbanceConfig):
+            return SinusoidDisturbance(tuple(d.amplitude), d.frequency, d.phase)
         return None
 
     def controller(self, name: str, nominal: ArmModel) -> Controller:
@@ -846,3 +857,24 @@ def run_summary_markdown(run: ExperimentRun) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def load_results(directory: str | Path) -> tuple[Experiment, dict[str, SimulationResult]]:
+    """A results directory written by :func:`save_run`: its experiment and trajectories.
+
+    Raises:
+        ResultsError: missing directory, ``experiment.toml`` or trajectories.
+    """
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise ResultsError("no such results directory", source=directory)
+    files = sorted((directory / "trajectories").glob("*.npz"))
+    if not files:
+        raise ResultsError("no trajectories/*.npz in this results directory", source=directory)
+    experiment_file = directory / "experiment.toml"
+    if not experiment_file.is_file():
+        raise ResultsError("no experiment.toml in this results directory", source=directory)
+    experiment = Experiment.load(experiment_file)
+    runs = {path.stem: SimulationResult.from_npz(path) for path in files}
+    order = [name for name in experiment.config.controllers if name in runs]
+    return experiment, {name: runs[name] for name in order + sorted(set(runs) - set(order))}

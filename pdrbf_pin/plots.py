@@ -101,6 +101,23 @@ def torque_figure(results: Mapping[str, SimulationResult], title: str = "") -> A
     return figure
 
 
+def weights_figure(results: Mapping[str, SimulationResult], title: str = "") -> Any:
+    """‖W(t)‖_F of each learning run (drift shows as unbounded growth)."""
+    figure, axes = _figure(1, height=3.2)
+    axis = axes[0]
+    for colour, (name, result) in zip(COLOURS, results.items(), strict=False):
+        if "weights" in result.signals:
+            weights = result.signals["weights"].reshape(len(result.t), -1)
+            axis.plot(result.t, np.linalg.norm(weights, axis=1), color=colour, label=label(name))
+    axis.set_xlabel("t [s]")
+    axis.set_ylabel("‖W‖ [N·m]")
+    axis.grid(alpha=0.3)
+    axis.legend(fontsize=8)
+    if title:
+        figure.suptitle(title)
+    return figure
+
+
 def plot_result(result: SimulationResult, joints: list[int] | None = None) -> Any:
     """One run: tracking, error and torque per joint, in one figure."""
     joints = list(range(result.n)) if joints is None else joints
@@ -126,11 +143,14 @@ def save_experiment_figures(run: ExperimentRun, directory: str | Path) -> list[P
     directory = Path(directory)
     results = {name: controller_run.result for name, controller_run in run.runs.items()}
     title = run.experiment.config.title or run.experiment.name
-    return [
+    paths = [
         save_figure(tracking_figure(results, title), directory / "tracking.png"),
         save_figure(error_figure(results, title), directory / "error.png"),
         save_figure(torque_figure(results, title), directory / "torque.png"),
     ]
+    if any("weights" in result.signals for result in results.values()):
+        paths.append(save_figure(weights_figure(results, title), directory / "weights.png"))
+    return paths
 
 
 def line_figure(

@@ -581,7 +581,7 @@ def assumptions(experiments: dict[str, Experiment], fit: dict[str, float]) -> li
     rbf = step.controllers["pdg_rbfnn"]
     layout = getattr(rbf, "layout", "?")
     alpha = getattr(rbf, "alpha", float("nan"))
-    amplitude = ", ".join(f"{a:g}" for a in step.reference.amplitude)
+    amplitude = ", ".join(f"{a:g}" for a in np.atleast_1d(step.reference.amplitude))
     period_ms = step.control_period * 1e3
     return [
         "Dynamics: rigid-body dynamics of `urdf/arm2dof.urdf` (Table 1) by Pinocchio. Eq. (2) "

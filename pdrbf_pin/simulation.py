@@ -143,6 +143,30 @@ class StepDisturbance(Disturbance):
 
 
 @dataclass(frozen=True)
+class SinusoidDisturbance(Disturbance):
+    """τ_dist(t) = amplitude · sin(2π·frequency·t + phase), per joint.
+
+    Attributes:
+        amplitude: [N·m], ``(n,)``.
+        frequency: [Hz].
+        phase: [rad].
+    """
+
+    amplitude: tuple[float, ...]
+    frequency: float
+    phase: float = 0.0
+
+    def sample(self, times: np.ndarray, n: int) -> np.ndarray:
+        if len(self.amplitude) != n:
+            raise SimulationError(
+                f"expected {n} values (one per joint), got {list(self.amplitude)}",
+                field="disturbance.amplitude",
+            )
+        wave = np.sin(2.0 * np.pi * self.frequency * times + self.phase)
+        return wave[:, None] * np.asarray(self.amplitude, dtype=float)
+
+
+@dataclass(frozen=True)
 class FunctionDisturbance(Disturbance):
     """τ_dist(t) = function(t), a user function returning ``(n,)`` [N·m]."""
 

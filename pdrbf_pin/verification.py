@@ -174,3 +174,182 @@ def check_skew_symmetry(
         tolerance=tolerance,
         coriolis=label,
     )
+
+
+# ---------------------------------------------------------------------------- along runs
+
+
+@dataclass(frozen=True)
+class EnergyReport:
+    """Mechanical energy balance of one run: ΔE = W_τ + W_dist - W_damping.
+
+    Attributes:
+        delta_energy: E(T) - E(0) [J], E = kinetic + potential energy of the plant.
+        work_torque: Σ_k τ_kᵀ(q_k+1 - q_k) [J]: exact work of a zero-order-held torque.
+        work_disturbance: ∫ q̇ᵀτ_dist dt [J] (trapezoidal; τ_dist is held per sample).
+        dissipated: ∫ q̇ᵀBq̇ dt [J] (trapezoidal).
+        relative_residual: |ΔE - (W_τ + W_dist - dissipated)| / (|W_τ| + |W_dist| + dissipated).
+        tolerance: Pass threshold of ``relative_residual``.
+    """
+
+    controller: str
+    delta_energy: float
+    work_torque: float
+    work_disturbance: float
+    dissipated: float
+    relative_residual: float
+    tolerance: float
+
+    @property
+    def passed(self) -> bool:
+        return self.relative_residual <= self.tolerance
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "passed": self.passed}
+
+
+def energy_balance(result: Any, plant: ArmModel, tolerance: float = 1e-4) -> EnergyReport:
+    """Check that the integrator conserves energy up to the work done on the plant.
+
+    The torque work uses the held torque exactly (Σ τ_kᵀ Δq_k); the simulator holds a sampled
+    controller's torque over each period, so only integration error remains. For a
+    continuous-time controller the logged torque is sampled, and the check is approximate.
+    """
+    q, v, t = result.q, result.v, result.t
+    if q.shape[0] < 2:
+        raise VerificationError("the run has fewer than two samples", field="trajectory")
+    energy = np.array(
+        [
+            plant.kinetic_energy(qk, vk) + plant.potential_energy(qk)
+            for qk, vk in zip(q, v, strict=True)
+        ]
+    )
+    increments = np.diff(q, axis=0)
+    work_torque = float(np.einsum("ki,ki->", result.tau[:-1], increments))
+    work_disturbance = float(np.einsum("ki,ki->", result.disturbance[:-1], increments))
+    dissipated = float(np.trapezoid(np.einsum("ki,i,ki->k", v, plant.damping, v), t))
+    delta = float(energy[-1] - energy[0])
+    flow = abs(work_torque) + abs(work_disturbance) + dissipated
+    residual = abs(delta - (work_torque + work_disturbance - dissipated)) / max(flow, 1e-12)
+    return EnergyReport(
+        result.controller, delta, work_torque, work_disturbance, dissipated, residual, tolerance
+    )
+
+
+@dataclass(frozen=True)
+class BoundReport:
+    """The ultimate bound of eqs. (22)-(36) evaluated along a run.
+
+    Attributes:
+        epsilon_bar: max_t ‖ε(t)‖ [N·m], the residual of the best fit Δ ≈ W*ᵀφ.
+        fit_r2: Share of Δ's variance the best RBF fit explains.
+        s_bound: ε̄ / λmin(K_d) [rad/s] (eq. 35).
+        e_bound: ε̄ / (λmin(K_d) λmin(Λ)) [rad] (eq. 36).
+        s_final_max: max ‖s(t)‖ over the last ``window`` of the run [rad/s].
+        e_final_max: max ‖e(t)‖ over that window [rad].
+        inside_fraction: Share of all samples with ‖s‖ ≤ s_bound.
+        window: The "ultimately" window, as a fraction of the run at its end.
+    """
+
+    controller: str
+    epsilon_bar: float
+    fit_r2: float
+    s_bound: float
+    e_bound: float
+    s_final_max: float
+    e_final_max: float
+    inside_fraction: float
+    window: float
+    lambda_min_kd: float
+    lambda_min_lambda: float
+
+    @property
+    def s_holds(self) -> bool:
+        return self.s_final_max <= self.s_bound
+
+    @property
+    def e_holds(self) -> bool:
+        return self.e_final_max <= self.e_bound
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "s_holds": self.s_holds, "e_holds": self.e_holds}
+
+
+def lumped_uncertainty(
+    result: Any, plant: ArmModel, nominal: ArmModel, lam: np.ndarray
+) -> np.ndarray:
+    """Δ(t) of eq. (22) along the run, ``(K, n)`` [N·m], from the true plant.
+
+    Δ = D q̈_d + DΛė + C(q̇_d + Λe) + [G - Ĝ] + Bq̇ + τ_d, with D, C, G, B of the plant, Ĝ of the
+    nominal model, and τ_d = -τ_dist (eq. (1) puts τ_d on the left; the simulator adds τ_dist
+    to the input).
+    """
+    error, error_rate = result.q_d - result.q, result.v_d - result.v
+    out = np.empty_like(result.q)
+    for k, (q, v) in enumerate(zip(result.q, result.v, strict=True)):
+        inertia = plant.mass_matrix(q)
+        coriolis = plant.coriolis_matrix(q, v)
+        out[k] = (
+            inertia @ (result.a_d[k] + lam * error_rate[k])
+            + coriolis @ (result.v_d[k] + lam * error[k])
+            + plant.gravity(q)
+            - nominal.gravity(q)
+            + plant.damping * v
+            - result.disturbance[k]
+        )
+    return out
+
+
+def ultimate_bound(
+    result: Any,
+    plant: ArmModel,
+    nominal: ArmModel,
+    *,
+    kd: np.ndarray,
+    lam: np.ndarray,
+    basis: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    window: float = 0.5,
+) -> BoundReport:
+    """Evaluate eqs. (22)-(36) along ``result``.
+
+    Δ(t) is fitted per joint by least squares on the controller's own basis φ_j(x_j(t))
+    (block-diagonal W*, as the per-joint networks); ε(t) is the fit's residual.
+
+    Args:
+        kd: K_d [N·m·s/rad] ``(n,)``; lam: Λ [1/s] ``(n,)``.
+        basis: φ(e, ė) → ``(n, M)``.
+        window: Final share of the run over which "ultimately" is judged.
+    """
+    if not 0.0 < window <= 1.0:
+        raise VerificationError(f"expected a window in (0, 1], got {window}", field="window")
+    delta = lumped_uncertainty(result, plant, nominal, lam)
+    error, error_rate = result.q_d - result.q, result.v_d - result.v
+    phi = np.array([basis(e, ed) for e, ed in zip(error, error_rate, strict=True)])  # (K, n, M)
+    fitted = np.empty_like(delta)
+    for joint in range(delta.shape[1]):
+        weights, *_ = np.linalg.lstsq(phi[:, joint, :], delta[:, joint], rcond=None)
+        fitted[:, joint] = phi[:, joint, :] @ weights
+    residual = delta - fitted
+    epsilon = np.linalg.norm(residual, axis=1)
+    variance = float(np.sum((delta - delta.mean(axis=0)) ** 2))
+    r2 = 1.0 - float(np.sum(residual**2)) / variance if variance > 0 else 1.0
+    s = error_rate + lam * error
+    s_norm, e_norm = np.linalg.norm(s, axis=1), np.linalg.norm(error, axis=1)
+    epsilon_bar = float(epsilon.max())
+    lambda_kd, lambda_lam = float(np.min(kd)), float(np.min(lam))
+    s_bound = epsilon_bar / lambda_kd
+    e_bound = s_bound / lambda_lam
+    final = result.t >= result.t[-1] - window * (result.t[-1] - result.t[0])
+    return BoundReport(
+        controller=result.controller,
+        epsilon_bar=epsilon_bar,
+        fit_r2=r2,
+        s_bound=s_bound,
+        e_bound=e_bound,
+        s_final_max=float(s_norm[final].max()),
+        e_final_max=float(e_norm[final].max()),
+        inside_fraction=float(np.mean(s_norm <= s_bound)),
+        window=window,
+        lambda_min_kd=lambda_kd,
+        lambda_min_lambda=lambda_lam,
+    )

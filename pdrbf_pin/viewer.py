@@ -458,19 +458,11 @@ class Recording:
     @classmethod
     def load(cls, directory: str | Path) -> Recording:
         """Read ``experiment.toml`` (for the plant) and ``trajectories/*.npz``."""
-        from .experiments import Experiment
+        from .experiments import load_results
 
         directory = Path(directory)
-        if not directory.is_dir():
-            raise ResultsError("no such results directory", source=directory)
-        files = sorted((directory / "trajectories").glob("*.npz"))
-        if not files:
-            raise ResultsError("no trajectories/*.npz in this results directory", source=directory)
-        experiment_file = directory / "experiment.toml"
-        if not experiment_file.is_file():
-            raise ResultsError("no experiment.toml in this results directory", source=directory)
-        plant, _ = Experiment.load(experiment_file).models()
-        runs = {path.stem: SimulationResult.from_npz(path) for path in files}
+        experiment, runs = load_results(directory)
+        plant, _ = experiment.models()
         for name, run in runs.items():
             if run.q.shape[1] != plant.n:
                 raise ResultsError(
