@@ -106,6 +106,7 @@ def test_results_directory(tmp_path):
         "figures/error.png",
         "figures/torque.png",
         "figures/tracking.png",
+        "figures/weights.png",
         "metrics.json",
         "trajectories/pdg.npz",
         "trajectories/pdg_rbfnn.npz",
