@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import io
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -39,66 +39,66 @@ def label(name: str) -> str:
     return LABELS.get(name, name)
 
 
-def tracking_figure(
-    results: Mapping[str, SimulationResult], title: str = "", joints: Sequence[int] | None = None
+def _per_joint_figure(
+    results: Mapping[str, SimulationResult],
+    draw: Callable[[Any, int, str, SimulationResult, str], None],
+    ylabel: str,
+    title: str,
+    joints: Sequence[int] | None = None,
+    before: Callable[[Any, int], None] | None = None,
 ) -> Any:
-    """Desired vs each controller's angle, one panel per joint (the paper's Figures 5-8)."""
+    """One panel per joint; ``draw(axis, joint, colour, result, name)`` for each run."""
     first = next(iter(results.values()))
     joints = list(range(first.n)) if joints is None else list(joints)
     figure, axes = _figure(len(joints))
     for axis, joint in zip(axes, joints, strict=True):
-        axis.plot(first.t, first.q_d[:, joint], "k--", lw=1.2, label="desired")
+        if before is not None:
+            before(axis, joint)
         for colour, (name, result) in zip(COLOURS, results.items(), strict=False):
-            axis.plot(result.t, result.q[:, joint], color=colour, lw=1.1, label=label(name))
-        axis.set_ylabel(f"θ{joint + 1} [rad]")
-        axis.grid(alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
-    axes[-1].set_xlabel("t [s]")
-    if title:
-        figure.suptitle(title)
-    return figure
-
-
-def error_figure(results: Mapping[str, SimulationResult], title: str = "") -> Any:
-    first = next(iter(results.values()))
-    figure, axes = _figure(first.n)
-    for joint, axis in enumerate(axes):
-        for colour, (name, result) in zip(COLOURS, results.items(), strict=False):
-            axis.plot(result.t, result.error[:, joint], color=colour, lw=1.0, label=label(name))
-        axis.set_ylabel(f"e{joint + 1} [rad]")
-        axis.grid(alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
-    axes[-1].set_xlabel("t [s]")
-    if title:
-        figure.suptitle(title)
-    return figure
-
-
-def torque_figure(results: Mapping[str, SimulationResult], title: str = "") -> Any:
-    """Total torque per controller (solid) and the network's share τ_NN (dotted)."""
-    first = next(iter(results.values()))
-    figure, axes = _figure(first.n)
-    for joint, axis in enumerate(axes):
-        for colour, (name, result) in zip(COLOURS, results.items(), strict=False):
-            axis.plot(
-                result.t, result.tau[:, joint], color=colour, lw=1.0, label=f"τ {label(name)}"
-            )
-            if "tau_nn" in result.signals:
-                axis.plot(
-                    result.t,
-                    result.signals["tau_nn"][:, joint],
-                    color=colour,
-                    lw=0.9,
-                    ls=":",
-                    label=f"τ_NN {label(name)}",
-                )
-        axis.set_ylabel(f"τ{joint + 1} [N·m]")
+            draw(axis, joint, colour, result, name)
+        axis.set_ylabel(ylabel.format(joint + 1))
         axis.grid(alpha=0.3)
     axes[0].legend(loc="best", fontsize=7)
     axes[-1].set_xlabel("t [s]")
     if title:
         figure.suptitle(title)
     return figure
+
+
+def tracking_figure(
+    results: Mapping[str, SimulationResult], title: str = "", joints: Sequence[int] | None = None
+) -> Any:
+    """Desired vs each controller's angle, one panel per joint (the paper's Figures 5-8)."""
+    first = next(iter(results.values()))
+
+    def desired(axis: Any, joint: int) -> None:
+        axis.plot(first.t, first.q_d[:, joint], "k--", lw=1.2, label="desired")
+
+    def angle(axis: Any, joint: int, colour: str, result: SimulationResult, name: str) -> None:
+        axis.plot(result.t, result.q[:, joint], color=colour, lw=1.1, label=label(name))
+
+    return _per_joint_figure(results, angle, "θ{} [rad]", title, joints, before=desired)
+
+
+def error_figure(results: Mapping[str, SimulationResult], title: str = "") -> Any:
+    """Tracking error e = q_d - q per joint and controller."""
+
+    def error(axis: Any, joint: int, colour: str, result: SimulationResult, name: str) -> None:
+        axis.plot(result.t, result.error[:, joint], color=colour, lw=1.0, label=label(name))
+
+    return _per_joint_figure(results, error, "e{} [rad]", title)
+
+
+def torque_figure(results: Mapping[str, SimulationResult], title: str = "") -> Any:
+    """Total torque per controller (solid) and the network's share τ_NN (dotted)."""
+
+    def torque(axis: Any, joint: int, colour: str, result: SimulationResult, name: str) -> None:
+        axis.plot(result.t, result.tau[:, joint], color=colour, lw=1.0, label=f"τ {label(name)}")
+        if "tau_nn" in result.signals:
+            network = result.signals["tau_nn"][:, joint]
+            axis.plot(result.t, network, color=colour, lw=0.9, ls=":", label=f"τ_NN {label(name)}")
+
+    return _per_joint_figure(results, torque, "τ{} [N·m]", title)
 
 
 def weights_figure(results: Mapping[str, SimulationResult], title: str = "") -> Any:

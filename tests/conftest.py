@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -21,3 +23,14 @@ def paper_arm() -> ArmModel:
 @pytest.fixture(scope="session")
 def table7_arm() -> ArmModel:
     return ArmModel.from_urdf(TABLE7_URDF)
+
+
+def pdrbf(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:
+    """The real ``pdrbf`` entry point in a subprocess: status and streams as a user sees them."""
+    return subprocess.run(
+        [sys.executable, "-m", "pdrbf_pin.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        check=False,
+    )

@@ -4,12 +4,10 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
-from conftest import REPO
+from conftest import REPO, pdrbf
 
 from pdrbf_pin.controllers import (
     ComputedTorqueController,
@@ -27,16 +25,6 @@ from pdrbf_pin.sweeps import delay_sweep
 
 GENERIC = REPO / "experiments" / "generic" / "sinusoid.toml"
 PAPER = REPO / "experiments" / "paper"
-
-
-def cli(*args, cwd=REPO):
-    return subprocess.run(
-        [sys.executable, "-m", "pdrbf_pin.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        check=False,
-    )
 
 
 def test_default_gains_follow_the_mass_matrix(paper_arm):
@@ -65,7 +53,7 @@ def test_generic_file_runs_on_any_arm(robot, dof):
 def test_gains_of_the_wrong_size_for_the_arm():
     arm = ["--set", "plant.robot=ur5", "--set", "nominal.robot=ur5", "--set", "initial={}"]
     reference = ["--set", "reference.amplitude=0.1", "--set", "reference.step_time=0.0"]
-    result = cli(
+    result = pdrbf(
         "run",
         str(PAPER / "step.toml"),
         *arm,
@@ -228,7 +216,7 @@ def step_results(tmp_path_factory):
 
 
 def test_verify_energy_cli(step_results):
-    result = cli("verify", "energy", str(step_results), "--json")
+    result = pdrbf("verify", "energy", str(step_results), "--json")
     assert result.returncode == 0, result.stderr
     reports = json.loads(result.stdout)
     for report in reports.values():
@@ -246,14 +234,14 @@ def test_verify_energy_detects_a_broken_log(step_results, tmp_path):
     run = SimulationResult.from_npz(broken / "trajectories" / "pdg.npz")
     run.tau = run.tau * 1.1  # the logged torque no longer matches what moved the arm
     run.to_npz(broken / "trajectories" / "pdg.npz")
-    result = cli("verify", "energy", str(broken))
+    result = pdrbf("verify", "energy", str(broken))
     assert result.returncode == 1
     assert "pdg: " in result.stdout
     assert "FAIL" in result.stdout
 
 
 def test_verify_bound_cli(step_results):
-    result = cli("verify", "bound", str(step_results), "--json")
+    result = pdrbf("verify", "bound", str(step_results), "--json")
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)["pdg_rbfnn"]
     assert report["s_holds"] is True
@@ -263,7 +251,7 @@ def test_verify_bound_cli(step_results):
 
 
 def test_verify_bound_needs_a_learning_run(step_results):
-    result = cli("verify", "bound", str(step_results), "--controller", "pdg")
+    result = pdrbf("verify", "bound", str(step_results), "--controller", "pdg")
     assert result.returncode == 2
     assert "controller 'pdg' has no RBF network" in result.stderr
 
@@ -287,7 +275,7 @@ def test_delay_sweep_margins():
     ],
 )
 def test_delay_sweep_bad_input(args, message, tmp_path):
-    result = cli("sweep", "delay", str(PAPER / "step.toml"), "--out", str(tmp_path / "d"), *args)
+    result = pdrbf("sweep", "delay", str(PAPER / "step.toml"), "--out", str(tmp_path / "d"), *args)
     assert result.returncode == 2
     assert message in result.stderr
     assert not (tmp_path / "d").exists()

@@ -3,29 +3,16 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
 from click.testing import CliRunner
-from conftest import PAPER_URDF, REPO, TABLE7_URDF
+from conftest import PAPER_URDF, REPO, TABLE7_URDF, pdrbf
 
 from pdrbf_pin.cli import main
 
 
-def run(*args: str) -> subprocess.CompletedProcess[str]:
-    """The real entry point in a subprocess: exit status and streams as a user sees them."""
-    return subprocess.run(
-        [sys.executable, "-m", "pdrbf_pin.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=REPO,
-        check=False,
-    )
-
-
 def test_verify_skew_json_paper_arm():
-    result = run(
+    result = pdrbf(
         "verify",
         "skew",
         "--urdf",
@@ -43,7 +30,7 @@ def test_verify_skew_json_paper_arm():
 
 
 def test_verify_skew_ur5_text():
-    result = run("verify", "skew", "--robot", "ur5", "--samples", "10")
+    result = pdrbf("verify", "skew", "--robot", "ur5", "--samples", "10")
     assert result.returncode == 0
     assert "PASS" in result.stdout
     assert "max ‖Ḋ-(C+Cᵀ)‖/‖Ḋ‖" in result.stdout
@@ -78,13 +65,7 @@ def test_verify_skew_ur5_text():
     ],
 )
 def test_bad_input_one_line_exit_2(tmp_path, args, message):
-    result = subprocess.run(
-        [sys.executable, "-m", "pdrbf_pin.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-        check=False,
-    )
+    result = pdrbf(*args, cwd=tmp_path)
     assert result.returncode == 2
     assert message in result.stderr
     assert "Traceback" not in result.stderr

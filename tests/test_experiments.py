@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import tomllib
 
 import pytest
-from conftest import REPO
+from conftest import REPO, pdrbf
 
 from pdrbf_pin.errors import ConfigError
 from pdrbf_pin.experiments import Experiment, run_experiment, save_run
@@ -115,18 +113,8 @@ def test_results_directory(tmp_path):
     assert resolved.to_dict() == run.experiment.to_dict()
 
 
-def cli(*args, cwd=REPO):
-    return subprocess.run(
-        [sys.executable, "-m", "pdrbf_pin.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        check=False,
-    )
-
-
 def test_run_json_contract(tmp_path):
-    result = cli(
+    result = pdrbf(
         "run",
         str(STEP),
         "--out",
@@ -154,7 +142,7 @@ def test_run_json_contract(tmp_path):
 
 
 def test_run_reports_divergence(tmp_path):
-    result = cli(
+    result = pdrbf(
         "run",
         str(STEP),
         "--out",
@@ -174,7 +162,7 @@ def test_run_reports_divergence(tmp_path):
 
 def test_run_bad_input_writes_nothing(tmp_path):
     out = tmp_path / "never"
-    result = cli("run", str(STEP), "--out", str(out), "--set", "controllers.pdg.kp=[1,2,3]")
+    result = pdrbf("run", str(STEP), "--out", str(out), "--set", "controllers.pdg.kp=[1,2,3]")
     assert result.returncode == 2
     assert result.stderr.count("\n") == 1
     assert "controllers.pdg.kp: expected 2 values" in result.stderr

@@ -14,7 +14,7 @@ from pathlib import Path
 import browser
 import numpy as np
 import pytest
-from conftest import REPO
+from conftest import REPO, pdrbf
 
 from pdrbf_pin.errors import ModelError, ResultsError
 from pdrbf_pin.experiments import Experiment, run_experiment, save_run
@@ -258,13 +258,7 @@ def test_cli_killed_parent_leaves_no_server(results_dir):
 
 def test_cli_html_and_bad_input(results_dir, tmp_path):
     out = tmp_path / "page.html"
-    done = subprocess.run(
-        [sys.executable, "-m", "pdrbf_pin.cli", "view", str(results_dir), "--html", str(out)],
-        capture_output=True,
-        text=True,
-        cwd=REPO,
-        check=False,
-    )
+    done = pdrbf("view", str(results_dir), "--html", str(out))
     assert done.returncode == 0, done.stderr
     assert "MeshCat" in out.read_text()
     for args, message in (
@@ -272,13 +266,7 @@ def test_cli_html_and_bad_input(results_dir, tmp_path):
         ([str(results_dir), "--port", "0"], "--port: expected a port in 1-65535, got 0"),
         ([str(results_dir), "--speed", "-1"], "expected positive --speed and --fps"),
     ):
-        bad = subprocess.run(
-            [sys.executable, "-m", "pdrbf_pin.cli", "view", *args],
-            capture_output=True,
-            text=True,
-            cwd=REPO,
-            check=False,
-        )
+        bad = pdrbf("view", *args)
         assert bad.returncode == 2
         assert message in bad.stderr
         assert "Traceback" not in bad.stderr
