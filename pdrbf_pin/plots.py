@@ -153,6 +153,26 @@ def save_experiment_figures(run: ExperimentRun, directory: str | Path) -> list[P
     return paths
 
 
+def histogram_figure(
+    series: Mapping[str, np.ndarray], *, xlabel: str, title: str = "", bins: int = 40
+) -> Any:
+    """Overlaid histograms of named samples (NaN values are left out)."""
+    figure, axes = _figure(1, height=3.2)
+    axis = axes[0]
+    for colour, (name, values) in zip(COLOURS[1:], series.items(), strict=False):
+        finite = values[np.isfinite(values)]
+        axis.hist(finite, bins=bins, color=colour, alpha=0.7, label=label(name))
+        if finite.size:
+            axis.axvline(float(np.median(finite)), color=colour, ls="--", lw=1)
+    axis.set_xlabel(xlabel)
+    axis.set_ylabel("plants")
+    axis.grid(alpha=0.3)
+    axis.legend(fontsize=8)
+    if title:
+        figure.suptitle(title)
+    return figure
+
+
 def line_figure(
     x: np.ndarray,
     series: Mapping[str, np.ndarray],

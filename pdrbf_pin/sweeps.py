@@ -135,3 +135,286 @@ def save_delay_sweep(sweep: DelaySweep, out_dir: str | Path) -> Path:
         logy=True,
     )
     return save_figure(figure, out_dir / "delay_sweep.png")
+
+
+# ---------------------------------------------------------------------------- Monte Carlo
+
+#: Significant digits of the metrics written to the per-sample table: enough for any use,
+#: and few enough that the table does not depend on how runs were batched (vectorised
+#: reductions may round the last bit differently for different batch sizes).
+TABLE_DIGITS = 12
+METRIC_KEYS = ("itae", "ise", "iae", "rmse")
+
+
+@dataclass(frozen=True)
+class MonteCarloTask:
+    """One batch of samples, self-contained so that any worker can run it."""
+
+    experiment: dict[str, Any]
+    source: str | None
+    samples: tuple[int, ...]
+    values: tuple[dict[str, float], ...]
+
+
+def _run_montecarlo_batch(task: MonteCarloTask) -> list[dict[str, Any]]:
+    from .batch import simulate_batch
+    from .experiments import perturbed_arm
+    from .metrics import compute_metrics
+    from .references import StepReference
+    from .urdf_tools import Perturbation
+
+    experiment = Experiment.from_dict(
+        task.experiment, source=Path(task.source) if task.source else None
+    )
+    base, nominal = experiment.models()
+    plants = [perturbed_arm(base, Perturbation(dict(values))) for values in task.values]
+    reference = experiment.reference(base.n)
+    q0, v0 = experiment.initial_state(base.n)
+    steps = reference.step_instants() if isinstance(reference, StepReference) else None
+    rows: list[dict[str, Any]] = [
+        {"sample": sample, **values}
+        for sample, values in zip(task.samples, task.values, strict=True)
+    ]
+    for name in experiment.config.controllers:
+        batch = simulate_batch(
+            plants,
+            experiment.controller(name, nominal),
+            reference,
+            experiment.settings(),
+            q0=q0,
+            v0=v0,
+            disturbance=experiment.disturbance(),
+            name=name,
+        )
+        for index, row in enumerate(rows):
+            result = batch.run(index)
+            metrics = compute_metrics(
+                result, aggregation=experiment.config.aggregation, step_instants=steps
+            )
+            for key in METRIC_KEYS:
+                row[f"{name}.{key}"] = _digits(getattr(metrics.aggregate, key))
+            for joint, values in enumerate(metrics.joints, start=1):
+                if steps is not None:
+                    row[f"{name}.q{joint}.settling_time_s"] = _digits(values.settling_time_s)
+                    row[f"{name}.q{joint}.overshoot_pct"] = _digits(values.overshoot_pct)
+            row[f"{name}.diverged"] = result.diverged
+    return rows
+
+
+def _digits(value: float | None) -> float | None:
+    return None if value is None else float(f"{value:.{TABLE_DIGITS}g}")
+
+
+@dataclass
+class MonteCarlo:
+    """A Monte Carlo sweep's table and summary."""
+
+    experiment: str
+    count: int
+    fraction: float
+    seed: int
+    controllers: list[str]
+    rows: list[dict[str, Any]]
+
+    def column(self, name: str) -> np.ndarray:
+        return np.array([np.nan if row[name] is None else float(row[name]) for row in self.rows])
+
+    def summary(self) -> dict[str, Any]:
+        """Median and 5th/95th percentiles of each metric and improvement, divergences."""
+        out: dict[str, Any] = {
+            "experiment": self.experiment,
+            "count": self.count,
+            "perturbation": self.fraction,
+            "seed": self.seed,
+            "controllers": {},
+            "improvement_pct": {},
+        }
+        for name in self.controllers:
+            diverged = self.column(f"{name}.diverged").astype(bool)
+            entry: dict[str, Any] = {"diverged": int(diverged.sum())}
+            for key in METRIC_KEYS:
+                entry[key] = _percentiles(self.column(f"{name}.{key}")[~diverged])
+            out["controllers"][name] = entry
+        base = self.controllers[0]
+        for name in self.controllers[1:]:
+            ok = ~(
+                self.column(f"{base}.diverged").astype(bool)
+                | self.column(f"{name}.diverged").astype(bool)
+            )
+            entry = {}
+            for key in METRIC_KEYS:
+                before, after = self.column(f"{base}.{key}")[ok], self.column(f"{name}.{key}")[ok]
+                gain = 100.0 * (before - after) / before
+                entry[key] = {
+                    **_percentiles(gain),
+                    "fraction_better": float(np.mean(after < before)),
+                }
+            out["improvement_pct"][name] = entry
+        return out
+
+
+def _percentiles(values: np.ndarray) -> dict[str, float | None]:
+    if values.size == 0:
+        return {"median": None, "p5": None, "p95": None}
+    p5, median, p95 = np.percentile(values, [5, 50, 95])
+    return {"median": float(median), "p5": float(p5), "p95": float(p95)}
+
+
+def montecarlo(
+    experiment: Experiment,
+    *,
+    count: int,
+    fraction: float,
+    seed: int,
+    out_dir: str | Path,
+    executor: Any = None,
+    batch_size: int = 64,
+    resume: bool = False,
+    progress: Callable[[int], None] | None = None,
+) -> MonteCarlo:
+    """Run every controller on ``count`` randomly perturbed plants; write the table.
+
+    Each plant perturbs every inertial parameter, link length (joint origin) and damping of
+    the experiment's plant uniformly by up to ±``fraction`` (the URDF tool's sampler, which
+    keeps inertias physical). Sample i draws from its own seed, spawned from ``seed``: the
+    table depends on neither the batching nor the executor.
+
+    ``out_dir/samples.csv`` grows as batches finish (an interrupted sweep keeps them; pass
+    ``resume=True`` to run only the missing samples); at the end it is rewritten in sample
+    order, with ``summary.json``, ``summary.md`` and ``improvement.png`` beside it.
+    """
+    import csv
+
+    from .executors import SerialExecutor
+    from .urdf_tools import RandomPerturbation, read_parameters
+
+    if count < 1:
+        raise ConfigError(f"expected at least 1 sample, got {count}", field="--count")
+    if not 0.0 < fraction < 1.0:
+        raise ConfigError(f"expected a fraction in (0, 1), got {fraction:g}", field="--perturb")
+    if batch_size < 1:
+        raise ConfigError(f"expected a batch size >= 1, got {batch_size}", field="--batch-size")
+    experiment.check()
+    out_dir = Path(out_dir)
+    table = out_dir / "samples.csv"
+    if table.exists() and not resume:
+        raise ConfigError(
+            "already holds samples.csv; pass --resume or another --out", source=out_dir
+        )
+    plant, _ = experiment.models()
+    original = read_parameters(plant.source.urdf)
+    sampler = RandomPerturbation(fraction, include_lengths=True)
+    seeds = np.random.SeedSequence(seed).spawn(count)
+    values = [sampler.sample(original, np.random.default_rng(s)) for s in seeds]
+    done: dict[int, dict[str, Any]] = {}
+    if table.exists():
+        with table.open(newline="") as stream:
+            for row in csv.DictReader(stream):
+                done[int(row["sample"])] = row
+    todo = [i for i in range(count) if i not in done]
+    raw, source = experiment.to_dict(), str(experiment.source) if experiment.source else None
+    tasks = [
+        MonteCarloTask(raw, source, tuple(ids), tuple(values[i] for i in ids))
+        for ids in (todo[i : i + batch_size] for i in range(0, len(todo), batch_size))
+    ]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    executor = executor or SerialExecutor()
+    rows: dict[int, dict[str, Any]] = {}
+    writer: Any = None
+    with table.open("a", newline="") as stream:
+        for _, batch_rows in executor.map_unordered(_run_montecarlo_batch, tasks):
+            if writer is None:
+                writer = csv.DictWriter(
+                    stream, fieldnames=list(batch_rows[0]), lineterminator="\n"
+                )
+                if not done:
+                    writer.writeheader()
+            writer.writerows(batch_rows)
+            stream.flush()
+            rows.update({row["sample"]: row for row in batch_rows})
+            if progress is not None:
+                progress(len(batch_rows))
+    all_rows = [_parsed(done[i]) if i in done else rows[i] for i in range(count)]
+    result = MonteCarlo(
+        experiment.name, count, fraction, seed, list(experiment.config.controllers), all_rows
+    )
+    _write_montecarlo(result, out_dir)
+    return result
+
+
+def _parsed(row: dict[str, str]) -> dict[str, Any]:
+    """A row read back from the CSV, typed as it was written."""
+    out: dict[str, Any] = {}
+    for key, text in row.items():
+        if key == "sample":
+            out[key] = int(text)
+        elif key.endswith(".diverged"):
+            out[key] = text == "True"
+        else:
+            out[key] = None if text == "" else float(text)
+    return out
+
+
+def _write_montecarlo(result: MonteCarlo, out_dir: Path) -> None:
+    import csv
+    import io
+    import json
+
+    from ._io import atomic_write_text
+    from .plots import histogram_figure, save_figure
+
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(result.rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(result.rows)
+    atomic_write_text(out_dir / "samples.csv", buffer.getvalue())
+    summary = result.summary()
+    atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    atomic_write_text(out_dir / "summary.md", montecarlo_markdown(summary))
+    if len(result.controllers) > 1:
+        base = result.controllers[0]
+        series = {}
+        for name in result.controllers[1:]:
+            before, after = result.column(f"{base}.itae"), result.column(f"{name}.itae")
+            series[name] = 100.0 * (before - after) / before
+        figure = histogram_figure(
+            series,
+            xlabel=f"ITAE improvement over {base} [%]",
+            title=f"{result.experiment}: {result.count} plants, ±{100 * result.fraction:g} %",
+        )
+        save_figure(figure, out_dir / "improvement.png")
+
+
+def montecarlo_markdown(summary: dict[str, Any]) -> str:
+    """The summary as a short Markdown report."""
+
+    def fmt(stats: dict[str, float | None]) -> str:
+        if stats["median"] is None:
+            return "–"
+        return f"{stats['median']:.4g} [{stats['p5']:.4g}, {stats['p95']:.4g}]"
+
+    lines = [
+        f"# Monte Carlo: {summary['experiment']}",
+        "",
+        f"{summary['count']} plants, every inertial parameter, link length and damping drawn "
+        f"uniformly within ±{100 * summary['perturbation']:g} % (seed {summary['seed']}). "
+        "Values: median [5th, 95th percentile] over the runs that did not diverge.",
+        "",
+        "| controller | diverged | ITAE | ISE | IAE | RMSE |",
+        "|---|---:|---|---|---|---|",
+    ]
+    for name, entry in summary["controllers"].items():
+        cells = " | ".join(fmt(entry[key]) for key in METRIC_KEYS)
+        lines.append(f"| {name} | {entry['diverged']} | {cells} |")
+    for name, entry in summary["improvement_pct"].items():
+        lines += [
+            "",
+            f"Improvement of {name} over {next(iter(summary['controllers']))} [%]:",
+            "",
+            "| index | median [p5, p95] | share of plants where better |",
+            "|---|---|---:|",
+        ]
+        for key in METRIC_KEYS:
+            better = 100 * entry[key]["fraction_better"]
+            lines.append(f"| {key.upper()} | {fmt(entry[key])} | {better:.1f} % |")
+    return "\n".join(lines) + "\n"
