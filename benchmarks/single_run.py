@@ -17,10 +17,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
+from naive import naive_run
 
 from pdrbf_pin.controllers import PAPER_KD, PAPER_KP, RBFNNController
-from pdrbf_pin.controllers.rbf import PAPER_ALPHA, PAPER_CENTRES
 from pdrbf_pin.model import ArmModel
 from pdrbf_pin.references import StepReference
 from pdrbf_pin.simulation import SimulationSettings, simulate
@@ -30,48 +29,6 @@ DURATION = 20.0  # [s]
 PERIOD = 1e-3  # [s]
 AMPLITUDE = np.array([0.5, 0.3])  # [rad]
 STEP_TIME = np.array([0.0, 5.0])  # [s]
-
-
-def naive_run(arm: ArmModel) -> np.ndarray:
-    """The same closed loop, written the plain way: numpy arrays and pin.aba, no kernels."""
-    model, data = arm.model, arm.model.createData()
-    nominal_data = arm.model.createData()
-    n = model.nv
-    damping = np.array(model.damping)
-    kp, kd = np.array(PAPER_KP), np.array(PAPER_KD)
-    centres = np.array(PAPER_CENTRES).T  # (M, 2): one row per neuron, (e, ė)
-    sigma = np.ones(n)
-    weights = np.zeros((n, centres.shape[0]))
-    steps = round(DURATION / PERIOD)
-    x = np.zeros(2 * n)
-    q_log = np.empty((steps + 1, n))
-
-    def f(state: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        q, v = state[:n], state[n:]
-        return np.concatenate([v, pin.aba(model, data, q, v, tau - damping * v)])
-
-    for k in range(steps + 1):
-        t = k * PERIOD
-        q, v = x[:n], x[n:]
-        q_log[k] = q
-        q_d = np.where(t >= STEP_TIME, AMPLITUDE, 0.0)
-        v_d = np.zeros(n)
-        e, e_dot = q_d - q, v_d - v
-        tau_pd = kp * e + kd * e_dot
-        gravity = pin.computeGeneralizedGravity(model, nominal_data, q)
-        inputs = np.stack([e, e_dot], axis=1)  # (n, 2)
-        squared = np.sum((inputs[:, None, :] - centres[None, :, :]) ** 2, axis=2)
-        phi = np.exp(-squared / (2.0 * sigma[:, None] ** 2))
-        tau = tau_pd + gravity + np.sum(weights * phi, axis=1)
-        weights = weights + PAPER_ALPHA * tau_pd[:, None] * phi
-        if k == steps:
-            break
-        k1 = f(x, tau)
-        k2 = f(x + 0.5 * PERIOD * k1, tau)
-        k3 = f(x + 0.5 * PERIOD * k2, tau)
-        k4 = f(x + PERIOD * k3, tau)
-        x = x + PERIOD / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    return q_log
 
 
 def toolkit_run(arm: ArmModel) -> np.ndarray:
@@ -97,7 +54,11 @@ def main() -> None:
     arm = ArmModel.from_urdf(URDF)
     toolkit_run(arm)  # compile the kernels (numba caches them on disk) before timing
     steps = round(DURATION / PERIOD)
-    naive_time, naive_q = best_of(naive_run, arm, args.repeat)
+    naive_time, naive_q = best_of(
+        lambda a: naive_run(a, DURATION, PERIOD, AMPLITUDE, STEP_TIME, PAPER_KP, PAPER_KD),
+        arm,
+        args.repeat,
+    )
     toolkit_time, toolkit_q = best_of(toolkit_run, arm, args.repeat)
     difference = float(np.abs(naive_q - toolkit_q).max())
     if difference > 1e-9:

@@ -261,6 +261,126 @@ def sweep_delay(
     click.echo(f"figure: {figure}")
 
 
+@sweep_group.command("montecarlo")
+@click.argument("file", type=str)
+@click.option("--count", type=int, required=True, help="Plants to sample.")
+@click.option("--perturb", "fraction", type=float, required=True, help="±P relative, in (0, 1).")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--out", type=str, default=None, help="Folder [default: results/NAME_mc].")
+@click.option("--batch-size", type=int, default=64, show_default=True, help="Runs in lock-step.")
+@click.option("--jobs", type=int, default=None, help="Local processes [default: all cores].")
+@click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
+@click.option("--resume", is_flag=True, help="Keep samples already in OUT, run the rest.")
+@click.option("--set", "overrides", multiple=True, help="KEY=VALUE applied to FILE.")
+@handle_errors
+def sweep_montecarlo(
+    file: str,
+    count: int,
+    fraction: float,
+    seed: int,
+    out: str | None,
+    batch_size: int,
+    jobs: int | None,
+    dask: str | None,
+    resume: bool,
+    overrides: tuple[str, ...],
+) -> None:
+    """Every controller of FILE on COUNT plants with all parameters perturbed by ±P."""
+    from .executors import make_executor
+    from .experiments import Experiment
+    from .sweeps import montecarlo, montecarlo_markdown
+
+    experiment = Experiment.load(file, overrides)
+    target = Path(out) if out else Path("results") / f"{experiment.name}_mc"
+    with make_executor(jobs, dask) as executor:
+        controllers = len(experiment.config.controllers)
+        click.echo(
+            f"{count} plants × {controllers} controllers on {executor.description}", err=True
+        )
+        with click.progressbar(
+            length=count, label="plants", file=sys.stderr, show_eta=True
+        ) as bar:
+            result = montecarlo(
+                experiment,
+                count=count,
+                fraction=fraction,
+                seed=seed,
+                out_dir=target,
+                executor=executor,
+                batch_size=batch_size,
+                resume=resume,
+                progress=bar.update,
+            )
+    click.echo(montecarlo_markdown(result.summary()))
+    click.echo(f"results: {target} (samples.csv, summary.json, summary.md, improvement.png)")
+
+
+@main.command("tune")
+@click.argument("file", type=str)
+@click.option("--params", required=True, help="Comma-separated: kp, kd, alpha.")
+@click.option("--objective", default="itae", show_default=True, help="itae, or itae:1,ise:10.")
+@click.option("--controller", default=None, help="Controller to tune [default: the last].")
+@click.option("--budget", type=int, default=200, show_default=True, help="About this many runs.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--spread", type=float, default=5.0, show_default=True, help="Search ×/÷ this.")
+@click.option("--jobs", type=int, default=None, help="Local processes [default: all cores].")
+@click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
+@click.option("--out", type=str, default=None, help="Folder [default: results/NAME_tuned].")
+@click.option("--set", "overrides", multiple=True, help="KEY=VALUE applied to FILE.")
+@handle_errors
+def tune_command(
+    file: str,
+    params: str,
+    objective: str,
+    controller: str | None,
+    budget: int,
+    seed: int,
+    spread: float,
+    jobs: int | None,
+    dask: str | None,
+    out: str | None,
+    overrides: tuple[str, ...],
+) -> None:
+    """Tune gains of a controller of FILE by differential evolution; rerun with the best."""
+    from .executors import make_executor
+    from .experiments import Experiment, format_table, metrics_table, run_experiment, save_run
+    from .tuning import tune
+
+    experiment = Experiment.load(file, overrides)
+    experiment.check()
+    name = controller or list(experiment.config.controllers)[-1]
+    names = [part.strip() for part in params.split(",") if part.strip()]
+    bar = click.progressbar(length=budget, label="runs", file=sys.stderr, show_eta=True)
+    with make_executor(jobs, dask) as executor, bar:
+        result = tune(
+            experiment,
+            controller=name,
+            params=names,
+            objective=objective,
+            budget=budget,
+            seed=seed,
+            spread=spread,
+            executor=executor,
+            progress=bar.update,
+        )
+    target = Path(out) if out else Path("results") / f"{experiment.name}_tuned"
+    tuned = experiment.with_overrides(result.overrides())
+    run = run_experiment(tuned)
+    save_run(run, target)
+    from ._io import atomic_write_text
+
+    atomic_write_text(target / "tuning.json", json.dumps(result.to_dict(), indent=2) + "\n")
+    scores = f"{result.initial_score:.5g} -> {result.best_score:.5g}"
+    click.echo(f"{name}: objective {objective} {scores} ({result.evaluations} runs)")
+    for key in result.best:
+        before = ", ".join(f"{v:.5g}" for v in result.initial[key])
+        after = ", ".join(f"{v:.5g}" for v in result.best[key])
+        click.echo(f"  {key}: [{before}] -> [{after}]")
+    click.echo("best objective per generation: " + ", ".join(f"{v:.4g}" for v in result.history))
+    click.echo(format_table(metrics_table(run)))
+    click.echo(f"results: {target} (tuning.json, the rerun with the tuned gains)")
+
+
 # ---------------------------------------------------------------------------- perturb
 
 

@@ -118,7 +118,8 @@ class DaskExecutor(Executor):
                 f"{DASK_CONNECT_TIMEOUT:g} s ({type(exc).__name__})",
                 field="--dask",
             ) from None
-        self.description = f"Dask at {self._client.scheduler.address}"
+        scheduler = self._client.scheduler
+        self.description = f"Dask at {getattr(scheduler, 'address', address)}"
 
     def map_unordered(
         self, function: Callable[[Any], Any], tasks: Sequence[Any]

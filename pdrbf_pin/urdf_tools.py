@@ -16,7 +16,7 @@ A joint's origin is where it sits in its parent link, so ``joint2.origin_x`` is 
 L1 and ``tool_joint.origin_x`` its L2.
 
 Random perturbations draw every inertial parameter and every damping uniformly in
-``value · [1 - P, 1 + P]`` (zeros stay zero). A link whose perturbed inertia is not
+``value · [1 - P, 1 + P]`` (zeros stay zero; massless frame links are left alone). A link whose perturbed inertia is not
 positive-definite or breaks the triangle inequality has its six inertia factors drawn again,
 from the same seeded stream, until it is valid: rejection sampling, so valid samples keep the
 uniform distribution restricted to the physically valid set.
@@ -273,10 +273,20 @@ class RandomPerturbation:
             )
 
     def perturbable(self, original: Mapping[str, float]) -> list[str]:
+        """Parameters drawn: those of links with mass (massless frames stay as they are)."""
         keep = {"mass", "damping", "com_x", "com_y", "com_z", *INERTIA_PARAMS}
         if self.include_lengths:
             keep |= {"origin_x", "origin_y", "origin_z"}
-        return [key for key in original if key.rsplit(".", 1)[1] in keep]
+        massless = {
+            key.rsplit(".", 1)[0]
+            for key, value in original.items()
+            if key.endswith(".mass") and value == 0.0
+        }
+        return [
+            key
+            for key in original
+            if key.rsplit(".", 1)[1] in keep and key.rsplit(".", 1)[0] not in massless
+        ]
 
     def sample(self, original: Mapping[str, float], rng: np.random.Generator) -> dict[str, float]:
         """One physically valid sample of new values for :meth:`perturbable` parameters."""

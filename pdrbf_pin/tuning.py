@@ -1,0 +1,212 @@
+"""Gain tuning by differential evolution (scipy), evaluations spread over an executor.
+
+The search runs in log space around the experiment's own values: each tuned entry is
+base · exp(x) with x ∈ [-ln f, ln f] (f = ``spread``, default 5), so gains stay positive and
+every decade is searched alike. A run that diverges scores ``DIVERGED_PENALTY``.
+
+The objective is one aggregate index (``itae``) or a weighted sum (``itae:1,ise:10``) of the
+chosen controller's run.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError
+from .experiments import Experiment, run_controller
+
+TUNABLE = ("kp", "kd", "alpha")
+INDICES = ("itae", "ise", "iae", "rmse")
+DIVERGED_PENALTY = 1e6
+#: Population size per dimension (scipy's ``popsize``).
+POPSIZE = 6
+
+
+def parse_objective(text: str) -> dict[str, float]:
+    """``"itae"`` → {itae: 1}; ``"itae:1,ise:10"`` → weights."""
+    weights: dict[str, float] = {}
+    for part in text.split(","):
+        name, _, weight = part.strip().partition(":")
+        if name not in INDICES:
+            raise ConfigError(
+                f"unknown index {name!r}; expected {', '.join(INDICES)}", field="--objective"
+            )
+        try:
+            weights[name] = float(weight) if weight else 1.0
+        except ValueError:
+            raise ConfigError(
+                f"weight of {name}: expected a number, got {weight!r}", field="--objective"
+            ) from None
+    return weights
+
+
+@dataclass
+class TuneResult:
+    """Best parameters, their score and the search's history."""
+
+    controller: str
+    objective: dict[str, float]
+    initial: dict[str, list[float]]
+    best: dict[str, list[float]]
+    best_score: float
+    initial_score: float
+    history: list[float] = field(default_factory=list)
+    evaluations: int = 0
+
+    def overrides(self) -> list[str]:
+        return [
+            f"controllers.{self.controller}.{name}={_toml(values)}"
+            for name, values in self.best.items()
+        ]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "controller": self.controller,
+            "objective": self.objective,
+            "initial": self.initial,
+            "initial_score": self.initial_score,
+            "best": self.best,
+            "best_score": self.best_score,
+            "history": self.history,
+            "evaluations": self.evaluations,
+        }
+
+
+def _toml(values: list[float]) -> str:
+    return repr(values[0]) if len(values) == 1 else "[" + ", ".join(repr(v) for v in values) + "]"
+
+
+def _base_values(
+    experiment: Experiment, controller: str, params: Sequence[str]
+) -> dict[str, list[float]]:
+    _, nominal = experiment.models()
+    built = experiment.controller(controller, nominal)
+    values: dict[str, list[float]] = {}
+    for name in params:
+        if name not in TUNABLE:
+            raise ConfigError(
+                f"unknown parameter {name!r}; tunable: {', '.join(TUNABLE)}", field="--params"
+            )
+        current = getattr(built, name, None)
+        if current is None:
+            raise ConfigError(
+                f"controller {controller!r} ({built.kind}) has no {name}", field="--params"
+            )
+        values[name] = [float(v) for v in np.atleast_1d(current)]
+    return values
+
+
+def _score(
+    x: np.ndarray,
+    *,
+    raw: dict[str, Any],
+    source: str | None,
+    controller: str,
+    base: dict[str, list[float]],
+    weights: dict[str, float],
+) -> float:
+    experiment = Experiment.from_dict(raw, source=Path(source) if source else None)
+    overrides, offset = [], 0
+    for name, values in base.items():
+        scaled = [v * math.exp(x[offset + i]) for i, v in enumerate(values)]
+        offset += len(values)
+        overrides.append(f"controllers.{controller}.{name}={_toml(scaled)}")
+    run = run_controller(experiment.with_overrides(overrides), controller)
+    if run.result.diverged:
+        return DIVERGED_PENALTY
+    aggregate = run.metrics.aggregate
+    return float(sum(weight * getattr(aggregate, key) for key, weight in weights.items()))
+
+
+def tune(
+    experiment: Experiment,
+    *,
+    controller: str,
+    params: Sequence[str],
+    objective: str = "itae",
+    budget: int = 200,
+    seed: int = 0,
+    spread: float = 5.0,
+    executor: Any = None,
+    progress: Callable[[int], None] | None = None,
+) -> TuneResult:
+    """Minimise ``objective`` over ``params`` of ``controller`` with about ``budget`` runs."""
+    from scipy.optimize import differential_evolution
+
+    if controller not in experiment.config.controllers:
+        names = ", ".join(experiment.config.controllers)
+        raise ConfigError(
+            f"no controller {controller!r}; the file has {names}", field="--controller"
+        )
+    if budget < 1:
+        raise ConfigError(f"expected a budget >= 1, got {budget}", field="--budget")
+    if not (math.isfinite(spread) and spread > 1.0):
+        raise ConfigError(f"expected a spread > 1, got {spread:g}", field="--spread")
+    weights = parse_objective(objective)
+    only = experiment.to_dict()
+    only["controllers"] = {controller: only["controllers"][controller]}
+    base = _base_values(experiment, controller, params)
+    dims = sum(len(values) for values in base.values())
+    score = functools.partial(
+        _score,
+        raw=only,
+        source=str(experiment.source) if experiment.source else None,
+        controller=controller,
+        base=base,
+        weights=weights,
+    )
+    per_generation = POPSIZE * dims
+    generations = max(1, budget // per_generation - 1)
+    history: list[float] = []
+    evaluations = 0
+
+    def counted_map(function: Callable[[Any], float], population: Any) -> list[float]:
+        nonlocal evaluations
+        members = list(population)
+        results = (
+            executor.map(function, members)
+            if executor is not None
+            else list(map(function, members))
+        )
+        evaluations += len(members)
+        if progress is not None:
+            progress(len(members))
+        return list(results)
+
+    def record(intermediate_result: Any) -> None:
+        history.append(float(intermediate_result.fun))
+
+    bound = math.log(spread)
+    solution = differential_evolution(
+        score,
+        [(-bound, bound)] * dims,
+        popsize=POPSIZE,
+        maxiter=generations,
+        seed=seed,
+        polish=False,
+        updating="deferred",
+        workers=counted_map,
+        callback=record,
+        tol=1e-6,
+    )
+    best, offset = {}, 0
+    for name, values in base.items():
+        best[name] = [v * math.exp(solution.x[offset + i]) for i, v in enumerate(values)]
+        offset += len(values)
+    return TuneResult(
+        controller=controller,
+        objective=weights,
+        initial=base,
+        best=best,
+        best_score=float(solution.fun),
+        initial_score=score(np.zeros(dims)),
+        history=history,
+        evaluations=evaluations,
+    )
