@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import REPO, pdrbf
+
 from pdrbf_pin.batch import simulate_batch
 from pdrbf_pin.controllers import PAPER_KD, PAPER_KP, PDGravityController, RBFNNController
 from pdrbf_pin.errors import ConfigError
@@ -53,9 +53,13 @@ def test_batched_divergence_matches_single_runs(paper_arm):
     plants = sample_plants(paper_arm, 3, seed=5)
     reference = StepReference.create([0.5, 0.3], [0.0, 0.0])
     settings = SimulationSettings(3.0, control_period=0.01, plant_step=0.001, max_speed=20.0)
-    batch = simulate_batch(plants, PDGravityController(paper_arm, PAPER_KP, PAPER_KD), reference, settings)
+    batch = simulate_batch(
+        plants, PDGravityController(paper_arm, PAPER_KP, PAPER_KD), reference, settings
+    )
     for index, plant in enumerate(plants):
-        single = simulate(plant, PDGravityController(paper_arm, PAPER_KP, PAPER_KD), reference, settings)
+        single = simulate(
+            plant, PDGravityController(paper_arm, PAPER_KP, PAPER_KD), reference, settings
+        )
         run = batch.run(index)
         assert run.diverged == single.diverged
         assert run.diverged_at == single.diverged_at
@@ -76,14 +80,30 @@ def reference_table(short_step, tmp_path_factory):
 
 def test_montecarlo_same_table_whatever_the_batching(short_step, reference_table, tmp_path):
     with ProcessExecutor(2) as executor:
-        montecarlo(short_step, count=6, fraction=0.2, seed=7, out_dir=tmp_path, batch_size=4, executor=executor)
+        montecarlo(
+            short_step,
+            count=6,
+            fraction=0.2,
+            seed=7,
+            out_dir=tmp_path,
+            batch_size=4,
+            executor=executor,
+        )
     assert (tmp_path / "samples.csv").read_text() == reference_table
 
 
 def test_montecarlo_on_a_dask_local_cluster(short_step, reference_table, tmp_path):
     with DaskExecutor("local", workers=2) as executor:
         assert executor.description.startswith("Dask at tcp://127.0.0.1:")
-        montecarlo(short_step, count=6, fraction=0.2, seed=7, out_dir=tmp_path, batch_size=2, executor=executor)
+        montecarlo(
+            short_step,
+            count=6,
+            fraction=0.2,
+            seed=7,
+            out_dir=tmp_path,
+            batch_size=2,
+            executor=executor,
+        )
     assert (tmp_path / "samples.csv").read_text() == reference_table
 
 
@@ -97,7 +117,13 @@ def test_montecarlo_outputs(short_step, reference_table, tmp_path):
     assert (tmp_path / "improvement.png").stat().st_size > 5000
     header = reference_table.splitlines()[0].split(",")
     assert header[0] == "sample"
-    assert {"link1.mass", "joint2.origin_x", "joint1.damping", "pdg.itae", "pdg_rbfnn.q1.settling_time_s"} <= set(header)
+    assert {
+        "link1.mass",
+        "joint2.origin_x",
+        "joint1.damping",
+        "pdg.itae",
+        "pdg_rbfnn.q1.settling_time_s",
+    } <= set(header)
 
 
 def test_interrupted_montecarlo_keeps_samples_and_resumes(short_step, reference_table, tmp_path):
@@ -108,12 +134,22 @@ def test_interrupted_montecarlo_keeps_samples_and_resumes(short_step, reference_
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        montecarlo(short_step, count=6, fraction=0.2, seed=7, out_dir=tmp_path, batch_size=2, progress=stop_after_first_batch)
+        montecarlo(
+            short_step,
+            count=6,
+            fraction=0.2,
+            seed=7,
+            out_dir=tmp_path,
+            batch_size=2,
+            progress=stop_after_first_batch,
+        )
     kept = (tmp_path / "samples.csv").read_text().splitlines()
     assert len(kept) == 3  # header and the first batch's two samples
     with pytest.raises(ConfigError, match="already holds samples.csv; pass --resume"):
         montecarlo(short_step, count=6, fraction=0.2, seed=7, out_dir=tmp_path, batch_size=2)
-    montecarlo(short_step, count=6, fraction=0.2, seed=7, out_dir=tmp_path, batch_size=2, resume=True)
+    montecarlo(
+        short_step, count=6, fraction=0.2, seed=7, out_dir=tmp_path, batch_size=2, resume=True
+    )
     assert (tmp_path / "samples.csv").read_text() == reference_table
 
 
@@ -136,22 +172,58 @@ def test_unreachable_dask_scheduler_fails_fast():
     import time
 
     start = time.perf_counter()
-    with pytest.raises(ExecutorError, match=r"--dask: cannot reach the Dask scheduler at tcp://127.0.0.1:9 within 5 s"):
+    with pytest.raises(
+        ExecutorError,
+        match=r"--dask: cannot reach the Dask scheduler at tcp://127.0.0.1:9 within 5 s",
+    ):
         DaskExecutor("tcp://127.0.0.1:9")
     assert time.perf_counter() - start < 30
 
 
 def test_cli_montecarlo(tmp_path):
-    result = pdrbf("sweep", "montecarlo", str(STEP), "--count", "3", "--perturb", "0.1", "--seed", "1", "--set", "duration=0.5", "--jobs", "1", "--out", str(tmp_path / "mc"))
+    result = pdrbf(
+        "sweep",
+        "montecarlo",
+        str(STEP),
+        "--count",
+        "3",
+        "--perturb",
+        "0.1",
+        "--seed",
+        "1",
+        "--set",
+        "duration=0.5",
+        "--jobs",
+        "1",
+        "--out",
+        str(tmp_path / "mc"),
+    )
     assert result.returncode == 0, result.stderr
     assert "Improvement of pdg_rbfnn over pdg" in result.stdout
-    bad = pdrbf("sweep", "montecarlo", str(STEP), "--count", "3", "--perturb", "0", "--out", str(tmp_path / "bad"))
+    bad = pdrbf(
+        "sweep",
+        "montecarlo",
+        str(STEP),
+        "--count",
+        "3",
+        "--perturb",
+        "0",
+        "--out",
+        str(tmp_path / "bad"),
+    )
     assert bad.returncode == 2
     assert "--perturb: expected a fraction in (0, 1), got 0" in bad.stderr
 
 
 def test_tuning_improves_the_objective(short_step):
-    result = tune(short_step, controller="pdg", params=["kp", "kd"], budget=48, seed=1, executor=SerialExecutor())
+    result = tune(
+        short_step,
+        controller="pdg",
+        params=["kp", "kd"],
+        budget=48,
+        seed=1,
+        executor=SerialExecutor(),
+    )
     assert result.evaluations == 48
     assert result.best_score < result.initial_score
     assert len(result.best["kp"]) == 2
