@@ -16,10 +16,11 @@ A joint's origin is where it sits in its parent link, so ``joint2.origin_x`` is 
 L1 and ``tool_joint.origin_x`` its L2.
 
 Random perturbations draw every inertial parameter and every damping uniformly in
-``value · [1 - P, 1 + P]`` (zeros stay zero; massless frame links are left alone). A link whose perturbed inertia is not
-positive-definite or breaks the triangle inequality has its six inertia factors drawn again,
-from the same seeded stream, until it is valid: rejection sampling, so valid samples keep the
-uniform distribution restricted to the physically valid set.
+``value · [1 - P, 1 + P]`` (zeros stay zero; massless frame links are left alone). A link
+whose perturbed inertia is not positive-definite or breaks the triangle inequality has its
+six inertia factors drawn again, from the same seeded stream, until it is valid: rejection
+sampling, so valid samples keep the uniform distribution restricted to the physically valid
+set. With ``include_lengths`` the joint origins (link lengths) are drawn too.
 """
 
 from __future__ import annotations

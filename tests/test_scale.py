@@ -145,7 +145,7 @@ def test_interrupted_montecarlo_keeps_samples_and_resumes(short_step, reference_
         )
     kept = (tmp_path / "samples.csv").read_text().splitlines()
     assert len(kept) == 3  # header and the first batch's two samples
-    with pytest.raises(ConfigError, match="already holds samples.csv; pass --resume"):
+    with pytest.raises(ConfigError, match=r"already holds samples\.csv; pass --resume"):
         montecarlo(short_step, count=6, fraction=0.2, seed=7, out_dir=tmp_path, batch_size=2)
     montecarlo(
         short_step, count=6, fraction=0.2, seed=7, out_dir=tmp_path, batch_size=2, resume=True
