@@ -212,6 +212,19 @@ def cli(*args):
     )
 
 
+def child_processes(pid: int) -> list[int]:
+    """Processes whose parent is ``pid``, read from /proc."""
+    children = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            children.append(int(stat.parent.name))
+    return children
+
+
 def free_port() -> int:
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
@@ -243,13 +256,7 @@ def test_cli_killed_parent_leaves_no_server(results_dir):
     port = free_port()
     process = cli(str(results_dir), "--port", str(port), "--loop", "--no-wait")
     wait_for_url(process)
-    children = subprocess.run(
-        ["ps", "-o", "pid=", "--ppid", str(process.pid)],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert children.stdout.strip() == ""  # the server is a thread, not a child process
+    assert child_processes(process.pid) == []  # the server is a thread, not a child process
     process.kill()
     process.wait(timeout=10)
     time.sleep(0.2)
