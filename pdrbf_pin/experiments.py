@@ -199,7 +199,7 @@ class RBFNNConfig(_Strict):
     layout: Literal["per_joint", "stacked"] = "per_joint"
     initial_weights: float | list[Vector] = 0.0
     leakage: float = 0.0  # σ-modification, 0 = the paper's law
-    error_scale: ErrorScale = 1.0  # [rad, rad/s] per joint, or "auto"
+    error_scale: ErrorScale = "auto"  # [rad, rad/s] per joint; "auto": expected error range
 
 
 class FilteredRBFConfig(_Strict):
@@ -210,7 +210,7 @@ class FilteredRBFConfig(_Strict):
     sigma: float = 0.0
     centres: Centres = Field(default_factory=_paper_centres)
     widths: Vector | float | list[Vector] = 1.0
-    error_scale: ErrorScale = 1.0
+    error_scale: ErrorScale = "auto"
     initial_weights: float | list[Vector] = 0.0
 
 

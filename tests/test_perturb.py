@@ -26,15 +26,29 @@ def pinocchio_view(arm: ArmModel) -> dict[str, float]:
     """The flat parameters as Pinocchio holds them, for the paper's 2-link layout."""
     model = arm.model
     values: dict[str, float] = {}
+    entries = {
+        "ixx": (0, 0),
+        "ixy": (0, 1),
+        "ixz": (0, 2),
+        "iyy": (1, 1),
+        "iyz": (1, 2),
+        "izz": (2, 2),
+    }
     for joint_id, (link, joint) in enumerate([("link1", "joint1"), ("link2", "joint2")], start=1):
         inertia = model.inertias[joint_id]
         values[f"{link}.mass"] = inertia.mass
-        values[f"{link}.com_x"] = inertia.lever[0]
-        values[f"{link}.iyy"] = inertia.inertia[1, 1]
-        values[f"{link}.izz"] = inertia.inertia[2, 2]
+        for axis, coordinate in zip("xyz", inertia.lever, strict=True):
+            values[f"{link}.com_{axis}"] = coordinate
+        for name, (row, column) in entries.items():
+            values[f"{link}.{name}"] = inertia.inertia[row, column]
         values[f"{joint}.damping"] = model.damping[joint_id - 1]
-        values[f"{joint}.origin_x"] = model.jointPlacements[joint_id].translation[0]
-    values["tool_joint.origin_x"] = model.frames[model.getFrameId("tool")].placement.translation[0]
+        for axis, coordinate in zip(
+            "xyz", model.jointPlacements[joint_id].translation, strict=True
+        ):
+            values[f"{joint}.origin_{axis}"] = coordinate
+    tool = model.frames[model.getFrameId("tool")].placement.translation
+    for axis, coordinate in zip("xyz", tool, strict=True):
+        values[f"tool_joint.origin_{axis}"] = coordinate
     return values
 
 
@@ -68,7 +82,9 @@ def test_overrides_and_scales(tmp_path):
 
 def test_random_samples_reach_pinocchio_and_stay_physical(tmp_path):
     out = tmp_path / "random"
-    rows = perturb_random(PAPER_URDF, out, RandomPerturbation(0.5), count=8, seed=3)
+    rows = perturb_random(
+        PAPER_URDF, out, RandomPerturbation(0.5, include_lengths=True), count=8, seed=3
+    )
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["count"] == 8
     assert (out / "manifest.csv").read_text().count("\n") == 9
@@ -76,9 +92,12 @@ def test_random_samples_reach_pinocchio_and_stay_physical(tmp_path):
     for row in rows:
         arm = ArmModel.from_urdf(out / row["file"])  # validation: PD, triangle inequality
         seen = pinocchio_view(arm)
-        for key in ("link1.mass", "link2.com_x", "link1.iyy", "joint2.damping"):
-            assert seen[key] == pytest.approx(row[key], rel=1e-12), key
-            assert abs(row[key] / nominal[key] - 1) <= 0.5 + 1e-12
+        sampled = [key for key in row if key not in ("sample", "file")]
+        assert set(sampled) <= set(seen)
+        for key in sampled:  # every requested value is what Pinocchio sees
+            assert seen[key] == pytest.approx(row[key], rel=1e-12, abs=1e-15), key
+            if nominal[key] != 0.0:
+                assert abs(row[key] / nominal[key] - 1) <= 0.5 + 1e-12, key
         for joint_id in (1, 2):
             moments = np.linalg.eigvalsh(arm.model.inertias[joint_id].inertia)
             assert moments.min() > 0
