@@ -323,6 +323,8 @@ def sweep_montecarlo(
 @click.option("--budget", type=int, default=200, show_default=True, help="About this many runs.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--spread", type=float, default=5.0, show_default=True, help="Search ×/÷ this.")
+@click.option("--robust", type=int, default=0, show_default=True, help="Mean over N plants.")
+@click.option("--perturb", type=float, default=0.2, show_default=True, help="±P with --robust.")
 @click.option("--jobs", type=int, default=None, help="Local processes [default: all cores].")
 @click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
 @click.option("--out", type=str, default=None, help="Folder [default: results/NAME_tuned].")
@@ -336,12 +338,17 @@ def tune_command(
     budget: int,
     seed: int,
     spread: float,
+    robust: int,
+    perturb: float,
     jobs: int | None,
     dask: str | None,
     out: str | None,
     overrides: tuple[str, ...],
 ) -> None:
-    """Tune gains of a controller of FILE by differential evolution; rerun with the best."""
+    """Tune gains of a controller of FILE by differential evolution; rerun with the best.
+
+    With --robust N, each candidate is scored by its mean over N perturbed plants.
+    """
     from .executors import make_executor
     from .experiments import Experiment, format_table, metrics_table, run_experiment, save_run
     from .tuning import tune
@@ -360,6 +367,8 @@ def tune_command(
             budget=budget,
             seed=seed,
             spread=spread,
+            robust=robust,
+            perturb=perturb,
             executor=executor,
             progress=bar.update,
         )

@@ -5,7 +5,9 @@ base · exp(x) with x ∈ [-ln f, ln f] (f = ``spread``, default 5), so gains st
 every decade is searched alike. A run that diverges scores ``DIVERGED_PENALTY``.
 
 The objective is one aggregate index (``itae``) or a weighted sum (``itae:1,ise:10``) of the
-chosen controller's run.
+chosen controller's run — or, for robust gains (``robust = N``), its mean over N plants drawn
+by the Monte Carlo sampler (fixed seeds, so every candidate meets the same plants), run
+together by the batched engine.
 """
 
 from __future__ import annotations
@@ -111,6 +113,7 @@ def _score(
     controller: str,
     base: dict[str, list[float]],
     weights: dict[str, float],
+    plants: tuple[dict[str, float], ...] = (),
 ) -> float:
     experiment = Experiment.from_dict(raw, source=Path(source) if source else None)
     overrides, offset = [], 0
@@ -118,11 +121,48 @@ def _score(
         scaled = [v * math.exp(x[offset + i]) for i, v in enumerate(values)]
         offset += len(values)
         overrides.append(f"controllers.{controller}.{name}={_toml(scaled)}")
-    run = run_controller(experiment.with_overrides(overrides), controller)
+    candidate = experiment.with_overrides(overrides)
+    if plants:
+        return _robust_score(candidate, controller, weights, plants)
+    run = run_controller(candidate, controller)
     if run.result.diverged:
         return DIVERGED_PENALTY
     aggregate = run.metrics.aggregate
     return float(sum(weight * getattr(aggregate, key) for key, weight in weights.items()))
+
+
+def _robust_score(
+    experiment: Experiment,
+    controller: str,
+    weights: dict[str, float],
+    plants: tuple[dict[str, float], ...],
+) -> float:
+    """Mean objective over ``plants`` (perturbed parameter values), run as one batch."""
+    from .batch import simulate_batch
+    from .experiments import perturbed_arm
+    from .metrics import aggregate_indices
+    from .urdf_tools import Perturbation
+
+    base, nominal = experiment.models()
+    arms = [perturbed_arm(base, Perturbation(dict(values))) for values in plants]
+    q0, v0 = experiment.initial_state(base.n)
+    batch = simulate_batch(
+        arms,
+        experiment.controller(controller, nominal),
+        experiment.reference(base.n),
+        experiment.settings(),
+        q0=q0,
+        v0=v0,
+        disturbance=experiment.disturbance(),
+    )
+    scores = []
+    for index in range(len(arms)):
+        run = batch.run(index)
+        if run.diverged:
+            return DIVERGED_PENALTY
+        aggregate = aggregate_indices(run.t, run.error, experiment.config.aggregation)
+        scores.append(sum(weight * getattr(aggregate, key) for key, weight in weights.items()))
+    return float(np.mean(scores))
 
 
 def tune(
@@ -134,10 +174,16 @@ def tune(
     budget: int = 200,
     seed: int = 0,
     spread: float = 5.0,
+    robust: int = 0,
+    perturb: float = 0.2,
     executor: Any = None,
     progress: Callable[[int], None] | None = None,
 ) -> TuneResult:
-    """Minimise ``objective`` over ``params`` of ``controller`` with about ``budget`` runs."""
+    """Minimise ``objective`` over ``params`` of ``controller`` with about ``budget`` runs.
+
+    With ``robust = N > 0`` each evaluation is the mean over N plants perturbed by ±``perturb``
+    (drawn once, from ``seed``).
+    """
     from scipy.optimize import differential_evolution
 
     if controller not in experiment.config.controllers:
@@ -150,6 +196,18 @@ def tune(
     if not (math.isfinite(spread) and spread > 1.0):
         raise ConfigError(f"expected a spread > 1, got {spread:g}", field="--spread")
     weights = parse_objective(objective)
+    if robust < 0:
+        raise ConfigError(f"expected a number of plants >= 0, got {robust}", field="--robust")
+    plants: tuple[dict[str, float], ...] = ()
+    if robust:
+        from .urdf_tools import RandomPerturbation, read_parameters
+
+        if not 0.0 < perturb < 1.0:
+            raise ConfigError(f"expected a fraction in (0, 1), got {perturb:g}", field="--perturb")
+        sampler = RandomPerturbation(perturb, include_lengths=True)
+        original = read_parameters(experiment.models()[0].source.urdf)
+        seeds = np.random.SeedSequence(seed).spawn(robust)
+        plants = tuple(sampler.sample(original, np.random.default_rng(s)) for s in seeds)
     only = experiment.to_dict()
     only["controllers"] = {controller: only["controllers"][controller]}
     base = _base_values(experiment, controller, params)
@@ -161,6 +219,7 @@ def tune(
         controller=controller,
         base=base,
         weights=weights,
+        plants=plants,
     )
     per_generation = POPSIZE * dims
     generations = max(1, budget // per_generation - 1)

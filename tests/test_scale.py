@@ -248,3 +248,33 @@ def test_objective_parsing():
     assert parse_objective("itae:1,ise:10") == {"itae": 1.0, "ise": 10.0}
     with pytest.raises(ConfigError, match="--objective: unknown index 'speed'"):
         parse_objective("speed")
+
+
+def test_robust_tuning_scores_the_mean_over_plants(short_step):
+    from pdrbf_pin.tuning import _robust_score
+
+    plants = tuple(
+        RandomPerturbation(0.2, include_lengths=True).sample(
+            read_parameters(REPO / "urdf/arm2dof.urdf"), np.random.default_rng(s)
+        )
+        for s in range(3)
+    )
+    score = _robust_score(short_step, "pdg", {"itae": 1.0}, plants)
+    base, nominal = short_step.models()
+    singles = []
+    for values in plants:
+        plant = perturbed_arm(base, Perturbation(values))
+        result = simulate(
+            plant,
+            short_step.controller("pdg", nominal),
+            short_step.reference(2),
+            short_step.settings(),
+        )
+        from pdrbf_pin.metrics import aggregate_indices
+
+        singles.append(aggregate_indices(result.t, result.error).itae)
+    assert score == pytest.approx(np.mean(singles), rel=1e-10)
+    result = tune(short_step, controller="pdg", params=["kp"], budget=24, robust=3, seed=2)
+    assert result.best_score <= result.initial_score
+    with pytest.raises(ConfigError, match="--robust: expected a number of plants >= 0"):
+        tune(short_step, controller="pdg", params=["kp"], budget=24, robust=-1)
