@@ -28,6 +28,13 @@ from .references import Reference
 from .simulation import Disturbance, SimulationResult, SimulationSettings
 
 
+def batchable(controller: Controller) -> bool:
+    """Whether :class:`BatchController` has a vectorised form of ``controller``'s law."""
+    if isinstance(controller, RBFNNController):
+        return controller.layout == "per_joint"
+    return isinstance(controller, PDController)
+
+
 class BatchController:
     """One controller law applied to B runs at once (PD, PD+G or the per-joint RBFNN).
 
@@ -36,11 +43,10 @@ class BatchController:
     """
 
     def __init__(self, template: Controller, batch: int):
-        if isinstance(template, RBFNNController) and template.layout != "per_joint":
-            raise SimulationError("the batched engine supports the per_joint RBF layout only")
-        if not isinstance(template, PDController):
+        if not batchable(template):
             raise SimulationError(
-                f"the batched engine has no vectorised {template.kind!r} controller"
+                f"the batched engine has no vectorised {template.kind!r} controller "
+                "(PD, PD+G and the per_joint PD+G+RBFNN have one)"
             )
         self.template = template
         self.batch, self.n = batch, template.n

@@ -157,10 +157,11 @@ class MonteCarloTask:
 
 
 def _run_montecarlo_batch(task: MonteCarloTask) -> list[dict[str, Any]]:
-    from .batch import simulate_batch
+    from .batch import batchable, simulate_batch
     from .experiments import perturbed_arm
     from .metrics import compute_metrics
     from .references import StepReference
+    from .simulation import simulate
     from .urdf_tools import Perturbation
 
     experiment = Experiment.from_dict(
@@ -175,19 +176,28 @@ def _run_montecarlo_batch(task: MonteCarloTask) -> list[dict[str, Any]]:
         {"sample": sample, **values}
         for sample, values in zip(task.samples, task.values, strict=True)
     ]
+    settings, disturbance = experiment.settings(), experiment.disturbance()
     for name in experiment.config.controllers:
-        batch = simulate_batch(
-            plants,
-            experiment.controller(name, nominal),
-            reference,
-            experiment.settings(),
-            q0=q0,
-            v0=v0,
-            disturbance=experiment.disturbance(),
-            name=name,
-        )
-        for index, row in enumerate(rows):
-            result = batch.run(index)
+        controller = experiment.controller(name, nominal)
+        if batchable(controller):
+            batch = simulate_batch(
+                plants, controller, reference, settings, q0=q0, v0=v0, disturbance=disturbance
+            )
+            results = [batch.run(index) for index in range(len(plants))]
+        else:  # no vectorised law: the single-run engine, plant by plant
+            results = [
+                simulate(
+                    plant,
+                    experiment.controller(name, nominal),
+                    reference,
+                    settings,
+                    q0=q0,
+                    v0=v0,
+                    disturbance=disturbance,
+                )
+                for plant in plants
+            ]
+        for row, result in zip(rows, results, strict=True):
             metrics = compute_metrics(
                 result, aggregation=experiment.config.aggregation, step_instants=steps
             )

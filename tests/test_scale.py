@@ -278,3 +278,10 @@ def test_robust_tuning_scores_the_mean_over_plants(short_step):
     assert result.best_score <= result.initial_score
     with pytest.raises(ConfigError, match="--robust: expected a number of plants >= 0"):
         tune(short_step, controller="pdg", params=["kp"], budget=24, robust=-1)
+
+
+def test_montecarlo_runs_controllers_without_a_vectorised_law(tmp_path):
+    experiment = Experiment.load(REPO / "experiments/generic/sinusoid.toml", ["duration=0.5"])
+    result = montecarlo(experiment, count=2, fraction=0.1, seed=0, out_dir=tmp_path)
+    assert result.controllers == ["pdg", "pdg_rbfnn", "ctc"]
+    assert all(row["ctc.itae"] > 0 for row in result.rows)
