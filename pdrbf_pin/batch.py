@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypeGuard
 
 import numpy as np
 import pinocchio as pin
@@ -28,7 +29,7 @@ from .references import Reference
 from .simulation import Disturbance, SimulationResult, SimulationSettings
 
 
-def batchable(controller: Controller) -> bool:
+def batchable(controller: Controller) -> TypeGuard[PDController]:
     """Whether :class:`BatchController` has a vectorised form of ``controller``'s law."""
     if isinstance(controller, RBFNNController):
         return controller.layout == "per_joint"
