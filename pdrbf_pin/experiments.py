@@ -420,6 +420,12 @@ class Experiment:
         changed = Experiment.from_dict(self.to_dict(), source=self.source, overrides=overrides)
         return replace(changed, overrides=(*self.overrides, *overrides))
 
+    def with_controllers(self, names: Sequence[str]) -> Experiment:
+        """A copy that runs only the controllers ``names`` (in that order)."""
+        raw = self.to_dict()
+        raw["controllers"] = {name: raw["controllers"][name] for name in names}
+        return replace(self, config=ExperimentConfig.model_validate(raw))
+
     def to_dict(self) -> dict[str, Any]:
         return self.config.model_dump(mode="json", exclude_none=True)
 

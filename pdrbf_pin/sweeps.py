@@ -93,7 +93,9 @@ def delay_sweep(
             skipped[name] = "continuous-time controller: a sample delay does not apply"
         else:
             kept.append(name)
-    variants = [_only(experiment.with_overrides([f"delay_samples={k}"]), kept) for k in samples]
+    variants = [
+        experiment.with_overrides([f"delay_samples={k}"]).with_controllers(kept) for k in samples
+    ]
     runs = run_experiments(variants, jobs=jobs, progress=progress)
     sweep = DelaySweep(
         experiment.name, np.array(samples) * period_ms, threshold=threshold, skipped=skipped
@@ -109,12 +111,6 @@ def delay_sweep(
         )
         sweep.diverged[name] = np.array([run.runs[name].result.diverged for run in runs])
     return sweep
-
-
-def _only(experiment: Experiment, names: list[str]) -> Experiment:
-    raw = experiment.to_dict()
-    raw["controllers"] = {name: raw["controllers"][name] for name in names}
-    return Experiment.from_dict(raw, source=experiment.source, overrides=())
 
 
 def save_delay_sweep(sweep: DelaySweep, out_dir: str | Path) -> Path:

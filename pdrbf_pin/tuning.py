@@ -208,8 +208,7 @@ def tune(
         original = read_parameters(experiment.models()[0].source.urdf)
         seeds = np.random.SeedSequence(seed).spawn(robust)
         plants = tuple(sampler.sample(original, np.random.default_rng(s)) for s in seeds)
-    only = experiment.to_dict()
-    only["controllers"] = {controller: only["controllers"][controller]}
+    only = experiment.with_controllers([controller]).to_dict()
     base = _base_values(experiment, controller, params)
     dims = sum(len(values) for values in base.values())
     score = functools.partial(
