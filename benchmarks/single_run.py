@@ -21,6 +21,7 @@ from naive import naive_run
 
 from pdrbf_pin.controllers import PAPER_KD, PAPER_KP, RBFNNController
 from pdrbf_pin.model import ArmModel
+from pdrbf_pin.plant import native_status
 from pdrbf_pin.references import StepReference
 from pdrbf_pin.simulation import SimulationSettings, simulate
 
@@ -34,7 +35,8 @@ STEP_TIME = np.array([0.0, 5.0])  # [s]
 def toolkit_run(arm: ArmModel) -> np.ndarray:
     controller = RBFNNController(arm, PAPER_KP, PAPER_KD)
     reference = StepReference.create(AMPLITUDE, STEP_TIME)
-    return simulate(arm, controller, reference, SimulationSettings(DURATION, PERIOD)).q
+    result = simulate(arm, controller, reference, SimulationSettings(DURATION, PERIOD))
+    return result[0].q
 
 
 def best_of(function: object, arm: ArmModel, repeat: int) -> tuple[float, np.ndarray]:
@@ -66,7 +68,8 @@ def main() -> None:
     naive_us, toolkit_us = naive_time / steps * 1e6, toolkit_time / steps * 1e6
     print(f"naive loop   : {naive_us:7.2f} µs/step")
     print(f"toolkit      : {toolkit_us:7.2f} µs/step")
-    print(f"ratio        : {toolkit_us / naive_us:7.3f} (goal ≤ 0.5)")
+    print(f"ratio        : {toolkit_us / naive_us:7.3f}")
+    print(f"plant step   : {native_status()}")
     print(f"max |Δq|     : {difference:.2e} rad")
     print(
         json.dumps(
@@ -76,6 +79,7 @@ def main() -> None:
                 "ratio": round(toolkit_us / naive_us, 4),
                 "max_abs_q_difference": difference,
                 "steps": steps,
+                "plant_step": native_status(),
             }
         )
     )

@@ -25,10 +25,11 @@ def check_bound_in_results(
 
     directory = Path(directory)
     experiment, runs = load_results(directory)
-    plant, nominal = experiment.models()
+    setup = experiment.build()
+    plant, nominal = setup.plant, setup.nominal
     chosen = list(names) or [
         name
-        for name, config in experiment.config.controllers.items()
+        for name, config in setup.config.controllers.items()
         if config.type in ("pdg_rbfnn", "rbfnn_filtered") and name in runs
     ]
     if not chosen:
@@ -37,7 +38,7 @@ def check_bound_in_results(
     for name in chosen:
         if name not in runs:
             raise ResultsError(f"no trajectory for controller {name!r}", source=directory)
-        controller = experiment.controller(name, nominal)
+        controller = setup.controller(name)
         if isinstance(controller, RBFNNController):
             kd, lam = controller.kd, controller.kp / controller.kd
         elif isinstance(controller, FilteredRBFController):

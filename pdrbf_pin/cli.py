@@ -44,6 +44,27 @@ def handle_errors(function: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
+@functools.cache
+def _note_engine() -> None:
+    """Say once, on stderr, when simulations run without the compiled plant step."""
+    from .plant import NATIVE, native_status
+
+    if not NATIVE:
+        click.echo(f"pdrbf: note: plant step: {native_status()} (slower)", err=True)
+
+
+def _executor(jobs: int | None, dask: str | None, default_jobs: int) -> Any:
+    """The executor of ``--jobs`` / ``--dask``: local processes (``default_jobs`` unless
+    ``--jobs`` says; 1 runs in this process) or a Dask scheduler (``--jobs``: the workers of
+    a ``local`` cluster, default all cores)."""
+    from .executors import make_executor
+
+    _note_engine()
+    if dask is None:
+        return make_executor(default_jobs if jobs is None else jobs)
+    return make_executor(jobs, dask)
+
+
 def _load_arm(urdf: str | None, robot: str | None) -> Any:
     from .model import ArmModel
 
@@ -157,7 +178,7 @@ def verify_energy(results_dir: str, tolerance: float, as_json: bool) -> None:
     from .verification import energy_balance
 
     experiment, runs = load_results(results_dir)
-    plant, _ = experiment.models()
+    plant = experiment.build().plant
     reports = [energy_balance(run, plant, tolerance) for run in runs.values()]
     if as_json:
         click.echo(json.dumps({r.controller: r.to_dict() for r in reports}, indent=2))
@@ -225,7 +246,8 @@ def sweep_group() -> None:
 @click.option("--threshold", type=float, default=2.0, show_default=True, help="ITAE × limit.")
 @click.option("--set", "overrides", multiple=True, help="KEY=VALUE applied to FILE.")
 @click.option("--out", type=str, default=None, help="Folder [default: results/NAME_delay].")
-@click.option("--jobs", type=int, default=2, show_default=True)
+@click.option("--jobs", type=int, default=None, help="Local processes [default: 2].")
+@click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
 @click.option("--json", "as_json", is_flag=True)
 @handle_errors
 def sweep_delay(
@@ -235,17 +257,20 @@ def sweep_delay(
     threshold: float,
     overrides: tuple[str, ...],
     out: str | None,
-    jobs: int,
+    jobs: int | None,
+    dask: str | None,
     as_json: bool,
 ) -> None:
     """For each controller of FILE, the largest sensor-to-actuator delay it tolerates."""
     from .experiments import Experiment
     from .sweeps import delay_sweep, save_delay_sweep
 
-    experiment = Experiment.load(file, overrides)
-    experiment.check()
-    sweep = delay_sweep(experiment, max_ms=max_ms, step_ms=step_ms, threshold=threshold, jobs=jobs)
-    target = Path(out) if out else Path("results") / f"{experiment.name}_delay"
+    setup = Experiment.load(file, overrides).build()
+    with _executor(jobs, dask, default_jobs=2) as executor:
+        sweep = delay_sweep(
+            setup, max_ms=max_ms, step_ms=step_ms, threshold=threshold, executor=executor
+        )
+    target = Path(out) if out else Path("results") / f"{setup.name}_delay"
     figure = save_delay_sweep(sweep, target)
     if as_json:
         click.echo(json.dumps(sweep.to_dict(), indent=2))
@@ -290,10 +315,11 @@ def sweep_montecarlo(
     from .experiments import Experiment
     from .sweeps import montecarlo, montecarlo_markdown
 
-    experiment = Experiment.load(file, overrides)
-    target = Path(out) if out else Path("results") / f"{experiment.name}_mc"
+    setup = Experiment.load(file, overrides).build()
+    target = Path(out) if out else Path("results") / f"{setup.name}_mc"
+    _note_engine()
     with make_executor(jobs, dask) as executor:
-        controllers = len(experiment.config.controllers)
+        controllers = len(setup.controller_names)
         click.echo(
             f"{count} plants × {controllers} controllers on {executor.description}", err=True
         )
@@ -301,7 +327,7 @@ def sweep_montecarlo(
             length=count, label="plants", file=sys.stderr, show_eta=True
         ) as bar:
             result = montecarlo(
-                experiment,
+                setup,
                 count=count,
                 fraction=fraction,
                 seed=seed,
@@ -353,14 +379,14 @@ def tune_command(
     from .experiments import Experiment, format_table, metrics_table, run_experiment, save_run
     from .tuning import tune
 
-    experiment = Experiment.load(file, overrides)
-    experiment.check()
-    name = controller or list(experiment.config.controllers)[-1]
+    setup = Experiment.load(file, overrides).build()
+    name = controller or setup.controller_names[-1]
     names = [part.strip() for part in params.split(",") if part.strip()]
     bar = click.progressbar(length=budget, label="runs", file=sys.stderr, show_eta=True)
+    _note_engine()
     with make_executor(jobs, dask) as executor, bar:
         result = tune(
-            experiment,
+            setup,
             controller=name,
             params=names,
             objective=objective,
@@ -372,8 +398,8 @@ def tune_command(
             executor=executor,
             progress=bar.update,
         )
-    target = Path(out) if out else Path("results") / f"{experiment.name}_tuned"
-    tuned = experiment.with_overrides(result.overrides())
+    target = Path(out) if out else Path("results") / f"{setup.name}_tuned"
+    tuned = setup.with_overrides(result.overrides())
     run = run_experiment(tuned)
     save_run(run, target)
     from ._io import atomic_write_text
@@ -494,7 +520,8 @@ def perturb_command(
 @click.option("--set", "overrides", multiple=True, help="KEY=VALUE (TOML), e.g. duration=5.0")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON only.")
 @click.option("--no-figures", is_flag=True, help="Skip the PNG figures.")
-@click.option("--jobs", type=int, default=1, show_default=True, help="Worker processes.")
+@click.option("--jobs", type=int, default=None, help="Worker processes [default: 1].")
+@click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
 @handle_errors
 def run_command(
     file: str,
@@ -502,14 +529,16 @@ def run_command(
     overrides: tuple[str, ...],
     as_json: bool,
     no_figures: bool,
-    jobs: int,
+    jobs: int | None,
+    dask: str | None,
 ) -> None:
     """Run the experiment FILE with each of its controllers and write a results directory."""
     from .experiments import Experiment, format_table, metrics_table, run_experiment, save_run
 
-    experiment = Experiment.load(file, overrides)
-    experiment.check()
-    run = run_experiment(experiment, jobs=jobs)
+    setup = Experiment.load(file, overrides).build()
+    experiment = setup.experiment
+    with _executor(jobs, dask, default_jobs=1) as executor:
+        run = run_experiment(setup, executor=executor)
     target = Path(out) if out else Path("results") / experiment.name
     save_run(run, target, figures=not no_figures)
     if as_json:
@@ -537,11 +566,12 @@ def run_command(
 @click.option(
     "--experiments", "experiments_dir", type=str, default=None, help="Folder of the four files."
 )
-@click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes.")
+@click.option("--jobs", type=int, default=None, help="Worker processes [default: 2].")
+@click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
 @click.option("--no-sensitivity", is_flag=True, help="Skip the sensitivity study.")
 @handle_errors
 def reproduce_command(
-    out: str, experiments_dir: str | None, jobs: int, no_sensitivity: bool
+    out: str, experiments_dir: str | None, jobs: int | None, dask: str | None, no_sensitivity: bool
 ) -> None:
     """Reproduce the paper's Tables 4, 5, 6, 8, 9 and Figures 5-8 into OUT/report.md."""
     from .reproduction import reproduce
@@ -558,14 +588,15 @@ def reproduce_command(
             bar.update(count)
 
     try:
-        result = reproduce(
-            out,
-            experiments_dir=experiments_dir,
-            jobs=jobs,
-            sensitivity=not no_sensitivity,
-            progress=advance,
-            on_total=start,
-        )
+        with _executor(jobs, dask, default_jobs=2) as executor:
+            result = reproduce(
+                out,
+                experiments_dir=experiments_dir,
+                executor=executor,
+                sensitivity=not no_sensitivity,
+                progress=advance,
+                on_total=start,
+            )
     finally:
         if bar is not None:
             bar.__exit__(None, None, None)
@@ -586,15 +617,15 @@ def reproduce_command(
 @handle_errors
 def fit_steps_command(file: str, aggregation: str, as_json: bool) -> None:
     """Fit the step amplitudes of FILE to the PD+G row of the paper's Table 4."""
+    _note_engine()
     from dataclasses import asdict
 
     from .experiments import Experiment
     from .reproduction import fit_step_amplitudes
 
-    experiment = Experiment.load(file)
-    experiment.check()
+    setup = Experiment.load(file).build()
     choices = ["sum", "mean", "norm"] if aggregation == "all" else [aggregation]
-    fits = [fit_step_amplitudes(experiment, aggregation=choice) for choice in choices]
+    fits = [fit_step_amplitudes(setup, aggregation=choice) for choice in choices]
     if as_json:
         click.echo(json.dumps([asdict(fit) for fit in fits], indent=2))
         return

@@ -1,4 +1,5 @@
-"""Where sweep tasks run: local processes (default) or a Dask distributed cluster.
+"""Where many simulations run (``run``, ``reproduce``, sweeps, tuning): this process, local
+processes (default) or a Dask distributed cluster.
 
 Both expose ``map_unordered(function, tasks)``, yielding ``(index, result)`` as tasks finish,
 and ``map(function, iterable)`` in order (for scipy's ``workers=``). Results never depend on

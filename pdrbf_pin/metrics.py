@@ -22,12 +22,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numba import njit
 
 from .errors import ConfigError
-from .simulation import SimulationResult
+
+if TYPE_CHECKING:
+    from .simulation import RunResult
 
 AGGREGATIONS = ("sum", "mean", "norm")
 #: Settling band, as a fraction of the step amplitude.
@@ -91,26 +94,43 @@ def integral_indices(t: np.ndarray, error: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
-def aggregate_indices(
-    t: np.ndarray, error: np.ndarray, aggregation: str = "sum"
-) -> AggregateMetrics:
-    """ITAE, ISE, IAE, RMSE over all joints, aggregated as ``aggregation``."""
+def check_aggregation(aggregation: str) -> None:
+    """Raise a :class:`ConfigError` unless ``aggregation`` is one of :data:`AGGREGATIONS`."""
     if aggregation not in AGGREGATIONS:
         raise ConfigError(
             f"unknown aggregation {aggregation!r}; expected one of {AGGREGATIONS}",
             field="aggregation",
         )
-    duration = float(t[-1] - t[0])
+
+
+def _aggregate(
+    per_joint: dict[str, np.ndarray],
+    norm: dict[str, float],
+    duration: float,
+    aggregation: str,
+) -> AggregateMetrics:
+    """The aggregate from per-joint integrals and the integrals of t‖e‖, ‖e‖, ‖e‖²."""
     if aggregation == "norm":
-        norm = np.linalg.norm(error, axis=1)
-        ise = float(_trapezoid(norm**2, t))
-        itae = float(_trapezoid(t * norm, t))
-        iae = float(_trapezoid(norm, t))
+        itae, ise, iae = norm["itae"], norm["ise"], norm["iae"]
     else:
-        per_joint = integral_indices(t, error)
         reduce = np.sum if aggregation == "sum" else np.mean
         itae, ise, iae = (float(reduce(per_joint[key])) for key in ("itae", "ise", "iae"))
     return AggregateMetrics(itae, ise, iae, math.sqrt(ise / duration), aggregation)
+
+
+def aggregate_indices(
+    t: np.ndarray, error: np.ndarray, aggregation: str = "sum"
+) -> AggregateMetrics:
+    """ITAE, ISE, IAE, RMSE over all joints, aggregated as ``aggregation``."""
+    check_aggregation(aggregation)
+    duration = float(t[-1] - t[0])
+    norm = np.linalg.norm(error, axis=1)
+    norms = {
+        "itae": float(_trapezoid(t * norm, t)),
+        "ise": float(_trapezoid(norm**2, t)),
+        "iae": float(_trapezoid(norm, t)),
+    }
+    return _aggregate(integral_indices(t, error), norms, duration, aggregation)
 
 
 def step_response(
@@ -153,7 +173,7 @@ def step_response(
 
 
 def compute_metrics(
-    result: SimulationResult,
+    result: RunResult,
     *,
     aggregation: str = "sum",
     step_instants: np.ndarray | None = None,
@@ -161,20 +181,238 @@ def compute_metrics(
     """All indices of ``result``; settling/overshoot only where ``step_instants`` are given."""
     t, error = result.t, result.error
     per_joint = integral_indices(t, error)
-    steps = (
+    steps: list[tuple[float | None, float | None]] = (
         step_response(t, result.q, result.q_d, step_instants)
         if step_instants is not None
         else [(None, None)] * result.n
     )
-    joints = tuple(
+    joints = _joints(per_joint, steps)
+    return Metrics(joints, aggregate_indices(t, error, aggregation), float(t[-1] - t[0]))
+
+
+def _joints(
+    per_joint: dict[str, np.ndarray], steps: list[tuple[float | None, float | None]]
+) -> tuple[JointMetrics, ...]:
+    """Per-joint indices from the integrals and each joint's (settling, overshoot)."""
+    return tuple(
         JointMetrics(
             itae=float(per_joint["itae"][j]),
             ise=float(per_joint["ise"][j]),
             iae=float(per_joint["iae"][j]),
             rmse=float(per_joint["rmse"][j]),
-            settling_time_s=steps[j][0],
-            overshoot_pct=steps[j][1],
+            settling_time_s=settling,
+            overshoot_pct=overshoot,
         )
-        for j in range(result.n)
+        for j, (settling, overshoot) in enumerate(steps)
     )
-    return Metrics(joints, aggregate_indices(t, error, aggregation), float(t[-1] - t[0]))
+
+
+# ---------------------------------------------------------------------------- streamed
+
+#: Streamed integrals, in this order along the last axis: ∫t|e|, ∫e², ∫|e| (per joint), or
+#: ∫t‖e‖, ∫‖e‖², ∫‖e‖ (norm).
+_INTEGRALS = ("itae", "ise", "iae")
+
+
+@njit(cache=True)
+def _add(
+    total: np.ndarray, compensation: np.ndarray, index: tuple[int, ...], value: float
+) -> None:
+    """Neumaier-compensated total[index] += value."""
+    t = total[index] + value
+    if abs(total[index]) >= abs(value):
+        compensation[index] += (total[index] - t) + value
+    else:
+        compensation[index] += (value - t) + total[index]
+    total[index] = t
+
+
+@njit(cache=True)
+def _stream_sample(
+    k: int,
+    t_k: float,
+    dt: float,
+    q: np.ndarray,
+    q_d: np.ndarray,
+    rows: np.ndarray,
+    previous: np.ndarray,
+    previous_norm: np.ndarray,
+    totals: np.ndarray,
+    compensations: np.ndarray,
+    norm_totals: np.ndarray,
+    norm_compensations: np.ndarray,
+    first: np.ndarray,
+    end: np.ndarray,
+    target: np.ndarray,
+    band: np.ndarray,
+    sign: np.ndarray,
+    seen: np.ndarray,
+    any_outside: np.ndarray,
+    last_outside: np.ndarray,
+    last_is_outside: np.ndarray,
+    peak: np.ndarray,
+) -> None:
+    """Add sample k (time t_k, dt = t_k - t_(k-1)) of the rows listed in ``rows``."""
+    n = q.shape[1]
+    for r in range(rows.shape[0]):
+        b = rows[r]
+        squared = 0.0
+        for j in range(n):
+            error = q_d[j] - q[b, j]
+            absolute = abs(error)
+            values = (t_k * absolute, error * error, absolute)
+            for i in range(3):
+                if k > 0:
+                    term = dt * (values[i] + previous[b, j, i]) / 2.0
+                    _add(totals, compensations, (b, j, i), term)
+                previous[b, j, i] = values[i]
+            squared += error * error
+            if first[j] <= k < end[j]:
+                deviation = q[b, j] - target[j]
+                outside = abs(deviation) > band[j]
+                seen[b, j] = True
+                last_is_outside[b, j] = outside
+                if outside:
+                    any_outside[b, j] = True
+                    last_outside[b, j] = k
+                signed = deviation * sign[j]
+                if signed > peak[b, j]:
+                    peak[b, j] = signed
+        norm = math.sqrt(squared)
+        norm_values = (t_k * norm, norm * norm, norm)
+        for i in range(3):
+            if k > 0:
+                term = dt * (norm_values[i] + previous_norm[b, i]) / 2.0
+                _add(norm_totals, norm_compensations, (b, i), term)
+            previous_norm[b, i] = norm_values[i]
+
+
+class MetricsStream:
+    """The indices of B runs accumulated sample by sample, without keeping the trajectories.
+
+    Equal to :func:`compute_metrics` of each run's full log (to round-off: the sums here are
+    compensated, numpy's are pairwise), including runs cut short by divergence.
+
+    Args:
+        t: The sample times [s], ``(K,)``.
+        q_d: The reference at the samples, ``(K, n)``.
+        q0: The runs' initial positions [rad], ``(n,)`` (the step "before" value at t = 0).
+        batch: Number of runs B.
+        step_instants: Per joint, the step's start [s] (NaN: no step), as
+            :meth:`~pdrbf_pin.references.Reference.step_instants`.
+        aggregation: As :func:`aggregate_indices`.
+    """
+
+    def __init__(
+        self,
+        t: np.ndarray,
+        q_d: np.ndarray,
+        q0: np.ndarray,
+        batch: int,
+        step_instants: np.ndarray | None,
+        aggregation: str = "sum",
+    ):
+        check_aggregation(aggregation)
+        self.t, self.aggregation, self.batch = t, aggregation, batch
+        n = q_d.shape[1]
+        self.n = n
+        self._q_d = q_d
+        self._previous = np.zeros((batch, n, 3))
+        self._previous_norm = np.zeros((batch, 3))
+        self._totals, self._compensations = np.zeros((batch, n, 3)), np.zeros((batch, n, 3))
+        self._norm_totals = np.zeros((batch, 3))
+        self._norm_compensations = np.zeros((batch, 3))
+        count = t.shape[0]
+        self._first = np.full(n, count, dtype=np.int64)
+        self._end = np.full(n, count, dtype=np.int64)
+        self._target, self._band, self._sign = np.zeros(n), np.zeros(n), np.zeros(n)
+        self._steps = np.zeros(n, dtype=bool)
+        self._amplitude = np.zeros(n)
+        self._start = np.full(n, np.nan)
+        instants = (
+            np.full(n, np.nan) if step_instants is None else np.asarray(step_instants, float)
+        )
+        for joint, start in enumerate(instants):
+            if not math.isfinite(start):
+                continue
+            later = instants[np.isfinite(instants) & (instants > start)]
+            window = (t >= start) & ((t < later.min()) if later.size else True)
+            if not window.any():
+                continue
+            first = int(np.argmax(window))
+            before = q_d[first - 1, joint] if first > 0 else q0[joint]
+            amplitude = q_d[first, joint] - before
+            if amplitude == 0.0:
+                continue
+            self._steps[joint] = True
+            self._first[joint] = first
+            self._end[joint] = first + int(window[first:].sum())
+            self._target[joint] = q_d[first, joint]
+            self._band[joint] = SETTLING_BAND * abs(amplitude)
+            self._sign[joint] = np.sign(amplitude)
+            self._amplitude[joint] = amplitude
+            self._start[joint] = start
+        self._seen = np.zeros((batch, n), dtype=bool)
+        self._any_outside = np.zeros((batch, n), dtype=bool)
+        self._last_outside = np.zeros((batch, n), dtype=np.int64)
+        self._last_is_outside = np.zeros((batch, n), dtype=bool)
+        self._peak = np.full((batch, n), -np.inf)
+        self._all_rows = np.arange(batch, dtype=np.int64)
+
+    def add(self, k: int, q: np.ndarray, rows: np.ndarray | None = None) -> None:
+        """Sample ``k`` of the runs ``rows`` (default all), positions ``q`` ``(B, n)`` [rad]."""
+        dt = float(self.t[k] - self.t[k - 1]) if k > 0 else 0.0
+        _stream_sample(
+            k,
+            float(self.t[k]),
+            dt,
+            q,
+            self._q_d[k],
+            self._all_rows if rows is None else rows,
+            self._previous,
+            self._previous_norm,
+            self._totals,
+            self._compensations,
+            self._norm_totals,
+            self._norm_compensations,
+            self._first,
+            self._end,
+            self._target,
+            self._band,
+            self._sign,
+            self._seen,
+            self._any_outside,
+            self._last_outside,
+            self._last_is_outside,
+            self._peak,
+        )
+
+    def finish(self, last: np.ndarray) -> list[Metrics]:
+        """The indices of each run, whose last sample is ``last[b]`` (``(B,)``)."""
+        totals = self._totals + self._compensations
+        norms = self._norm_totals + self._norm_compensations
+        out = []
+        for b in range(self.batch):
+            duration = float(self.t[last[b]] - self.t[0])
+            per_joint = {key: totals[b, :, i] for i, key in enumerate(_INTEGRALS)}
+            per_joint["rmse"] = np.sqrt(per_joint["ise"] / duration)
+            norm = {key: float(norms[b, i]) for i, key in enumerate(_INTEGRALS)}
+            steps = [(self._settling(b, j), self._overshoot(b, j)) for j in range(self.n)]
+            joints = _joints(per_joint, steps)
+            aggregate = _aggregate(per_joint, norm, duration, self.aggregation)
+            out.append(Metrics(joints, aggregate, duration))
+        return out
+
+    def _settling(self, b: int, j: int) -> float | None:
+        if not (self._steps[j] and self._seen[b, j]):
+            return None
+        if not self._any_outside[b, j]:
+            return 0.0
+        if self._last_is_outside[b, j]:
+            return None
+        return float(self.t[self._last_outside[b, j] + 1] - self._start[j])
+
+    def _overshoot(self, b: int, j: int) -> float | None:
+        if not (self._steps[j] and self._seen[b, j]):
+            return None
+        return 100.0 * max(0.0, float(self._peak[b, j])) / abs(float(self._amplitude[j]))

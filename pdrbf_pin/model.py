@@ -16,15 +16,16 @@ Shapes: joint vectors ``(n,)``, matrices ``(n, n)``; units SI, angles in rad.
 from __future__ import annotations
 
 import math
+import numbers
 import xml.etree.ElementTree as ET
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
-from .errors import ModelError, UnknownRobotError, UrdfError
+from .errors import ModelError, PerturbationError, UnknownRobotError, UrdfError
 
 FloatArray = np.ndarray
 
@@ -127,6 +128,26 @@ def _floats(text: str | None, count: int, where: str, path: Path, default: str) 
     if not all(math.isfinite(value) for value in values):
         raise UrdfError(f"expected finite values, got {text!r}", source=path, field=where)
     return values
+
+
+def _origin(element: ET.Element, where: str, path: Path) -> tuple[list[float], list[float]]:
+    """(xyz [m], rpy [rad]) of ``element``'s ``<origin>`` (zeros where absent)."""
+    origin = element.find("origin")
+    xyz = _floats(
+        origin.get("xyz") if origin is not None else None,
+        3,
+        f"{where} <origin> xyz",
+        path,
+        "0 0 0",
+    )
+    rpy = _floats(
+        origin.get("rpy") if origin is not None else None,
+        3,
+        f"{where} <origin> rpy",
+        path,
+        "0 0 0",
+    )
+    return xyz, rpy
 
 
 def inertia_matrix(element: ET.Element, where: str, path: Path) -> FloatArray:
@@ -272,6 +293,450 @@ def _continuous_as_revolute(root: ET.Element) -> bool:
     return changed
 
 
+# ----------------------------------------------------------------------------- perturbation parts
+#
+# Pinocchio's URDF parser turns a URDF tree into one body per actuated joint (plus the
+# universe): the inertia of the link an actuated joint moves, and of every link welded to it
+# by fixed joints, is summed into ``model.inertias[joint]`` (each expressed in the joint frame,
+# with ``<inertial><origin rpy>`` applied as R I Rᵀ); a fixed joint becomes a FIXED_JOINT
+# frame (carrying its child link's inertia) and every link a BODY frame; the joint placement
+# of an actuated joint is the placement of its parent link's frame times the joint's
+# ``<origin>``. ``buildReducedModel`` then treats a locked joint like a fixed one at q = 0
+# (its FIXED_JOINT frame carries the inertia of the whole locked body). Only the per-body sums
+# survive in the model, so an ArmModel keeps the per-link values it was built from (read from
+# the same parsed URDF tree) and recomputes the sums, placements and frames from them.
+
+_INERTIA_PARAMS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+_INERTIA_INDEX = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+#: Slack, relative to each quantity's magnitude, when checking that a description
+#: reproduces the pin.Model it is said to describe.
+DESCRIPTION_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class _LinkPart:
+    """A URDF link as a part of a Pinocchio body.
+
+    Attributes:
+        name: Link name.
+        inertial: Whether the link has an ``<inertial>`` (else it adds nothing).
+        rotation: Rotation of ``<inertial><origin rpy>`` (the inertia is given in that
+            frame), ``None`` where the rpy is zero.
+        moved: Moved directly by an actuated joint (its mass must stay > 0).
+        frame: Id of its BODY frame in the model.
+    """
+
+    name: str
+    inertial: bool
+    rotation: FloatArray | None
+    moved: bool
+    frame: int
+
+
+@dataclass(frozen=True)
+class _JointPart:
+    """A URDF joint as Pinocchio keeps it.
+
+    Attributes:
+        name: Joint name.
+        kind: ``"actuated"`` (a joint of the model), ``"fixed"`` or ``"locked"`` (a
+            FIXED_JOINT frame; a locked joint is held at zero).
+        parent: Parent link.
+        child: Child link.
+        rotation: Rotation of ``<origin rpy>`` (kept by perturbations).
+        joint_id: Joint index in the model (actuated joints), else 0.
+        idx_v: Index in the velocity vector (actuated joints), else -1.
+        frame: Id of its FIXED_JOINT frame (fixed and locked joints), else -1.
+    """
+
+    name: str
+    kind: str
+    parent: str
+    child: str
+    rotation: FloatArray
+    joint_id: int
+    idx_v: int
+    frame: int
+
+
+@dataclass(frozen=True)
+class _Description:
+    """What perturbations keep of the URDF tree a pin.Model was built from.
+
+    Attributes:
+        root: Root link.
+        links: Every link, in file order.
+        joints: Every joint, parents before children.
+        keys: The flat parameter names, in the order of ``urdf_tools.read_parameters``.
+        njoints: ``model.njoints``.
+    """
+
+    root: str
+    links: tuple[_LinkPart, ...]
+    joints: tuple[_JointPart, ...]
+    keys: tuple[str, ...]
+    njoints: int
+
+    def link_frame(self, name: str) -> int:
+        for link in self.links:
+            if link.name == name:
+                return link.frame
+        raise KeyError(name)  # pragma: no cover - joints name defined links
+
+
+@dataclass(frozen=True)
+class _Derived:
+    """The parts of a pin.Model that a description and its values determine."""
+
+    inertias: list[pin.Inertia]
+    placements: dict[int, pin.SE3]
+    frames: list[tuple[int, pin.SE3, pin.Inertia | None]]
+    damping: dict[int, float]
+    friction: dict[int, float]
+
+
+def _describe(
+    root: ET.Element, model: pin.Model, path: Path, locked_joints: Sequence[str]
+) -> tuple[_Description, dict[str, float]]:
+    """The description of ``model``, built from the (validated) URDF tree ``root``, and the
+    per-link and per-joint values of the file by flat name.
+
+    Raises:
+        ModelError: the model lacks a joint or frame that the tree implies.
+    """
+    values: dict[str, float] = {}
+    joint_elements = root.findall("joint")
+    kinds: dict[str, str] = {}
+    parent_joint: dict[str, str] = {}
+    child_link: dict[str, str] = {}
+    children: dict[str, list[ET.Element]] = {}
+    for element in joint_elements:
+        name = str(element.get("name"))
+        parent = element.find("parent")
+        child = element.find("child")
+        if parent is None or child is None:
+            raise ModelError("joint without <parent> or <child>", source=path, field=name)
+        kinds[name] = (
+            "fixed"
+            if element.get("type") == "fixed"
+            else ("locked" if name in locked_joints else "actuated")
+        )
+        child_link[name] = str(child.get("link"))
+        parent_joint[child_link[name]] = name
+        children.setdefault(str(parent.get("link")), []).append(element)
+
+    links: list[_LinkPart] = []
+    for element in root.findall("link"):
+        name = str(element.get("name"))
+        if not model.existFrame(name, pin.FrameType.BODY):
+            raise ModelError(f"the model has no body frame {name!r}", source=path)
+        inertial = element.find("inertial")
+        rotation: FloatArray | None = None
+        if inertial is not None:
+            where = f"link {name!r} <inertial>"
+            mass_element = inertial.find("mass")
+            mass = _floats(
+                mass_element.get("value") if mass_element is not None else None,
+                1,
+                f"{where} <mass>",
+                path,
+                "",
+            )[0]
+            xyz, rpy = _origin(inertial, where, path)
+            if any(rpy):
+                rotation = np.array(pin.rpy.rpyToMatrix(*rpy))
+            inertia_element = inertial.find("inertia")
+            tensor = (
+                inertia_matrix(inertia_element, f"{where} <inertia>", path)
+                if inertia_element is not None
+                else np.zeros((3, 3))
+            )
+            values[f"{name}.mass"] = mass
+            for axis, coordinate in zip("xyz", xyz, strict=True):
+                values[f"{name}.com_{axis}"] = coordinate
+            for param, (row, column) in zip(_INERTIA_PARAMS, _INERTIA_INDEX, strict=True):
+                values[f"{name}.{param}"] = float(tensor[row, column])
+        moved = kinds.get(parent_joint.get(name, ""), "") == "actuated"
+        frame = int(model.getFrameId(name, pin.FrameType.BODY))
+        links.append(_LinkPart(name, inertial is not None, rotation, moved, frame))
+
+    rotations: dict[str, FloatArray] = {}
+    for element in joint_elements:
+        name = str(element.get("name"))
+        where = f"joint {name!r}"
+        if kinds[name] != "fixed":
+            dynamics = element.find("dynamics")
+            for attribute in ("damping", "friction"):
+                text = dynamics.get(attribute) if dynamics is not None else None
+                values[f"{name}.{attribute}"] = _floats(
+                    text, 1, f"{where} <dynamics> {attribute}", path, "0"
+                )[0]
+        xyz, rpy = _origin(element, where, path)
+        rotations[name] = np.array(pin.rpy.rpyToMatrix(*rpy))
+        for axis, coordinate in zip("xyz", xyz, strict=True):
+            values[f"{name}.origin_{axis}"] = coordinate
+
+    roots = [link.name for link in links if link.name not in parent_joint]
+    if len(roots) != 1:
+        raise ModelError(f"expected one root link, found {roots}", source=path)
+    joints: list[_JointPart] = []
+    pending = [roots[0]]
+    while pending:
+        link_name = pending.pop(0)
+        for element in children.get(link_name, []):
+            name = str(element.get("name"))
+            kind = kinds[name]
+            joint_id, idx_v, frame = 0, -1, -1
+            if kind == "actuated":
+                if not model.existJointName(name):
+                    raise ModelError(f"the model has no joint {name!r}", source=path)
+                joint_id = int(model.getJointId(name))
+                idx_v = int(model.idx_vs[joint_id])
+            else:
+                if not model.existFrame(name, pin.FrameType.FIXED_JOINT):
+                    raise ModelError(f"the model has no fixed-joint frame {name!r}", source=path)
+                frame = int(model.getFrameId(name, pin.FrameType.FIXED_JOINT))
+            joints.append(
+                _JointPart(
+                    name,
+                    kind,
+                    link_name,
+                    child_link[name],
+                    rotations[name],
+                    joint_id,
+                    idx_v,
+                    frame,
+                )
+            )
+            pending.append(child_link[name])
+    description = _Description(
+        root=roots[0],
+        links=tuple(links),
+        joints=tuple(joints),
+        keys=tuple(values),
+        njoints=int(model.njoints),
+    )
+    return description, values
+
+
+def _link_inertia(values: Mapping[str, float], link: _LinkPart) -> pin.Inertia:
+    """The spatial inertia of ``link`` in its own frame (Pinocchio's URDF conversion)."""
+    name = link.name
+    tensor = np.empty((3, 3))
+    for param, (row, column) in zip(_INERTIA_PARAMS, _INERTIA_INDEX, strict=True):
+        tensor[row, column] = tensor[column, row] = values[f"{name}.{param}"]
+    com = np.array([values[f"{name}.com_x"], values[f"{name}.com_y"], values[f"{name}.com_z"]])
+    rotation = link.rotation
+    if rotation is not None:
+        tensor = rotation @ tensor @ rotation.T
+    return pin.Inertia(values[f"{name}.mass"], com, tensor)
+
+
+def _derive(description: _Description, values: Mapping[str, float]) -> _Derived:
+    """Body inertias, joint placements, frames, damping and friction from per-link values."""
+    identity = pin.SE3.Identity()
+    # Placement of every link in the frame of the model joint that carries it (``support``);
+    # ``unlocked_*``: the same in the model before locking (locked joints carry bodies there).
+    placement: dict[str, pin.SE3] = {description.root: identity}
+    support: dict[str, int] = {description.root: 0}
+    unlocked_placement: dict[str, pin.SE3] = {description.root: identity}
+    unlocked_body: dict[str, str] = {description.root: ""}
+    joint_placements: dict[int, pin.SE3] = {}
+    damping: dict[int, float] = {}
+    friction: dict[int, float] = {}
+    for joint in description.joints:
+        name = joint.name
+        origin = pin.SE3(
+            joint.rotation,
+            np.array(
+                [
+                    values[f"{name}.origin_x"],
+                    values[f"{name}.origin_y"],
+                    values[f"{name}.origin_z"],
+                ]
+            ),
+        )
+        above = placement[joint.parent] * origin
+        child = joint.child
+        if joint.kind == "actuated":
+            joint_placements[joint.joint_id] = above
+            placement[child] = identity
+            support[child] = joint.joint_id
+            damping[joint.idx_v] = values[f"{name}.damping"]
+            friction[joint.idx_v] = values[f"{name}.friction"]
+        else:
+            placement[child] = above
+            support[child] = support[joint.parent]
+        if joint.kind == "fixed":
+            unlocked_placement[child] = unlocked_placement[joint.parent] * origin
+            unlocked_body[child] = unlocked_body[joint.parent]
+        else:
+            unlocked_placement[child] = identity
+            unlocked_body[child] = name
+
+    inertias = [pin.Inertia.Zero() for _ in range(description.njoints)]
+    own: dict[str, pin.Inertia] = {}
+    locked: dict[str, pin.Inertia] = {
+        joint.name: pin.Inertia.Zero() for joint in description.joints if joint.kind == "locked"
+    }
+    for link in description.links:
+        if not link.inertial:
+            continue
+        inertia = _link_inertia(values, link)
+        own[link.name] = inertia
+        body = support[link.name]
+        inertias[body] = inertias[body] + placement[link.name].act(inertia)
+        carrier = unlocked_body[link.name]
+        if carrier in locked:
+            locked[carrier] = locked[carrier] + unlocked_placement[link.name].act(inertia)
+
+    frames: list[tuple[int, pin.SE3, pin.Inertia | None]] = []
+    for link in description.links:
+        root_inertia = own.get(link.name, pin.Inertia.Zero())
+        frames.append(
+            (
+                link.frame,
+                placement[link.name],
+                root_inertia if link.name == description.root else None,
+            )
+        )
+    for joint in description.joints:
+        if joint.kind == "fixed":
+            frames.append(
+                (joint.frame, placement[joint.child], own.get(joint.child, pin.Inertia.Zero()))
+            )
+        elif joint.kind == "locked":
+            frames.append((joint.frame, placement[joint.child], locked[joint.name]))
+    return _Derived(inertias, joint_placements, frames, damping, friction)
+
+
+def _write(model: pin.Model, derived: _Derived) -> None:
+    """Set the derived parts of ``model`` (in place: call it on a copy)."""
+    for index, inertia in enumerate(derived.inertias):
+        model.inertias[index] = inertia
+    for index, joint_placement in derived.placements.items():
+        model.jointPlacements[index] = joint_placement
+    for index, frame_placement, frame_inertia in derived.frames:
+        frame = model.frames[index]
+        frame.placement = frame_placement
+        if frame_inertia is not None:
+            frame.inertia = frame_inertia
+    damping = np.array(model.damping, dtype=float)
+    friction = np.array(model.friction, dtype=float)
+    for index, value in derived.damping.items():
+        damping[index] = value
+    for index, value in derived.friction.items():
+        friction[index] = value
+    model.damping = damping
+    model.friction = friction
+    if hasattr(model, "lowerDryFrictionLimit"):  # Pinocchio >= 4: friction is the upper bound
+        model.lowerDryFrictionLimit = -friction
+
+
+def _mismatch(model: pin.Model, derived: _Derived) -> str | None:
+    """The first part of ``model`` that ``derived`` does not reproduce, or ``None``."""
+
+    def differ(actual: FloatArray, expected: FloatArray) -> bool:
+        scale = 1.0 + float(np.abs(expected).max(initial=0.0))
+        return bool(np.abs(actual - expected).max(initial=0.0) > DESCRIPTION_TOLERANCE * scale)
+
+    if model.njoints != len(derived.inertias):
+        return f"{model.njoints} joints, expected {len(derived.inertias)}"
+    for index, inertia in enumerate(derived.inertias):
+        if differ(np.array(model.inertias[index].matrix()), np.array(inertia.matrix())):
+            return f"inertia of body {model.names[index]!r}"
+    for index, joint_placement in derived.placements.items():
+        if differ(
+            np.array(model.jointPlacements[index].homogeneous),
+            np.array(joint_placement.homogeneous),
+        ):
+            return f"placement of joint {model.names[index]!r}"
+    for index, frame_placement, frame_inertia in derived.frames:
+        frame = model.frames[index]
+        if differ(np.array(frame.placement.homogeneous), np.array(frame_placement.homogeneous)):
+            return f"placement of frame {frame.name!r}"
+        if frame_inertia is not None and differ(
+            np.array(frame.inertia.matrix()), np.array(frame_inertia.matrix())
+        ):
+            return f"inertia of frame {frame.name!r}"
+    for label, vector, expected in (
+        ("damping", model.damping, derived.damping),
+        ("friction", model.friction, derived.friction),
+    ):
+        for index, value in expected.items():
+            if differ(np.array([vector[index]]), np.array([value])):
+                return f"{label} of velocity {index}"
+    return None
+
+
+def _unknown_parameter(key: str, known: Sequence[str], source: str) -> PerturbationError:
+    """The error for a flat name that is not a parameter (``urdf_tools._check_keys`` style)."""
+    element = key.rsplit(".", 1)[0] if "." in key else key
+    elements = sorted({name.rsplit(".", 1)[0] for name in known})
+    if element not in elements:
+        return PerturbationError(
+            f"unknown link or joint {element!r}; expected one of {', '.join(elements)}",
+            source=source,
+            field=key,
+        )
+    params = [name.rsplit(".", 1)[1] for name in known if name.rsplit(".", 1)[0] == element]
+    return PerturbationError(
+        f"unknown parameter; {element!r} has {', '.join(params)}", source=source, field=key
+    )
+
+
+def _check_physical(
+    description: _Description,
+    values: Mapping[str, float],
+    updates: Mapping[str, float],
+    source: str,
+) -> None:
+    """Raise :class:`ModelError` unless the links and joints that ``updates`` touch stay
+    physical under ``values`` (the rules of :func:`validate_urdf`, with :func:`check_inertia`)."""
+    touched: dict[str, list[str]] = {}
+    for key, value in updates.items():
+        element, param = key.rsplit(".", 1)
+        if param in _INERTIA_PARAMS or param == "mass":
+            touched.setdefault(element, []).append(key)
+        elif param in ("damping", "friction") and value < 0.0:
+            raise ModelError(f"{param} must be >= 0, got {value!r}", source=source, field=key)
+    if not touched:
+        return
+    names: list[str] = []
+    tensors: list[FloatArray] = []
+    for link in description.links:
+        if link.name not in touched:
+            continue
+        mass = values[f"{link.name}.mass"]
+        if mass < 0.0 or (mass == 0.0 and link.moved):
+            raise ModelError(
+                f"mass must be > 0, got {mass!r}", source=source, field=f"{link.name}.mass"
+            )
+        if mass == 0.0:
+            continue  # a massless frame, as validate_urdf allows
+        tensor = np.empty((3, 3))
+        for param, (row, column) in zip(_INERTIA_PARAMS, _INERTIA_INDEX, strict=True):
+            tensor[row, column] = tensor[column, row] = values[f"{link.name}.{param}"]
+        names.append(link.name)
+        tensors.append(tensor)
+    if not tensors:
+        return
+    # One batched eigen-decomposition screens every link; check_inertia alone decides (and
+    # words the error) for any link near or past the limits.
+    moments = np.linalg.eigvalsh(np.array(tensors))
+    slack = 1e-6 * np.abs(moments).max(axis=1)
+    doubtful = (moments[:, 0] <= slack) | (
+        2.0 * moments[:, 2] >= moments.sum(axis=1) * (1.0 + TRIANGLE_TOLERANCE) - slack
+    )
+    for index in np.flatnonzero(doubtful):
+        name = names[index]
+        try:
+            check_inertia(tensors[index], f"link {name!r} inertia", source)
+        except UrdfError as exc:
+            given = ", ".join(f"{key}={updates[key]!r}" for key in touched[name])
+            raise ModelError(exc.message, source=source, field=given) from None
+
+
 # ----------------------------------------------------------------------------- the model
 
 
@@ -288,7 +753,14 @@ class ArmModel:
         end_effector: Frame name whose origin :meth:`end_effector_position` returns.
     """
 
-    def __init__(self, model: pin.Model, source: RobotSource, end_effector: str | None = None):
+    def __init__(
+        self,
+        model: pin.Model,
+        source: RobotSource,
+        end_effector: str | None = None,
+        *,
+        name: str | None = None,
+    ):
         if model.nq != model.nv:
             raise ModelError(
                 f"configuration size {model.nq} != velocity size {model.nv}",
@@ -303,6 +775,15 @@ class ArmModel:
         self._ee_frame_id = model.getFrameId(self.end_effector)
         self.damping: FloatArray = np.array(model.damping, dtype=float).copy()  # [N·m·s/rad]
         self.damping.setflags(write=False)
+        self._name = name
+        # Per-link URDF values the model is made of (see "perturbation parts" above): from
+        # the tree from_urdf parsed, set by perturbed, else read from source.urdf, when first
+        # needed.
+        self._tree: ET.Element | None = None
+        self._description: _Description | None = None
+        self._values: dict[str, float] | None = None
+        self._checked = False
+        self._perturbation: dict[str, float] = {}
 
     # -- construction -----------------------------------------------------------------------
 
@@ -367,7 +848,9 @@ class ArmModel:
             locked_joints=tuple(locked_joints),
             robot=robot,
         )
-        return cls(model, source, end_effector)
+        arm = cls(model, source, end_effector)
+        arm._tree = root  # described on first use: the very tree the model was built from
+        return arm
 
     @classmethod
     def from_robot(cls, name: str) -> ArmModel:
@@ -397,7 +880,7 @@ class ArmModel:
 
     @property
     def name(self) -> str:
-        return self.source.robot or str(self.model.name)
+        return self._name or self.source.robot or str(self.model.name)
 
     @property
     def joint_names(self) -> list[str]:
@@ -421,6 +904,129 @@ class ArmModel:
     def new_data(self) -> pin.Data:
         """A fresh ``pinocchio.Data`` for a caller that runs its own loop."""
         return self.model.createData()
+
+    # -- physical parameters ----------------------------------------------------------------
+
+    @property
+    def perturbation(self) -> dict[str, float]:
+        """The values, by flat name, set on top of :attr:`source` by :meth:`perturbed` (empty
+        for an arm loaded from its file): ``source.urdf`` with these values is this plant."""
+        return dict(self._perturbation)
+
+    def parameters(self) -> dict[str, float]:
+        """The perturbable parameters by the flat names of ``urdf_tools.read_parameters``
+        (``link.mass``, ``link.com_x``.., ``link.ixx``.., ``joint.damping``,
+        ``joint.friction``, ``joint.origin_x/y/z``), in its order, for the model as it is.
+
+        Joint values are read from the pin.Model (damping, friction, joint placements and
+        fixed-joint frames). The model holds only per-body sums of link inertias (links
+        welded by fixed or locked joints are merged) and the rotated tensor R I Rᵀ, so link
+        values come from the per-link values the model was built from (taken once from the
+        URDF tree that :meth:`from_urdf` parsed, checked against the model, kept in step by
+        :meth:`perturbed`). Damping and friction of locked joints, which the model lacks,
+        come from there too.
+
+        Raises:
+            ModelError: the model is not the one its source URDF describes.
+        """
+        description, values = self._components()
+        model = self.model
+        read = dict(values)
+        for joint in description.joints:
+            name = joint.name
+            if joint.kind == "actuated":
+                read[f"{name}.damping"] = float(model.damping[joint.idx_v])
+                read[f"{name}.friction"] = float(model.friction[joint.idx_v])
+                child_placement = model.jointPlacements[joint.joint_id]
+            else:
+                child_placement = model.frames[joint.frame].placement
+            parent_placement = model.frames[description.link_frame(joint.parent)].placement
+            origin = parent_placement.actInv(child_placement).translation
+            for axis, coordinate in zip("xyz", origin, strict=True):
+                read[f"{name}.origin_{axis}"] = float(coordinate)
+        return {key: read[key] for key in description.keys}
+
+    def perturbed(self, values: Mapping[str, float], *, name: str | None = None) -> ArmModel:
+        """A new arm whose pin.Model is a copy of this one's with ``values`` set.
+
+        ``values`` are absolute, by the flat names of :meth:`parameters`: link mass, COM and
+        rotational inertia (in the link's inertial frame, as in ``<inertial>``), joint damping
+        and friction, and the translation of joint origins (their rotation is kept). Links
+        merged into one Pinocchio body (through fixed or locked joints) have the body's
+        inertia recomputed from its links, and moving a fixed joint's origin moves everything
+        welded beyond it (frames, inertias, the next joint's placement). The result equals
+        ``ArmModel.from_urdf`` of the URDF that ``urdf_tools.perturb_urdf`` writes, to
+        rounding. Damping and friction of locked joints are recorded but act on nothing.
+
+        The new arm keeps :attr:`source` (the unperturbed file), locked joints, package dirs
+        and end effector; :attr:`perturbation` records what was set. No state is shared with
+        this arm.
+
+        Args:
+            values: Flat name → new value (units of the parameter).
+            name: Name of the new arm; default ``"<name> (perturbed)"``.
+
+        Raises:
+            PerturbationError: an unknown link, joint or parameter (listing the valid ones).
+            ModelError: a value that is not a finite number or not physical (mass <= 0 of a
+                moved link, negative mass, damping or friction, an inertia that is not
+                positive-definite or breaks the triangle inequality), or a model that is not
+                the one its source URDF describes.
+        """
+        description, current = self._components()
+        source = self.name
+        known = set(description.keys)
+        updates: dict[str, float] = {}
+        for key, value in values.items():
+            if key not in known:
+                raise _unknown_parameter(key, description.keys, source)
+            number = isinstance(value, float) or (
+                isinstance(value, numbers.Real) and not isinstance(value, bool)
+            )
+            if not number or not math.isfinite(value):
+                raise ModelError(
+                    f"expected a finite number, got {value!r}", source=source, field=key
+                )
+            updates[key] = float(value)
+        merged = {**current, **updates}
+        _check_physical(description, merged, updates, source)
+        model = self.model.copy()
+        _write(model, _derive(description, merged))
+        arm = type(self)(
+            model,
+            self.source,
+            self.end_effector,
+            name=name if name is not None else f"{self.name} (perturbed)",
+        )
+        arm._description = description  # immutable, shared
+        arm._values = merged
+        arm._checked = True
+        arm._perturbation = {**self._perturbation, **updates}
+        return arm
+
+    def _components(self) -> tuple[_Description, dict[str, float]]:
+        """The description and per-link values of this model, checked once against it."""
+        if self._description is None or self._values is None:
+            path = self.source.urdf
+            root = self._tree
+            if root is None:
+                root = parse_urdf(path)
+                validate_urdf(root, path, self.source.locked_joints)
+                _continuous_as_revolute(root)
+            self._description, self._values = _describe(
+                root, self.model, path, self.source.locked_joints
+            )
+            self._tree = None
+        if not self._checked:
+            problem = _mismatch(self.model, _derive(self._description, self._values))
+            if problem is not None:
+                raise ModelError(
+                    f"the model does not match its URDF ({problem} differs): "
+                    "cannot read or perturb its parameters",
+                    source=self.source.urdf,
+                )
+            self._checked = True
+        return self._description, self._values
 
     # -- dynamics ---------------------------------------------------------------------------
 

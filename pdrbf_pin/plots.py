@@ -13,7 +13,7 @@ from ._io import atomic_write_bytes
 
 if TYPE_CHECKING:
     from .experiments import ExperimentRun
-    from .simulation import SimulationResult
+    from .simulation import RunResult
 
 #: Line colours per controller position (matplotlib's tab10 order).
 COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
@@ -40,8 +40,8 @@ def label(name: str) -> str:
 
 
 def _per_joint_figure(
-    results: Mapping[str, SimulationResult],
-    draw: Callable[[Any, int, str, SimulationResult, str], None],
+    results: Mapping[str, RunResult],
+    draw: Callable[[Any, int, str, RunResult, str], None],
     ylabel: str,
     title: str,
     joints: Sequence[int] | None = None,
@@ -66,7 +66,7 @@ def _per_joint_figure(
 
 
 def tracking_figure(
-    results: Mapping[str, SimulationResult], title: str = "", joints: Sequence[int] | None = None
+    results: Mapping[str, RunResult], title: str = "", joints: Sequence[int] | None = None
 ) -> Any:
     """Desired vs each controller's angle, one panel per joint (the paper's Figures 5-8)."""
     first = next(iter(results.values()))
@@ -74,25 +74,25 @@ def tracking_figure(
     def desired(axis: Any, joint: int) -> None:
         axis.plot(first.t, first.q_d[:, joint], "k--", lw=1.2, label="desired")
 
-    def angle(axis: Any, joint: int, colour: str, result: SimulationResult, name: str) -> None:
+    def angle(axis: Any, joint: int, colour: str, result: RunResult, name: str) -> None:
         axis.plot(result.t, result.q[:, joint], color=colour, lw=1.1, label=label(name))
 
     return _per_joint_figure(results, angle, "θ{} [rad]", title, joints, before=desired)
 
 
-def error_figure(results: Mapping[str, SimulationResult], title: str = "") -> Any:
+def error_figure(results: Mapping[str, RunResult], title: str = "") -> Any:
     """Tracking error e = q_d - q per joint and controller."""
 
-    def error(axis: Any, joint: int, colour: str, result: SimulationResult, name: str) -> None:
+    def error(axis: Any, joint: int, colour: str, result: RunResult, name: str) -> None:
         axis.plot(result.t, result.error[:, joint], color=colour, lw=1.0, label=label(name))
 
     return _per_joint_figure(results, error, "e{} [rad]", title)
 
 
-def torque_figure(results: Mapping[str, SimulationResult], title: str = "") -> Any:
+def torque_figure(results: Mapping[str, RunResult], title: str = "") -> Any:
     """Total torque per controller (solid) and the network's share τ_NN (dotted)."""
 
-    def torque(axis: Any, joint: int, colour: str, result: SimulationResult, name: str) -> None:
+    def torque(axis: Any, joint: int, colour: str, result: RunResult, name: str) -> None:
         axis.plot(result.t, result.tau[:, joint], color=colour, lw=1.0, label=f"τ {label(name)}")
         if "tau_nn" in result.signals:
             network = result.signals["tau_nn"][:, joint]
@@ -101,7 +101,7 @@ def torque_figure(results: Mapping[str, SimulationResult], title: str = "") -> A
     return _per_joint_figure(results, torque, "τ{} [N·m]", title)
 
 
-def weights_figure(results: Mapping[str, SimulationResult], title: str = "") -> Any:
+def weights_figure(results: Mapping[str, RunResult], title: str = "") -> Any:
     """‖W(t)‖_F of each learning run (drift shows as unbounded growth)."""
     figure, axes = _figure(1, height=3.2)
     axis = axes[0]
@@ -118,7 +118,7 @@ def weights_figure(results: Mapping[str, SimulationResult], title: str = "") -> 
     return figure
 
 
-def plot_result(result: SimulationResult, joints: list[int] | None = None) -> Any:
+def plot_result(result: RunResult, joints: list[int] | None = None) -> Any:
     """One run: tracking, error and torque per joint, in one figure."""
     joints = list(range(result.n)) if joints is None else joints
     figure, axes = _figure(3 * len(joints), height=1.8)

@@ -20,15 +20,19 @@ import numpy as np
 from ._io import atomic_write_text
 from .controllers.rbf import PAPER_ALPHA
 from .errors import ConfigError
+from .executors import Executor
 from .experiments import (
     Experiment,
     ExperimentRun,
+    Setup,
+    as_setup,
     improvement,
     run_controller,
     run_experiments,
     save_run,
 )
 from .metrics import aggregate_indices
+from .model import ArmModel
 from .paper import FIGURES, INDICES, RESULT_TABLES, TABLE4, TABLE9, PaperTable
 
 #: Relative difference beyond which a value is flagged as not reproduced.
@@ -166,13 +170,13 @@ FIT_INDICES = ("itae", "ise", "iae")
 
 
 def _fit_residuals(
-    experiment: Experiment,
+    setup: Setup,
     amplitude: Sequence[float] | np.ndarray,
     aggregation: str,
     controller: str,
 ) -> np.ndarray:
     values = ", ".join(f"{a:.17g}" for a in amplitude)
-    trial = experiment.with_overrides(
+    trial = setup.with_overrides(
         [f"reference.amplitude=[{values}]", f'aggregation="{aggregation}"']
     )
     aggregate = run_controller(trial, controller).metrics.aggregate
@@ -181,7 +185,7 @@ def _fit_residuals(
 
 
 def fit_step_amplitudes(
-    experiment: Experiment,
+    experiment: Setup | Experiment,
     *,
     aggregation: str = "sum",
     start: Sequence[float] | None = None,
@@ -194,16 +198,17 @@ def fit_step_amplitudes(
     """
     from scipy.optimize import least_squares
 
-    reference = experiment.config.reference
+    setup = as_setup(experiment)
+    reference = setup.config.reference
     if reference.kind != "step":
         raise ConfigError(
             "the amplitude fit needs a step reference",
-            source=experiment.source,
+            source=setup.source,
             field="reference.kind",
         )
-    if controller not in experiment.config.controllers:
+    if controller not in setup.config.controllers:
         raise ConfigError(
-            f"no controller {controller!r} to fit", source=experiment.source, field="controllers"
+            f"no controller {controller!r} to fit", source=setup.source, field="controllers"
         )
     x0 = np.asarray(start if start is not None else reference.amplitude, dtype=float)
     evaluations = 0
@@ -211,7 +216,7 @@ def fit_step_amplitudes(
     def residuals(x: np.ndarray) -> np.ndarray:
         nonlocal evaluations
         evaluations += 1
-        return _fit_residuals(experiment, x, aggregation, controller)
+        return _fit_residuals(setup, x, aggregation, controller)
 
     solution = least_squares(
         residuals, x0, bounds=(0.01, 3.0), diff_step=1e-4, xtol=1e-10, ftol=1e-12
@@ -468,6 +473,7 @@ def reproduce(
     *,
     experiments_dir: str | Path | None = None,
     jobs: int = 2,
+    executor: Executor | None = None,
     sensitivity: bool = True,
     progress: Callable[[int], None] | None = None,
     on_total: Callable[[int], None] | None = None,
@@ -477,7 +483,8 @@ def reproduce(
     Args:
         out_dir: Results folder (``report.md``, one results directory per test, figures).
         experiments_dir: Folder of ``step.toml`` … ``uncertainty.toml``.
-        jobs: Worker processes.
+        jobs: Worker processes (when no ``executor`` is given).
+        executor: Where the runs go (see :func:`~pdrbf_pin.executors.make_executor`).
         sensitivity: Whether to run the sensitivity study for tests that do not reproduce.
         progress: Called with 1 after each finished run.
         on_total: Called once the number of runs is known (before they start).
@@ -485,8 +492,8 @@ def reproduce(
     out_dir = Path(out_dir)
     folder = Path(experiments_dir) if experiments_dir is not None else default_experiments_dir()
     experiments = {test: Experiment.load(folder / f"{test}.toml") for test in TESTS}
-    for experiment in experiments.values():
-        experiment.check()
+    models: dict[str, ArmModel] = {}  # the four tests share their models
+    setups = {test: experiments[test].build(models=models) for test in TESTS}
     out_dir.mkdir(parents=True, exist_ok=True)
     variant_urdfs = _variant_urdfs(out_dir) if sensitivity else {}
     candidates = (
@@ -507,7 +514,9 @@ def reproduce(
     base_runs = dict(
         zip(
             TESTS,
-            run_experiments(list(experiments.values()), jobs=jobs, progress=progress),
+            run_experiments(
+                list(setups.values()), jobs=jobs, executor=executor, progress=progress
+            ),
             strict=True,
         )
     )
@@ -525,12 +534,16 @@ def reproduce(
     tables = {table.experiment: table for table in RESULT_TABLES}
     planned = [(test, variant) for test in studied for variant in candidates[test]]
     to_run = [
-        (test, variant, experiments[test].with_overrides(variant.overrides))
+        (test, variant, setups[test].with_overrides(variant.overrides))
         for test, variant in planned
         if variant.overrides
     ]
     variant_runs = (
-        iter(run_experiments([item[2] for item in to_run], jobs=jobs, progress=progress))
+        iter(
+            run_experiments(
+                [item[2] for item in to_run], jobs=jobs, executor=executor, progress=progress
+            )
+        )
         if to_run
         else iter(())
     )

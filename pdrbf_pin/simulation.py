@@ -15,25 +15,32 @@ sample i - k (the initial state before that): a sensor-to-actuator delay of k·T
 Divergence. A run stops when the state is not finite or ‖q̇‖∞ exceeds ``max_speed``; the
 result is kept up to that sample and marked diverged, with the time and the reason.
 
-Determinism. Same inputs, same bits: no randomness and no threads in the loop.
+Batches. B runs, each with its own plant, advance in lock-step: the controller's law runs on
+``(B, n)`` arrays (or per run on copies, for a law written per run), the plant step is one
+compiled call into Pinocchio for the whole batch (:mod:`pdrbf_pin.plant`). A single run is a
+batch of one. A diverged run is frozen at rest and no longer integrated; the others go on.
+
+Determinism. Same inputs, same bits, for any batch size and thread count: each run's
+arithmetic is independent of the others' and of the order the threads take them.
 """
 
 from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
+from numba import njit
 
-from . import _kernels
 from .controllers.base import ContinuousController, Controller
 from .errors import ResultsError, SimulationError
+from .metrics import Metrics, MetricsStream, compute_metrics
 from .model import ArmModel
+from .plant import PlantBatch, rk4, semi_implicit_euler
 from .references import Reference
 
 INTEGRATORS = ("rk4", "semi_implicit_euler")
@@ -183,8 +190,9 @@ class FunctionDisturbance(Disturbance):
 
 
 @dataclass
-class SimulationResult:
-    """Time series at the control rate, ``(K, ...)`` with K = N + 1 samples (fewer if diverged).
+class RunResult:
+    """One run's time series at the control rate, ``(K, ...)`` with K = N + 1 samples (fewer if
+    diverged): the single-run view of a :class:`SimulationResult`.
 
     Attributes:
         t: Sample times [s], ``(K,)``.
@@ -254,7 +262,7 @@ class SimulationResult:
         return atomic_write_bytes(path, buffer.getvalue())
 
     @classmethod
-    def from_npz(cls, path: str | Path) -> SimulationResult:
+    def from_npz(cls, path: str | Path) -> RunResult:
         """Load a result written by :meth:`to_npz`."""
         import json
 
@@ -319,6 +327,110 @@ class SimulationResult:
         return plot_result(self, joints)
 
 
+@dataclass
+class SimulationResult:
+    """B runs in lock-step, at the control rate: the result of :func:`simulate`.
+
+    ``result[i]`` (or :meth:`run`) is run i's :class:`RunResult`. Trajectories are kept with
+    ``log="full"``; with ``log="metrics"`` only the streamed :attr:`streamed_metrics` are.
+
+    Attributes:
+        t: Sample times [s], ``(K,)``.
+        q_d, v_d, a_d: Reference at the samples, ``(K, n)``; ``disturbance``: τ_dist, ``(K, n)``.
+        q, v, tau: Per run, ``(B, K, n)`` [rad], [rad/s], [N·m]; NaN after a run's last sample.
+            ``None`` with ``log="metrics"``.
+        signals: Controller internals per run, each ``(B, K, ...)`` (empty with metrics only).
+        last: Index of each run's last sample, ``(B,)`` (K - 1 unless it diverged).
+        reasons: Why each run diverged (``None``: it did not).
+        adaptation_steps: Learning-law updates performed per run, ``(B,)``.
+        controller: Controller name; ``plants``: each run's plant description.
+        streamed_metrics: Per run, the indices accumulated during the run (``log="metrics"``).
+        native: Whether the compiled plant step ran; ``threads``: its thread count.
+    """
+
+    t: np.ndarray
+    q_d: np.ndarray
+    v_d: np.ndarray
+    a_d: np.ndarray
+    disturbance: np.ndarray
+    q: np.ndarray | None
+    v: np.ndarray | None
+    tau: np.ndarray | None
+    signals: dict[str, np.ndarray]
+    last: np.ndarray
+    reasons: list[str | None]
+    adaptation_steps: np.ndarray
+    controller: str
+    plants: tuple[str, ...]
+    duration: float
+    streamed_metrics: list[Metrics] | None = None
+    native: bool = False
+    threads: int = 1
+
+    def __len__(self) -> int:
+        return int(self.last.shape[0])
+
+    def __getitem__(self, index: int) -> RunResult:
+        return self.run(index)
+
+    def __iter__(self) -> Iterator[RunResult]:
+        return (self.run(index) for index in range(len(self)))
+
+    @property
+    def diverged(self) -> np.ndarray:
+        """Whether each run diverged, ``(B,)``."""
+        return np.array([reason is not None for reason in self.reasons])
+
+    def run(self, index: int) -> RunResult:
+        """Run ``index`` as a :class:`RunResult` (for metrics, plots, export)."""
+        if self.q is None or self.v is None or self.tau is None:
+            raise ResultsError(
+                "this result kept only its metrics (log='metrics'); simulate with "
+                "log='full' for trajectories"
+            )
+        if not -len(self) <= index < len(self):
+            raise IndexError(f"run {index} of {len(self)}")
+        index %= len(self)
+        count = int(self.last[index]) + 1
+        reason = self.reasons[index]
+        return RunResult(
+            t=self.t[:count],
+            q=self.q[index, :count],
+            v=self.v[index, :count],
+            q_d=self.q_d[:count],
+            v_d=self.v_d[:count],
+            a_d=self.a_d[:count],
+            tau=self.tau[index, :count],
+            disturbance=self.disturbance[:count],
+            signals={name: log[index, :count] for name, log in self.signals.items()},
+            controller=self.controller,
+            plant=self.plants[index],
+            duration=self.duration,
+            diverged=reason is not None,
+            diverged_at=float(self.t[count - 1]) if reason is not None else None,
+            reason=reason,
+            adaptation_steps=int(self.adaptation_steps[index]),
+        )
+
+    def metrics(
+        self, *, aggregation: str = "sum", step_instants: np.ndarray | None = None
+    ) -> list[Metrics]:
+        """Each run's indices: the streamed ones, or computed from the kept trajectories."""
+        if self.streamed_metrics is not None:
+            if self.streamed_metrics and self.streamed_metrics[0].aggregate.aggregation != (
+                aggregation
+            ):
+                raise ResultsError(
+                    f"the metrics were streamed with aggregation "
+                    f"{self.streamed_metrics[0].aggregate.aggregation!r}, not {aggregation!r}"
+                )
+            return list(self.streamed_metrics)
+        return [
+            compute_metrics(run, aggregation=aggregation, step_instants=step_instants)
+            for run in self
+        ]
+
+
 def _initial_state(values: np.ndarray | None, n: int, name: str) -> np.ndarray:
     if values is None:
         return np.zeros(n)
@@ -328,56 +440,88 @@ def _initial_state(values: np.ndarray | None, n: int, name: str) -> np.ndarray:
     return array
 
 
-class _ContinuousStepper:
-    """One plant step of [q, q̇, z] for a continuous-time controller (law at every stage)."""
+LOG_LEVELS = ("full", "metrics")
+
+
+@njit(cache=True)
+def _log_sample(k: int, sources: tuple[np.ndarray, ...], logs: tuple[np.ndarray, ...]) -> None:
+    """logs[i][:, k] = sources[i] for each pair: sources (B, m_i), logs (B, K, m_i)."""
+    for i in range(len(sources)):
+        source, log = sources[i], logs[i]
+        for b in range(source.shape[0]):
+            for j in range(source.shape[1]):
+                log[b, k, j] = source[b, j]
+
+
+def _log_sample_numpy(
+    k: int, sources: tuple[np.ndarray, ...], logs: tuple[np.ndarray, ...]
+) -> None:
+    """:func:`_log_sample` for signals the kernel does not take (not float64)."""
+    for source, log in zip(sources, logs, strict=True):
+        log[:, k] = source
+
+
+def _flat_log(log: np.ndarray) -> np.ndarray:
+    """A (B, K, ...) log as a (B, K, m) view."""
+    return log.reshape(log.shape[0], log.shape[1], -1)
+
+
+class _ContinuousPlant:
+    """[q, q̇, z] of B runs advanced together: the law is evaluated at every integrator stage.
+
+    Used for a :class:`ContinuousController`, whose state z is integrated with the plant.
+    """
 
     def __init__(
         self,
-        plant: ArmModel,
+        plant: PlantBatch,
         controller: ContinuousController,
         reference: Reference,
         h: float,
-        rk4: bool,
+        integrator: str,
     ):
-        self.model, self.data, self.damping = plant.model, plant.new_data(), plant.damping
-        self.controller, self.reference, self.h, self.rk4 = controller, reference, h, rk4
+        self.plant, self.controller, self.reference = plant, controller, reference
+        self.h, self.integrator = h, integrator
+        self._acceleration = np.zeros((plant.batch, plant.n))
 
     def _slopes(
-        self, t: float, q: np.ndarray, v: np.ndarray, z: np.ndarray, disturbance: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        q_d, v_d, a_d = self.reference.at(t)
-        tau, z_dot = self.controller.evaluate(q, v, q_d, v_d, a_d, z)
-        a = pin.aba(self.model, self.data, q, v, tau + disturbance - self.damping * v)
-        return v, a, z_dot
+        self, disturbance: np.ndarray, alive: np.ndarray, x: tuple[np.ndarray, ...]
+    ) -> tuple[np.ndarray, ...]:
+        q, v, z = (np.ascontiguousarray(part) for part in x[:3])
+        q_d, v_d, a_d = self.reference.at(float(x[3]))
+        tau, z_dot = self.controller.evaluate_batch(q, v, q_d, v_d, a_d, z)
+        acceleration = np.zeros_like(v)
+        effort = np.ascontiguousarray(tau + disturbance)
+        self.plant.accelerations(q, v, effort, alive, acceleration)
+        return v, acceleration, z_dot, np.array(1.0)
 
-    def advance(self, t: float, q: np.ndarray, v: np.ndarray, disturbance: np.ndarray) -> float:
-        """Advance q, q̇ (in place) and the controller's state by one step; return ‖q̇‖∞."""
-        h, z = self.h, self.controller.state
-        if self.rk4:
-            k1 = self._slopes(t, q, v, z, disturbance)
-            k2 = self._slopes(
-                t + h / 2, q + h / 2 * k1[0], v + h / 2 * k1[1], z + h / 2 * k1[2], disturbance
-            )
-            k3 = self._slopes(
-                t + h / 2, q + h / 2 * k2[0], v + h / 2 * k2[1], z + h / 2 * k2[2], disturbance
-            )
-            k4 = self._slopes(t + h, q + h * k3[0], v + h * k3[1], z + h * k3[2], disturbance)
-            steps = [(k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) * (h / 6) for i in range(3)]
-            q += steps[0]
-            v += steps[1]
-            z += steps[2]
-        else:
-            _, a, z_dot = self._slopes(t, q, v, z, disturbance)
-            v += h * a
-            q += h * v
-            z += h * z_dot
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v)) and np.all(np.isfinite(z))):
-            return math.inf
-        return float(np.abs(v).max())
+    def advance(
+        self,
+        t: float,
+        q: np.ndarray,
+        v: np.ndarray,
+        disturbance: np.ndarray,
+        alive: np.ndarray,
+        speed: np.ndarray,
+    ) -> None:
+        """One plant step from time t [s]: q, q̇ and the controller's z in place; ``speed`` out."""
+        z = self.controller.batch_state
+        integrate = rk4 if self.integrator == "rk4" else semi_implicit_euler
+        new = integrate(
+            lambda x: self._slopes(disturbance, alive, x), (q, v, z, np.array(t)), self.h
+        )
+        for target, value in zip((q, v, z), new[:3], strict=True):
+            target[alive] = value[alive]
+        self.controller.store_state()
+        finite = np.isfinite(q).all(axis=1) & np.isfinite(v).all(axis=1)
+        finite &= np.isfinite(z).all(axis=1)
+        with np.errstate(invalid="ignore"):
+            fastest = np.abs(v).max(axis=1)
+        np.copyto(speed, np.where(finite, fastest, np.inf), where=alive)
 
 
 def simulate(
-    plant: ArmModel,
+    plant: ArmModel | Sequence[ArmModel],
     controller: Controller,
     reference: Reference,
     settings: SimulationSettings,
@@ -386,129 +530,207 @@ def simulate(
     v0: np.ndarray | None = None,
     disturbance: Disturbance | None = None,
     name: str | None = None,
+    log: str = "full",
+    aggregation: str = "sum",
+    step_instants: np.ndarray | None = None,
+    threads: int = 1,
+    native: bool | None = None,
 ) -> SimulationResult:
-    """Run ``controller`` on ``plant`` tracking ``reference``.
+    """Run ``controller`` on one plant or on B plants in lock-step, tracking ``reference``.
+
+    A single run is a batch of one: ``simulate(arm, ...)[0]`` is its :class:`RunResult`.
 
     Args:
-        plant: The "real" arm being integrated.
-        controller: Sampled once per control period; reset before the run.
-        reference: Desired trajectory (``reference.n`` must equal ``plant.n``).
+        plant: The "real" arm being integrated, or one arm per run (same joint count).
+        controller: Its law is run for every run (batched, or per run on copies); it is set
+            up for the batch (:meth:`Controller.start`) before the run.
+        reference: Desired trajectory (``reference.n`` must equal the plants' n), shared.
         settings: Timing, integrator, divergence bound, delay.
-        q0, v0: Initial state [rad], [rad/s], ``(n,)``; default zero (at rest).
-        disturbance: Torque added at the plant input.
+        q0, v0: Initial state [rad], [rad/s], ``(n,)``, shared; default zero (at rest).
+        disturbance: Torque added at the plant input, shared.
         name: Controller label in the result (default ``controller.kind``).
+        log: ``"full"`` keeps every signal of every run; ``"metrics"`` keeps only the
+            indices, accumulated during the run (memory independent of the duration).
+        aggregation: For ``log="metrics"``: see :func:`~pdrbf_pin.metrics.aggregate_indices`.
+        step_instants: For ``log="metrics"``: steps for settling time and overshoot
+            (default: the reference's own, :meth:`Reference.step_instants`).
+        threads: Threads of the compiled plant step (results do not depend on it).
+        native: ``False`` forces the numpy fallback of the plant step; default: compiled
+            when available (see :mod:`pdrbf_pin.plant`).
     """
-    n = plant.n
-    if controller.n != n or reference.n != n:
-        raise SimulationError(
-            f"the plant has {n} joints, the controller {controller.n}, the reference {reference.n}"
+    plants = [plant] if isinstance(plant, ArmModel) else list(plant)
+    if not plants:
+        raise SimulationError("no plant to simulate")
+    if log not in LOG_LEVELS:
+        raise SimulationError(f"unknown log level {log!r}; expected one of {LOG_LEVELS}")
+    batch, n = len(plants), plants[0].n
+    if any(arm.n != n for arm in plants) or controller.n != n or reference.n != n:
+        counts = sorted({arm.n for arm in plants})
+        plant_text = (
+            f"the plant has {n} joints" if len(counts) == 1 else f"the plants have {counts} joints"
         )
-    q = _initial_state(q0, n, "initial.q")
-    v = _initial_state(v0, n, "initial.v")
+        raise SimulationError(
+            f"{plant_text}, the controller {controller.n}, the reference {reference.n}"
+        )
+    if threads < 1:
+        raise SimulationError(f"expected at least one thread, got {threads}", field="threads")
+    continuous = isinstance(controller, ContinuousController)
+    if continuous and settings.delay_samples:
+        raise SimulationError(
+            "a continuous-time controller cannot run with a delay", field="delay_samples"
+        )
+    start_q = _initial_state(q0, n, "initial.q")
+    start_v = _initial_state(v0, n, "initial.v")
     samples, substeps, h = settings.samples, settings.substeps, settings.step
-    times = np.arange(samples + 1) * settings.control_period
+    count = samples + 1
+    times = np.arange(count) * settings.control_period
     q_d, v_d, a_d = reference.evaluate(times)
-    plant_times = (np.arange(samples * substeps + 1) * h).reshape(-1)
+    plant_times = np.arange(samples * substeps + 1) * h
     if disturbance is not None:
         torque_disturbance = disturbance.sample(plant_times, n)
     else:
         torque_disturbance = np.zeros((plant_times.shape[0], n))
     has_disturbance = bool(np.any(torque_disturbance))
 
-    controller.reset()
-    q_log = np.empty((samples + 1, n))
-    v_log = np.empty((samples + 1, n))
-    tau_log = np.empty((samples + 1, n))
-    signal_items = list(controller.signals.items())
-    signal_logs = [np.empty((samples + 1, *value.shape)) for _, value in signal_items]
-    sources = [value for _, value in signal_items]
-
-    model, data, damping = plant.model, plant.new_data(), plant.damping
-    aba = pin.aba
-    stage = _kernels.damped_stage
-    rk4 = settings.integrator == "rk4"
-    half, full = 0.5 * h, h
-    q_stage, tau_eff = np.empty(n), np.empty(n)
-    v2, v3, v4 = np.empty(n), np.empty(n), np.empty(n)
+    dynamics = PlantBatch(
+        [arm.model for arm in plants],
+        np.array([arm.damping for arm in plants]),
+        threads=threads,
+        native=native,
+    )
+    controller.start(batch, threads)
+    q = np.tile(start_q, (batch, 1))
+    v = np.tile(start_v, (batch, 1))
+    full = log == "full"
+    stream = (
+        MetricsStream(
+            times,
+            q_d,
+            start_q,
+            batch,
+            reference.step_instants() if step_instants is None else step_instants,
+            aggregation,
+        )
+        if not full
+        else None
+    )
+    if full:
+        q_log = np.full((batch, count, n), np.nan)
+        v_log, tau_log = np.full_like(q_log, np.nan), np.full_like(q_log, np.nan)
+        signal_logs = {
+            key: np.full((batch, count, *value.shape[1:]), np.nan)
+            for key, value in controller.batch_signals.items()
+        }
     delay = settings.delay_samples
-    max_speed = settings.max_speed
-    compute, commit = controller.compute, controller.commit
-    diverged_reason: str | None = None
-    last = samples
-    speed = 0.0
-    continuous = None
-    if isinstance(controller, ContinuousController):
-        if delay:
-            raise SimulationError(
-                "a continuous-time controller cannot run with a delay", field="delay_samples"
-            )
-        continuous = _ContinuousStepper(plant, controller, reference, h, rk4)
+    history_q = np.zeros((delay + 1, batch, n))
+    history_v = np.zeros((delay + 1, batch, n))
+    alive = np.ones(batch, dtype=bool)
+    alive_rows = np.arange(batch, dtype=np.int64)
+    last = np.full(batch, samples)
+    adaptation = np.full(batch, count)
+    reasons: list[str | None] = [None] * batch
+    frozen: dict[int, tuple[np.ndarray, ...]] = {}  # a diverged run's last sample
+    speed = np.zeros(batch)
+    max_speed, integrator = settings.max_speed, settings.integrator
+    stepper = (
+        _ContinuousPlant(dynamics, controller, reference, h, integrator)  # type: ignore[arg-type]
+        if continuous
+        else None
+    )
+    compute, commit = controller._torque_batch, controller.commit
+    step = dynamics.step
+    signal_items = list(controller.batch_signals.items())
+    # Per-sample rows as lists: cheaper to index in the loop than the arrays.
+    references = list(zip(q_d, v_d, a_d, strict=True))
+    windows = [
+        torque_disturbance[k * substeps : (k + 1) * substeps] if has_disturbance else None
+        for k in range(samples)
+    ]
+    # The log as 3-d views (B, K, m), written by one kernel call a sample: the signals'
+    # current values as 2-d views (B, m) of the controller's arrays.
+    if full:
+        series = tuple(
+            _flat_log(log) for log in (tau_log, *(signal_logs[key] for key, _ in signal_items))
+        )
+        sources = tuple(value.reshape(batch, -1) for _, value in signal_items)
+        state_series = (_flat_log(q_log), _flat_log(v_log))
+        uniform = all(value.dtype == np.float64 and value.flags.c_contiguous for value in sources)
+        log_signals = _log_sample if uniform else _log_sample_numpy
 
-    for k in range(samples + 1):
-        q_log[k] = q
-        v_log[k] = v
-        if delay and k >= delay:
-            tau = compute(q_log[k - delay], v_log[k - delay], q_d[k], v_d[k], a_d[k])
-        elif delay:
-            tau = compute(q_log[0], v_log[0], q_d[k], v_d[k], a_d[k])
+    for k in range(count):
+        if full:
+            _log_sample(k, (q, v), state_series)
         else:
-            tau = compute(q, v, q_d[k], v_d[k], a_d[k])
-        tau_log[k] = tau
-        for log, source in zip(signal_logs, sources, strict=True):
-            log[k] = source
+            stream.add(k, q, alive_rows)  # type: ignore[union-attr]
+        if delay:
+            slot = k % (delay + 1)
+            history_q[slot], history_v[slot] = q, v
+            seen = (k - delay) % (delay + 1) if k >= delay else 0
+            tau = compute(history_q[seen], history_v[seen], *references[k])
+        else:
+            tau = compute(q, v, *references[k])
+        if full:
+            log_signals(k, (tau, *sources), series)
         commit()
         if k == samples:
             break
-        for sub in range(substeps):
-            u = tau + torque_disturbance[k * substeps + sub] if has_disturbance else tau
-            if continuous is not None:
-                t_sub = float(times[k]) + sub * h
-                speed = continuous.advance(t_sub, q, v, torque_disturbance[k * substeps + sub])
-            elif rk4:
-                stage(q, v, v, v, 0.0, u, damping, q_stage, v2, tau_eff)
-                a1 = aba(model, data, q, v, tau_eff)
-                stage(q, v, v, a1, half, u, damping, q_stage, v2, tau_eff)
-                a2 = aba(model, data, q_stage, v2, tau_eff)
-                stage(q, v, v2, a2, half, u, damping, q_stage, v3, tau_eff)
-                a3 = aba(model, data, q_stage, v3, tau_eff)
-                stage(q, v, v3, a3, full, u, damping, q_stage, v4, tau_eff)
-                a4 = aba(model, data, q_stage, v4, tau_eff)
-                speed = _kernels.rk4_finish(q, v, v2, v3, v4, a1, a2, a3, a4, h)
-            else:
-                stage(q, v, v, v, 0.0, u, damping, q_stage, v2, tau_eff)
-                speed = _kernels.euler_finish(q, v, aba(model, data, q, v, tau_eff), h)
-        if speed > max_speed:  # +inf when the state is not finite
-            diverged_reason = (
-                f"|q̇| = {speed:.3g} rad/s exceeds max_speed {max_speed:g} rad/s"
-                if math.isfinite(speed)
-                else "the state is not finite"
-            )
-            last = k + 1
-            q_log[last] = q
-            v_log[last] = v
-            tau_log[last] = tau
-            for log, source in zip(signal_logs, sources, strict=True):
-                log[last] = source
-            break
+        window = windows[k]
+        if stepper is not None:
+            zero = np.zeros(n)
+            for sub in range(substeps):
+                pushed = zero if window is None else window[sub]
+                stepper.advance(float(times[k]) + sub * h, q, v, pushed, alive, speed)
+            fast = int(np.count_nonzero(alive & (speed > max_speed)))
+        else:
+            fast = step(q, v, tau, window, h, substeps, integrator, alive, speed, max_speed)
+        if fast:  # +inf when the state is not finite
+            for b in np.flatnonzero(alive & (speed > max_speed)).tolist():
+                reasons[b] = (
+                    f"|q̇| = {speed[b]:.3g} rad/s exceeds max_speed {max_speed:g} rad/s"
+                    if math.isfinite(speed[b])
+                    else "the state is not finite"
+                )
+                last[b], adaptation[b] = k + 1, k + 1
+                alive[b] = False
+                frozen[b] = (
+                    q[b].copy(),
+                    v[b].copy(),
+                    np.array(tau[b]),
+                    *(np.array(value[b]) for _, value in signal_items),
+                )
+                if stream is not None:
+                    stream.add(k + 1, q, np.array([b], dtype=np.int64))
+                # No more dynamics for a diverged run: held at rest so its law stays finite.
+                q[b], v[b], speed[b] = 0.0, 0.0, 0.0
+            alive_rows = np.flatnonzero(alive).astype(np.int64)
+            if not alive.any():
+                break
 
-    count = last + 1
+    if full:
+        for b, values in frozen.items():
+            row = int(last[b])
+            q_log[b, row], v_log[b, row], tau_log[b, row] = values[:3]
+            for (key, _), value in zip(signal_items, values[3:], strict=True):
+                signal_logs[key][b, row] = value
+            for array in (q_log, v_log, tau_log, *signal_logs.values()):
+                array[b, row + 1 :] = np.nan
     return SimulationResult(
-        t=times[:count],
-        q=q_log[:count],
-        v=v_log[:count],
-        q_d=q_d[:count],
-        v_d=v_d[:count],
-        a_d=a_d[:count],
-        tau=tau_log[:count],
-        disturbance=torque_disturbance[: samples * substeps + 1 : substeps][:count],
-        signals={
-            name: log[:count] for (name, _), log in zip(signal_items, signal_logs, strict=True)
-        },
+        t=times,
+        q_d=q_d,
+        v_d=v_d,
+        a_d=a_d,
+        disturbance=torque_disturbance[::substeps][:count],
+        q=q_log if full else None,
+        v=v_log if full else None,
+        tau=tau_log if full else None,
+        signals=signal_logs if full else {},
+        last=last,
+        reasons=reasons,
+        adaptation_steps=adaptation,
         controller=name or controller.kind,
-        plant=plant.name,
+        plants=tuple(arm.name for arm in plants),
         duration=settings.duration,
-        diverged=diverged_reason is not None,
-        diverged_at=float(times[last]) if diverged_reason is not None else None,
-        reason=diverged_reason,
-        adaptation_steps=controller.samples,
+        streamed_metrics=stream.finish(last) if stream is not None else None,
+        native=dynamics.native,
+        threads=threads,
     )

@@ -18,7 +18,8 @@ import numpy as np
 
 from .controllers import ContinuousController
 from .errors import ConfigError
-from .experiments import Experiment, run_experiments
+from .executors import Executor
+from .experiments import Experiment, Setup, as_setup, run_experiments
 
 
 @dataclass
@@ -60,16 +61,22 @@ class DelaySweep:
 
 
 def delay_sweep(
-    experiment: Experiment,
+    experiment: Setup | Experiment,
     *,
     max_ms: float,
     step_ms: float | None = None,
     threshold: float = 2.0,
     jobs: int = 2,
+    executor: Executor | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> DelaySweep:
-    """Run every controller at delays 0, step, 2·step, … ≤ ``max_ms`` (default step: T_c)."""
-    period_ms = experiment.config.control_period * 1e3
+    """Run every controller at delays 0, step, 2·step, … ≤ ``max_ms`` (default step: T_c).
+
+    The variants share the setup's loaded models; with an ``executor`` (or ``jobs`` > 1)
+    each run is rebuilt in its worker.
+    """
+    setup = as_setup(experiment)
+    period_ms = setup.config.control_period * 1e3
     step_ms = period_ms if step_ms is None else step_ms
     for name, value in (("--max-ms", max_ms), ("--step-ms", step_ms)):
         if not (math.isfinite(value) and value >= 0):
@@ -86,19 +93,18 @@ def delay_sweep(
         )
     steps = math.floor(max_ms / step_ms + 1e-9)
     samples = [k * round(ratio) for k in range(steps + 1)]
-    _, nominal = experiment.models()
     kept, skipped = [], {}
-    for name in experiment.config.controllers:
-        if isinstance(experiment.controller(name, nominal), ContinuousController):
+    for name in setup.controller_names:
+        if isinstance(setup.controller(name), ContinuousController):
             skipped[name] = "continuous-time controller: a sample delay does not apply"
         else:
             kept.append(name)
     variants = [
-        experiment.with_overrides([f"delay_samples={k}"]).with_controllers(kept) for k in samples
+        setup.with_overrides([f"delay_samples={k}"]).with_controllers(kept) for k in samples
     ]
-    runs = run_experiments(variants, jobs=jobs, progress=progress)
+    runs = run_experiments(variants, jobs=jobs, executor=executor, progress=progress)
     sweep = DelaySweep(
-        experiment.name, np.array(samples) * period_ms, threshold=threshold, skipped=skipped
+        setup.name, np.array(samples) * period_ms, threshold=threshold, skipped=skipped
     )
     for name in kept:
         sweep.itae[name] = np.array(
@@ -153,57 +159,30 @@ class MonteCarloTask:
 
 
 def _run_montecarlo_batch(task: MonteCarloTask) -> list[dict[str, Any]]:
-    from .batch import batchable, simulate_batch
-    from .experiments import perturbed_arm
-    from .metrics import compute_metrics
-    from .references import StepReference
-    from .simulation import simulate
-    from .urdf_tools import Perturbation
+    from .experiments import run_on_plants
 
-    experiment = Experiment.from_dict(
+    setup = Experiment.from_dict(
         task.experiment, source=Path(task.source) if task.source else None
-    )
-    base, nominal = experiment.models()
-    plants = [perturbed_arm(base, Perturbation(dict(values))) for values in task.values]
-    reference = experiment.reference(base.n)
-    q0, v0 = experiment.initial_state(base.n)
-    steps = reference.step_instants() if isinstance(reference, StepReference) else None
+    ).build()
+    plants = [setup.plant.perturbed(dict(values)) for values in task.values]
+    steps = setup.step_instants
     rows: list[dict[str, Any]] = [
         {"sample": sample, **values}
         for sample, values in zip(task.samples, task.values, strict=True)
     ]
-    settings, disturbance = experiment.settings(), experiment.disturbance()
-    for name in experiment.config.controllers:
-        controller = experiment.controller(name, nominal)
-        if batchable(controller):
-            batch = simulate_batch(
-                plants, controller, reference, settings, q0=q0, v0=v0, disturbance=disturbance
-            )
-            results = [batch.run(index) for index in range(len(plants))]
-        else:  # no vectorised law: the single-run engine, plant by plant
-            results = [
-                simulate(
-                    plant,
-                    experiment.controller(name, nominal),
-                    reference,
-                    settings,
-                    q0=q0,
-                    v0=v0,
-                    disturbance=disturbance,
-                )
-                for plant in plants
-            ]
-        for row, result in zip(rows, results, strict=True):
-            metrics = compute_metrics(
-                result, aggregation=experiment.config.aggregation, step_instants=steps
-            )
+    aggregation = setup.config.aggregation
+    for name in setup.controller_names:
+        batch = run_on_plants(setup, name, plants)
+        for row, metrics, diverged in zip(
+            rows, batch.metrics(aggregation=aggregation), batch.diverged, strict=True
+        ):
             for key in METRIC_KEYS:
                 row[f"{name}.{key}"] = _digits(getattr(metrics.aggregate, key))
             for joint, values in enumerate(metrics.joints, start=1):
                 if steps is not None:
                     row[f"{name}.q{joint}.settling_time_s"] = _digits(values.settling_time_s)
                     row[f"{name}.q{joint}.overshoot_pct"] = _digits(values.overshoot_pct)
-            row[f"{name}.diverged"] = result.diverged
+            row[f"{name}.diverged"] = bool(diverged)
     return rows
 
 
@@ -267,7 +246,7 @@ def _percentiles(values: np.ndarray) -> dict[str, float | None]:
 
 
 def montecarlo(
-    experiment: Experiment,
+    experiment: Setup | Experiment,
     *,
     count: int,
     fraction: float,
@@ -292,7 +271,7 @@ def montecarlo(
     import csv
 
     from .executors import SerialExecutor
-    from .urdf_tools import RandomPerturbation, read_parameters
+    from .urdf_tools import RandomPerturbation
 
     if count < 1:
         raise ConfigError(f"expected at least 1 sample, got {count}", field="--count")
@@ -300,15 +279,14 @@ def montecarlo(
         raise ConfigError(f"expected a fraction in (0, 1), got {fraction:g}", field="--perturb")
     if batch_size < 1:
         raise ConfigError(f"expected a batch size >= 1, got {batch_size}", field="--batch-size")
-    experiment.check()
+    setup = as_setup(experiment)
     out_dir = Path(out_dir)
     table = out_dir / "samples.csv"
     if table.exists() and not resume:
         raise ConfigError(
             "already holds samples.csv; pass --resume or another --out", source=out_dir
         )
-    plant, _ = experiment.models()
-    original = read_parameters(plant.source.urdf)
+    original = setup.plant.parameters()
     sampler = RandomPerturbation(fraction, include_lengths=True)
     seeds = np.random.SeedSequence(seed).spawn(count)
     values = [sampler.sample(original, np.random.default_rng(s)) for s in seeds]
@@ -318,7 +296,7 @@ def montecarlo(
             for row in csv.DictReader(stream):
                 done[int(row["sample"])] = row
     todo = [i for i in range(count) if i not in done]
-    raw, source = experiment.to_dict(), str(experiment.source) if experiment.source else None
+    raw, source = setup.experiment.to_dict(), str(setup.source) if setup.source else None
     tasks = [
         MonteCarloTask(raw, source, tuple(ids), tuple(values[i] for i in ids))
         for ids in (todo[i : i + batch_size] for i in range(0, len(todo), batch_size))
@@ -341,9 +319,7 @@ def montecarlo(
             if progress is not None:
                 progress(len(batch_rows))
     all_rows = [_parsed(done[i]) if i in done else rows[i] for i in range(count)]
-    result = MonteCarlo(
-        experiment.name, count, fraction, seed, list(experiment.config.controllers), all_rows
-    )
+    result = MonteCarlo(setup.name, count, fraction, seed, list(setup.controller_names), all_rows)
     _write_montecarlo(result, out_dir)
     return result
 

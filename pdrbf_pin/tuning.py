@@ -13,6 +13,7 @@ together by the batched engine.
 from __future__ import annotations
 
 import functools
+import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -22,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigError
-from .experiments import Experiment, run_controller
+from .experiments import Experiment, Setup, as_setup, run_controller
 
 TUNABLE = ("kp", "kd", "alpha")
 INDICES = ("itae", "ise", "iae", "rmse")
@@ -85,11 +86,8 @@ def _toml(values: list[float]) -> str:
     return repr(values[0]) if len(values) == 1 else "[" + ", ".join(repr(v) for v in values) + "]"
 
 
-def _base_values(
-    experiment: Experiment, controller: str, params: Sequence[str]
-) -> dict[str, list[float]]:
-    _, nominal = experiment.models()
-    built = experiment.controller(controller, nominal)
+def _base_values(setup: Setup, controller: str, params: Sequence[str]) -> dict[str, list[float]]:
+    built = setup.controller(controller)
     values: dict[str, list[float]] = {}
     for name in params:
         if name not in TUNABLE:
@@ -105,23 +103,29 @@ def _base_values(
     return values
 
 
+@functools.lru_cache(maxsize=4)
+def _worker_setup(raw: str, source: str | None) -> Setup:
+    """The experiment (JSON) built once per process: candidates reuse its loaded models."""
+    experiment = Experiment.from_dict(json.loads(raw), source=Path(source) if source else None)
+    return experiment.build()
+
+
 def _score(
     x: np.ndarray,
     *,
-    raw: dict[str, Any],
+    raw: str,
     source: str | None,
     controller: str,
     base: dict[str, list[float]],
     weights: dict[str, float],
     plants: tuple[dict[str, float], ...] = (),
 ) -> float:
-    experiment = Experiment.from_dict(raw, source=Path(source) if source else None)
     overrides, offset = [], 0
     for name, values in base.items():
         scaled = [v * math.exp(x[offset + i]) for i, v in enumerate(values)]
         offset += len(values)
         overrides.append(f"controllers.{controller}.{name}={_toml(scaled)}")
-    candidate = experiment.with_overrides(overrides)
+    candidate = _worker_setup(raw, source).with_overrides(overrides)
     if plants:
         return _robust_score(candidate, controller, weights, plants)
     run = run_controller(candidate, controller)
@@ -132,41 +136,28 @@ def _score(
 
 
 def _robust_score(
-    experiment: Experiment,
+    experiment: Setup | Experiment,
     controller: str,
     weights: dict[str, float],
     plants: tuple[dict[str, float], ...],
 ) -> float:
     """Mean objective over ``plants`` (perturbed parameter values), run as one batch."""
-    from .batch import simulate_batch
-    from .experiments import perturbed_arm
-    from .metrics import aggregate_indices
-    from .urdf_tools import Perturbation
+    from .experiments import run_on_plants
 
-    base, nominal = experiment.models()
-    arms = [perturbed_arm(base, Perturbation(dict(values))) for values in plants]
-    q0, v0 = experiment.initial_state(base.n)
-    batch = simulate_batch(
-        arms,
-        experiment.controller(controller, nominal),
-        experiment.reference(base.n),
-        experiment.settings(),
-        q0=q0,
-        v0=v0,
-        disturbance=experiment.disturbance(),
-    )
-    scores = []
-    for index in range(len(arms)):
-        run = batch.run(index)
-        if run.diverged:
-            return DIVERGED_PENALTY
-        aggregate = aggregate_indices(run.t, run.error, experiment.config.aggregation)
-        scores.append(sum(weight * getattr(aggregate, key) for key, weight in weights.items()))
+    setup = as_setup(experiment)
+    arms = [setup.plant.perturbed(dict(values)) for values in plants]
+    batch = run_on_plants(setup, controller, arms)
+    if batch.diverged.any():
+        return DIVERGED_PENALTY
+    scores = [
+        sum(weight * getattr(metrics.aggregate, key) for key, weight in weights.items())
+        for metrics in batch.metrics(aggregation=setup.config.aggregation)
+    ]
     return float(np.mean(scores))
 
 
 def tune(
-    experiment: Experiment,
+    experiment: Setup | Experiment,
     *,
     controller: str,
     params: Sequence[str],
@@ -186,8 +177,9 @@ def tune(
     """
     from scipy.optimize import differential_evolution
 
-    if controller not in experiment.config.controllers:
-        names = ", ".join(experiment.config.controllers)
+    setup = as_setup(experiment)
+    if controller not in setup.config.controllers:
+        names = ", ".join(setup.controller_names)
         raise ConfigError(
             f"no controller {controller!r}; the file has {names}", field="--controller"
         )
@@ -200,21 +192,21 @@ def tune(
         raise ConfigError(f"expected a number of plants >= 0, got {robust}", field="--robust")
     plants: tuple[dict[str, float], ...] = ()
     if robust:
-        from .urdf_tools import RandomPerturbation, read_parameters
+        from .urdf_tools import RandomPerturbation
 
         if not 0.0 < perturb < 1.0:
             raise ConfigError(f"expected a fraction in (0, 1), got {perturb:g}", field="--perturb")
         sampler = RandomPerturbation(perturb, include_lengths=True)
-        original = read_parameters(experiment.models()[0].source.urdf)
+        original = setup.plant.parameters()
         seeds = np.random.SeedSequence(seed).spawn(robust)
         plants = tuple(sampler.sample(original, np.random.default_rng(s)) for s in seeds)
-    only = experiment.with_controllers([controller]).to_dict()
-    base = _base_values(experiment, controller, params)
+    only = json.dumps(setup.experiment.with_controllers([controller]).to_dict())
+    base = _base_values(setup, controller, params)
     dims = sum(len(values) for values in base.values())
     score = functools.partial(
         _score,
         raw=only,
-        source=str(experiment.source) if experiment.source else None,
+        source=str(setup.source) if setup.source else None,
         controller=controller,
         base=base,
         weights=weights,

@@ -33,7 +33,7 @@ import pinocchio as pin
 from ._io import atomic_write_text
 from .errors import ModelError, PdrbfError, ResultsError
 from .model import ArmModel
-from .simulation import SimulationResult
+from .simulation import RunResult
 
 #: RGBA colour of each controller's arm, by position in the run (matplotlib's tab10).
 ARM_COLOURS = (
@@ -452,7 +452,7 @@ class Recording:
     """A results directory's arm and runs, ready to play."""
 
     arm: ArmModel
-    runs: dict[str, SimulationResult]
+    runs: dict[str, RunResult]
     directory: Path | None = None
 
     @classmethod
@@ -462,7 +462,7 @@ class Recording:
 
         directory = Path(directory)
         experiment, runs = load_results(directory)
-        plant, _ = experiment.models()
+        plant = experiment.build().plant
         for name, run in runs.items():
             if run.q.shape[1] != plant.n:
                 raise ResultsError(
@@ -515,9 +515,7 @@ class Viewer:
         self._visualizer: Any = None
 
     @classmethod
-    def for_result(
-        cls, arm: ArmModel, runs: Mapping[str, SimulationResult], **kwargs: Any
-    ) -> Viewer:
+    def for_result(cls, arm: ArmModel, runs: Mapping[str, RunResult], **kwargs: Any) -> Viewer:
         """A viewer of in-memory results (e.g. from :func:`pdrbf_pin.simulation.simulate`)."""
         return cls(Recording(arm, dict(runs)), **kwargs)
 

@@ -82,7 +82,7 @@ def test_computed_torque_with_an_exact_model_tracks_exactly(paper_arm):
         settings = SimulationSettings(2.0, control_period=period)
         result = simulate(
             paper_arm, ComputedTorqueController(paper_arm), reference, settings, q0=q0, v0=v0
-        )
+        )[0]
         errors.append(np.abs(result.error).max())
     # Only the zero-order hold separates it from exact tracking: the error is O(T_c).
     assert errors[0] < 1e-3
@@ -90,7 +90,7 @@ def test_computed_torque_with_an_exact_model_tracks_exactly(paper_arm):
     settings = SimulationSettings(2.0, control_period=1e-3)
     pdg = simulate(
         paper_arm, PDGravityController(paper_arm, 49.8, 16.1), reference, settings, q0=q0, v0=v0
-    )
+    )[0]
     assert np.abs(pdg.error).max() > 0.1
 
 
@@ -136,7 +136,7 @@ def test_continuous_state_is_integrated_with_the_plant(paper_arm, integrator):
     settings = SimulationSettings(
         0.5, control_period=0.01, plant_step=0.002, integrator=integrator
     )
-    simulate(paper_arm, clock, StepReference.create([0.0, 0.0], [0.0, 0.0]), settings)
+    simulate(paper_arm, clock, StepReference.create([0.0, 0.0], [0.0, 0.0]), settings)[0]
     assert clock.state[0] == pytest.approx(0.5, abs=1e-12)
 
 
@@ -146,7 +146,7 @@ def test_continuous_weights_converge_at_fourth_order(paper_arm):
     def final_weights(h):
         controller = FilteredRBFController(paper_arm, [16.0, 20.0], [3.0, 1.0], gamma=20.0)
         settings = SimulationSettings(1.0, control_period=0.001, plant_step=h)
-        simulate(paper_arm, controller, reference, settings)
+        simulate(paper_arm, controller, reference, settings)[0]
         return controller.state.copy()
 
     # Steps well inside RK4's stability region (K_d·(D⁻¹)₂₂ ≈ 540 s⁻¹ for joint 2).
@@ -168,7 +168,7 @@ def test_continuous_controller_refuses_a_delay(paper_arm):
             controller,
             StepReference.create([0.1, 0.1], [0.0, 0.0]),
             SimulationSettings(0.1, delay_samples=2),
-        )
+        )[0]
 
 
 def test_sigma_modification_stops_weight_drift():
@@ -201,7 +201,7 @@ def test_discrete_leakage_bounds_weights(paper_arm):
             SimulationSettings(6.0),
             q0=np.array([0.5, 0.3]),
             disturbance=SinusoidDisturbance((3.0, 1.0), 2.0),
-        )
+        )[0]
         return np.linalg.norm(result.signals["weights"].reshape(len(result.t), -1), axis=1)
 
     plain, leaky = run(0.0), run(5.0)
@@ -227,11 +227,11 @@ def test_verify_energy_cli(step_results):
 def test_verify_energy_detects_a_broken_log(step_results, tmp_path):
     import shutil
 
-    from pdrbf_pin.simulation import SimulationResult
+    from pdrbf_pin.simulation import RunResult
 
     broken = tmp_path / "broken"
     shutil.copytree(step_results, broken)
-    run = SimulationResult.from_npz(broken / "trajectories" / "pdg.npz")
+    run = RunResult.from_npz(broken / "trajectories" / "pdg.npz")
     run.tau = run.tau * 1.1  # the logged torque no longer matches what moved the arm
     run.to_npz(broken / "trajectories" / "pdg.npz")
     result = pdrbf("verify", "energy", str(broken))

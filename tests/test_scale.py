@@ -1,4 +1,4 @@
-"""At scale: the batched engine, Monte Carlo sweeps on every executor, gain tuning."""
+"""At scale: Monte Carlo sweeps on every executor, gain tuning (the engine: test_engine.py)."""
 
 from __future__ import annotations
 
@@ -6,64 +6,15 @@ import numpy as np
 import pytest
 from conftest import REPO, pdrbf
 
-from pdrbf_pin.batch import simulate_batch
-from pdrbf_pin.controllers import PAPER_KD, PAPER_KP, PDGravityController, RBFNNController
 from pdrbf_pin.errors import ConfigError
 from pdrbf_pin.executors import DaskExecutor, ExecutorError, ProcessExecutor, SerialExecutor
-from pdrbf_pin.experiments import Experiment, perturbed_arm
-from pdrbf_pin.references import StepReference
-from pdrbf_pin.simulation import SimulationSettings, StepDisturbance, simulate
+from pdrbf_pin.experiments import Experiment
+from pdrbf_pin.simulation import simulate
 from pdrbf_pin.sweeps import montecarlo
 from pdrbf_pin.tuning import parse_objective, tune
-from pdrbf_pin.urdf_tools import Perturbation, RandomPerturbation, read_parameters
+from pdrbf_pin.urdf_tools import RandomPerturbation, read_parameters
 
 STEP = REPO / "experiments" / "paper" / "step.toml"
-
-
-def sample_plants(arm, count, fraction=0.3, seed=0):
-    original = read_parameters(arm.source.urdf)
-    rng = np.random.default_rng(seed)
-    sampler = RandomPerturbation(fraction, include_lengths=True)
-    return [perturbed_arm(arm, Perturbation(sampler.sample(original, rng))) for _ in range(count)]
-
-
-@pytest.mark.parametrize("integrator", ["rk4", "semi_implicit_euler"])
-@pytest.mark.parametrize("kind", ["pdg", "pdg_rbfnn"])
-def test_batched_equals_single_run_engine(paper_arm, integrator, kind):
-    plants = sample_plants(paper_arm, 4)
-    reference = StepReference.create([0.5, 0.3], [0.0, 0.5])
-    settings = SimulationSettings(1.0, control_period=2e-3, plant_step=1e-3, integrator=integrator)
-    disturbance = StepDisturbance(0.7, (3.0, -2.0))
-
-    def controller():
-        if kind == "pdg":
-            return PDGravityController(paper_arm, PAPER_KP, PAPER_KD)
-        return RBFNNController(paper_arm, PAPER_KP, PAPER_KD, leakage=0.1, error_scale=[0.5, 2.0])
-
-    batch = simulate_batch(plants, controller(), reference, settings, disturbance=disturbance)
-    for index, plant in enumerate(plants):
-        single = simulate(plant, controller(), reference, settings, disturbance=disturbance)
-        run = batch.run(index)
-        np.testing.assert_allclose(run.q, single.q, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(run.v, single.v, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(run.tau, single.tau, rtol=1e-12, atol=1e-12)
-
-
-def test_batched_divergence_matches_single_runs(paper_arm):
-    plants = sample_plants(paper_arm, 3, seed=5)
-    reference = StepReference.create([0.5, 0.3], [0.0, 0.0])
-    settings = SimulationSettings(3.0, control_period=0.01, plant_step=0.001, max_speed=20.0)
-    batch = simulate_batch(
-        plants, PDGravityController(paper_arm, PAPER_KP, PAPER_KD), reference, settings
-    )
-    for index, plant in enumerate(plants):
-        single = simulate(
-            plant, PDGravityController(paper_arm, PAPER_KP, PAPER_KD), reference, settings
-        )
-        run = batch.run(index)
-        assert run.diverged == single.diverged
-        assert run.diverged_at == single.diverged_at
-        assert run.reason == single.reason
 
 
 @pytest.fixture(scope="module")
@@ -263,13 +214,13 @@ def test_robust_tuning_scores_the_mean_over_plants(short_step):
     base, nominal = short_step.models()
     singles = []
     for values in plants:
-        plant = perturbed_arm(base, Perturbation(values))
+        plant = base.perturbed(values)
         result = simulate(
             plant,
             short_step.controller("pdg", nominal),
             short_step.reference(2),
             short_step.settings(),
-        )
+        )[0]
         from pdrbf_pin.metrics import aggregate_indices
 
         singles.append(aggregate_indices(result.t, result.error).itae)

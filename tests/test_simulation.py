@@ -16,7 +16,7 @@ from pdrbf_pin.model import ArmModel
 from pdrbf_pin.references import StepReference
 from pdrbf_pin.simulation import (
     FunctionDisturbance,
-    SimulationResult,
+    RunResult,
     SimulationSettings,
     StepDisturbance,
     simulate,
@@ -73,7 +73,9 @@ def test_convergence_order_on_a_known_solution(integrator, order):
         settings = SimulationSettings(
             duration, control_period=0.2, plant_step=h, integrator=integrator
         )
-        result = simulate(arm, ConstantTorque([tau]), StepReference.create([0.0], [0.0]), settings)
+        result = simulate(
+            arm, ConstantTorque([tau]), StepReference.create([0.0], [0.0]), settings
+        )[0]
         errors.append(abs(result.q[-1, 0] - exact_q) + abs(result.v[-1, 0] - exact_v))
     observed = [math.log2(errors[i] / errors[i + 1]) for i in range(len(errors) - 1)]
     assert all(abs(value - order) < 0.15 for value in observed), observed
@@ -82,7 +84,9 @@ def test_convergence_order_on_a_known_solution(integrator, order):
 def test_zero_order_hold_and_one_adaptation_per_sample(paper_arm):
     recorder = Recorder(2)
     settings = SimulationSettings(0.5, control_period=0.01, plant_step=0.001)
-    result = simulate(paper_arm, recorder, StepReference.create([0.1, 0.1], [0.0, 0.0]), settings)
+    result = simulate(paper_arm, recorder, StepReference.create([0.1, 0.1], [0.0, 0.0]), settings)[
+        0
+    ]
     samples = settings.samples + 1
     assert recorder.torque_calls == recorder.adapt_calls == samples == 51
     assert result.adaptation_steps == samples
@@ -94,7 +98,7 @@ def test_rbf_weights_change_once_per_sample(paper_arm):
     settings = SimulationSettings(0.05, control_period=0.01, plant_step=0.0025)
     result = simulate(
         paper_arm, controller, StepReference.create([0.5, 0.3], [0.0, 0.0]), settings
-    )
+    )[0]
     weights = result.signals["weights"]
     assert weights.shape == (6, 2, 5)
     # Each logged W is the one used for that sample's torque: W_k+1 - W_k = α·PD_k·φ_k.
@@ -119,7 +123,7 @@ def test_pdg_steady_state_error_under_constant_disturbance(paper_arm):
         reference,
         settings,
         disturbance=StepDisturbance(0.0, tuple(disturbance)),
-    )
+    )[0]
     np.testing.assert_allclose(result.error[-1], -disturbance / np.array(PAPER_KP), atol=1e-6)
 
 
@@ -131,7 +135,7 @@ def test_step_disturbance_timing(paper_arm):
         StepReference.create([0.0, 0.0], [0.0, 0.0]),
         settings,
         disturbance=StepDisturbance(0.5, (3.0, 3.0)),
-    )
+    )[0]
     assert not result.disturbance[result.t < 0.5].any()
     assert (result.disturbance[result.t >= 0.5] == 3.0).all()
 
@@ -143,7 +147,7 @@ def test_controller_sees_only_the_nominal_model(paper_arm, table7_arm):
         controller,
         StepReference.create([0.3, 0.2], [0.0, 0.0]),
         SimulationSettings(0.2),
-    )
+    )[0]
     k = 100
     np.testing.assert_allclose(
         result.signals["tau_g"][k], table7_arm.gravity(result.q[k]), rtol=1e-12
@@ -159,7 +163,7 @@ def test_delay_feeds_old_measurements(paper_arm):
         StepReference.create([0.0, 0.0], [0.0, 0.0]),
         settings,
         q0=np.array([0.2, 0.1]),
-    )
+    )[0]
     for k in range(3, 11):
         np.testing.assert_array_equal(recorder.seen_q[k], result.q[k - 3])
     np.testing.assert_array_equal(recorder.seen_q[1], result.q[0])
@@ -171,7 +175,7 @@ def test_divergence_is_detected_and_kept(paper_arm):
     settings = SimulationSettings(5.0, control_period=0.01, plant_step=0.001, max_speed=50.0)
     result = simulate(
         paper_arm, controller, StepReference.create([0.5, 0.3], [0.0, 0.0]), settings
-    )
+    )[0]
     assert result.diverged
     assert result.diverged_at is not None
     assert 0 < result.diverged_at < 5.0
@@ -188,7 +192,7 @@ def test_non_finite_state_is_divergence(paper_arm):
         StepReference.create([0.0, 0.0], [0.0, 0.0]),
         SimulationSettings(1.0),
         disturbance=disturbance,
-    )
+    )[0]
     assert result.diverged
     assert result.reason == "the state is not finite"
 
@@ -201,7 +205,7 @@ def test_deterministic(paper_arm):
             controller,
             StepReference.create([0.5, 0.3], [0.0, 0.2]),
             SimulationSettings(0.5),
-        )
+        )[0]
 
     first, second = run(), run()
     for name in ("q", "v", "tau"):
@@ -218,7 +222,7 @@ def test_energy_balance_of_the_integrator(paper_arm):
         StepReference.create([0.0, 0.0], [0.0, 0.0]),
         settings,
         q0=np.array([0.3, 0.0]),
-    )
+    )[0]
     energy = np.array(
         [
             paper_arm.kinetic_energy(q, v) + paper_arm.potential_energy(q)
@@ -238,8 +242,8 @@ def test_npz_and_csv_round_trip(tmp_path, paper_arm):
         controller,
         StepReference.create([0.5, 0.3], [0.0, 0.0]),
         SimulationSettings(0.05),
-    )
-    loaded = SimulationResult.from_npz(result.to_npz(tmp_path / "run.npz"))
+    )[0]
+    loaded = RunResult.from_npz(result.to_npz(tmp_path / "run.npz"))
     np.testing.assert_array_equal(loaded.q, result.q)
     np.testing.assert_array_equal(loaded.signals["weights"], result.signals["weights"])
     assert loaded.controller == "pdg_rbfnn"
@@ -253,10 +257,10 @@ def test_npz_and_csv_round_trip(tmp_path, paper_arm):
 
 def test_npz_errors(tmp_path):
     with pytest.raises(ResultsError, match=r"missing\.npz: file not found"):
-        SimulationResult.from_npz(tmp_path / "missing.npz")
+        RunResult.from_npz(tmp_path / "missing.npz")
     np.savez(tmp_path / "other.npz", x=np.zeros(2))
     with pytest.raises(ResultsError, match=r"missing series \['t', 'q'"):
-        SimulationResult.from_npz(tmp_path / "other.npz")
+        RunResult.from_npz(tmp_path / "other.npz")
 
 
 @pytest.mark.parametrize(
@@ -288,4 +292,4 @@ def test_joint_count_mismatch(paper_arm):
             ConstantTorque([0.0, 0.0, 0.0]),
             StepReference.create([0.0] * 3, [0.0] * 3),
             SimulationSettings(1.0),
-        )
+        )[0]

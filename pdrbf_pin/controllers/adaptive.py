@@ -14,13 +14,26 @@ law (13); only the learning law differs (eq. 30 uses s, eq. 12 uses the PD torqu
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
-import pinocchio as pin
+from pydantic import Field
 
 from ..errors import ConfigError
 from ..model import ArmModel
-from .base import ContinuousController, gain_vector
-from .rbf import PAPER_CENTRES, _widths, per_joint_centres
+from ..plant import ModelBatch
+from .base import ContinuousController, Controller, default_joint_gains, gain_vector
+from .rbf import (
+    PAPER_CENTRES,
+    Centres,
+    ErrorScale,
+    _per_joint_network,
+    _widths,
+    paper_centres,
+    per_joint_centres,
+    resolve_error_scale,
+)
+from .registry import BuildContext, ControllerSettings, ControllerType, Gains
 
 
 class FilteredRBFController(ContinuousController):
@@ -65,30 +78,43 @@ class FilteredRBFController(ContinuousController):
         self._neg_half_inv_sq = -0.5 / _widths(widths, (n, self.neurons)) ** 2
         self.error_scale = _widths(error_scale, (n, 2), "error_scale")
         self.nominal = nominal
-        self._data = nominal.new_data()
         initial = np.broadcast_to(np.asarray(initial_weights, dtype=float), (n, self.neurons))
-        self.initial_state = initial.reshape(-1).copy()
-        self.state = self.initial_state.copy()  # W, flattened (n·M,) [N·m]
-        self.tau_pd = np.zeros(n)  # K_d s [N·m]
-        self.tau_g = np.zeros(n)
-        self.tau_nn = np.zeros(n)
-        self.s = np.zeros(n)  # filtered error [rad/s]
-        self.weights = self.state.reshape(n, self.neurons)  # a view, logged
-        self.signals = {
+        self.initial_state = initial.reshape(-1).copy()  # W, flattened (n·M,) [N·m]
+
+    def _allocate(self, batch: int) -> None:
+        shape = (batch, self.n)
+        self.batch_state = np.repeat(self.initial_state[None], batch, axis=0)  # (B, n·M)
+        self.tau_pd = np.zeros(shape)  # K_d s [N·m]
+        self.tau_g = np.zeros(shape)
+        self.tau_nn = np.zeros(shape)
+        self.s = np.zeros(shape)  # filtered error [rad/s]
+        self.phi = np.zeros((batch, self.n, self.neurons))
+        self._gravity = ModelBatch(self.nominal.model, batch, threads=self.threads)
+        self.batch_signals = {
             "tau_pd": self.tau_pd,
             "tau_g": self.tau_g,
             "tau_nn": self.tau_nn,
             "s": self.s,
-            "weights": self.weights,
+            "weights": self.batch_state.reshape(batch, self.n, self.neurons),  # a view
         }
 
     def basis(self, error: np.ndarray, error_rate: np.ndarray) -> np.ndarray:
         """φ(x) per joint, ``(n, M)``."""
-        x = np.stack([error / self.error_scale[:, 0], error_rate / self.error_scale[:, 1]], 1)
-        squared = np.sum((x[:, None, :] - self.centres) ** 2, axis=2)
-        return np.exp(squared * self._neg_half_inv_sq)
+        phi = np.zeros((1, self.n, self.neurons))
+        _per_joint_network(
+            np.asarray(error, float)[None],
+            np.asarray(error_rate, float)[None],
+            self.error_scale,
+            self.centres,
+            self._neg_half_inv_sq,
+            np.zeros((1, self.n, self.neurons)),
+            phi,
+            np.zeros((1, self.n)),
+            np.zeros((1, self.n)),
+        )
+        return phi[0]
 
-    def evaluate(
+    def evaluate_batch(
         self,
         q: np.ndarray,
         v: np.ndarray,
@@ -99,17 +125,24 @@ class FilteredRBFController(ContinuousController):
     ) -> tuple[np.ndarray, np.ndarray]:
         error, error_rate = q_d - q, v_d - v
         s = error_rate + self.lam * error
-        phi = self.basis(error, error_rate)
-        weights = state.reshape(self.n, self.neurons)
-        tau_nn = np.einsum("jm,jm->j", weights, phi)
-        tau_g = pin.computeGeneralizedGravity(self.nominal.model, self._data, q)
-        self.s[:], self.tau_pd[:], self.tau_g[:], self.tau_nn[:] = s, self.kd * s, tau_g, tau_nn
-        weight_rate = self.gamma * (phi * s[:, None] - self.sigma * weights)
-        return self.kd * s + tau_g + tau_nn, weight_rate.reshape(-1)
-
-    def reset(self) -> None:
-        super().reset()
-        self.state[:] = self.initial_state
+        weights = state.reshape(state.shape[0], self.n, self.neurons)
+        self._gravity.gravity(q, self.tau_g)
+        self.s[...] = s
+        np.multiply(self.kd, s, out=self.tau_pd)
+        tau = self.tau_pd + self.tau_g
+        _per_joint_network(  # τ_NN, and τ = K_d s + Ĝ + τ_NN
+            error,
+            error_rate,
+            self.error_scale,
+            self.centres,
+            self._neg_half_inv_sq,
+            weights,
+            self.phi,
+            self.tau_nn,
+            tau,
+        )
+        weight_rate = self.gamma * (self.phi * s[:, :, None] - self.sigma * weights)
+        return tau, weight_rate.reshape(state.shape[0], -1)
 
     def describe(self) -> dict[str, object]:
         return {
@@ -119,3 +152,52 @@ class FilteredRBFController(ContinuousController):
             "gamma": self.gamma,
             "sigma": self.sigma,
         }
+
+
+# ---------------------------------------------------------------------------- configuration
+# The experiment-file table of this controller and its builder (see registry.py).
+
+
+class FilteredRBFConfig(ControllerSettings):
+    """``[controllers.NAME]`` of ``type = "rbfnn_filtered"`` (eqs. 15, 24-33)."""
+
+    type: Literal["rbfnn_filtered"]
+    kd: Gains = None  # K_d [N·m·s/rad]; default 2ζω·D_ii(q0)
+    lam: list[float] | float | None = None  # Λ [1/s]; default K_p/K_d of the default gains
+    gamma: float = 10.0  # Γ, learning rate [N·m/(rad/s)/s per unit φ]
+    sigma: float = 0.0  # σ-modification leakage [1/s per unit Γ]; 0 = the paper's law
+    centres: Centres = Field(default_factory=paper_centres)  # [-] (scaled e, ė)
+    widths: list[float] | float | list[list[float]] = 1.0  # [-] (scaled units)
+    error_scale: ErrorScale = "auto"  # [rad, rad/s] per joint; "auto": expected error range
+    initial_weights: float | list[list[float]] = 0.0  # W(0) [N·m]
+
+
+def build_filtered_rbf(
+    config: FilteredRBFConfig, nominal: ArmModel, context: BuildContext
+) -> Controller:
+    """The proof's controller on ``nominal``; unset K_d and Λ from the default gains."""
+    kd: object = config.kd
+    lam: object = config.lam
+    if kd is None or lam is None:
+        default_kp, default_kd = default_joint_gains(nominal, context.q0)
+        kd = default_kd if kd is None else kd
+        lam = default_kp / default_kd if lam is None else lam
+    return FilteredRBFController(
+        nominal,
+        kd,
+        lam,
+        gamma=config.gamma,
+        sigma=config.sigma,
+        centres=config.centres,
+        widths=config.widths,
+        error_scale=resolve_error_scale(config.error_scale, context),
+        initial_weights=config.initial_weights,
+    )
+
+
+#: Registered by :mod:`~pdrbf_pin.controllers.registry`.
+CONTROLLER_TYPES = (
+    ControllerType(
+        "rbfnn_filtered", FilteredRBFConfig, build_filtered_rbf, "K_d s + Ĝ + Wᵀφ, eq. (30)"
+    ),
+)

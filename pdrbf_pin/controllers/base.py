@@ -1,22 +1,34 @@
-"""The common base of discrete-time joint controllers.
+"""The common base of discrete-time joint controllers, for one run or B runs in lock-step.
 
 A controller is sampled once per control period by the simulator, which holds its torque over
 the plant's integration sub-steps (zero-order hold). A sample has two halves, both concrete
-here: :meth:`Controller.compute` returns the torque (subclasses implement ``_torque``) and
-:meth:`Controller.commit` lets the controller adapt once (``_adapt``) and counts the sample.
-:meth:`Controller.step` does both. The simulator calls ``compute``, logs the signals (so a
-logged W is the one that produced that sample's torque), then ``commit``: an adaptive law
-therefore runs once per sample, never inside an integrator stage.
+here: :meth:`Controller.compute` returns the torque and :meth:`Controller.commit` lets the
+controller adapt once and counts the sample. :meth:`Controller.step` does both. The simulator
+calls ``compute``, logs the signals (so a logged W is the one that produced that sample's
+torque), then ``commit``: an adaptive law therefore runs once per sample, never inside an
+integrator stage.
+
+A law is written once, in one of two forms (template methods of :class:`Controller`):
+
+* **batched** (the built-in laws): :meth:`Controller._allocate` makes the state of B runs
+  (arrays with a leading run axis, set to their initial values) and declares
+  :attr:`Controller.batch_signals`; :meth:`Controller._torque_batch` maps states ``(B, n)`` to
+  torques ``(B, n)``; :meth:`Controller._adapt_batch` adapts every run. A single run is a
+  batch of one (``step(q, v, ...)`` with ``(n,)`` vectors).
+* **per run** (the simplest form, e.g. a user's controller): :meth:`Controller._torque` maps
+  one state ``(n,)`` to a torque ``(n,)`` and fills :attr:`Controller.signals`;
+  :meth:`Controller._adapt` adapts. For B runs the simulator runs B independent copies of
+  the controller, row by row: slower than a batched law, but the same engine and results.
 """
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
-from typing import ClassVar
+import copy
+from typing import ClassVar, cast
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, SimulationError
 
 #: Natural frequency [rad/s] and damping ratio of the default joint gains.
 DEFAULT_OMEGA = 10.0
@@ -53,17 +65,17 @@ def gain_vector(values: object, n: int, name: str, *, positive: bool = True) -> 
     return array
 
 
-class Controller(ABC):
-    """A discrete-time joint-torque controller for an ``n``-joint arm.
-
-    Subclasses implement :meth:`_torque` (and :meth:`_adapt` if they learn), and fill the
-    arrays of :attr:`signals` (their internal torques and weights) when computing.
+class Controller:
+    """A discrete-time joint-torque controller for an ``n``-joint arm (see the module docstring).
 
     Attributes:
         kind: Name used in experiment files (``pd``, ``pdg``, ``pdg_rbfnn``, ...).
         n: Number of joints.
+        batch: Runs the controller is set up for (:meth:`start`); 0 before the first use.
         samples: Control samples taken since the last :meth:`reset` (= adaptation steps).
-        signals: Name → current value of each logged internal signal.
+        batch_signals: Name → current value of each logged internal signal, ``(B, ...)``.
+        signals: The same for one run, ``(...)``: a per-run law fills it; for a batched law it
+            is the first run's view of :attr:`batch_signals`.
     """
 
     kind: ClassVar[str] = ""
@@ -71,48 +83,183 @@ class Controller(ABC):
     def __init__(self, n: int):
         self.n = n
         self.samples = 0
-        self.signals: dict[str, np.ndarray] = {}
+        self.batch = 0
+        self.threads = 1
+        self._batched = False
+        self.batch_signals: dict[str, np.ndarray] = {}
+        self._signals: dict[str, np.ndarray] = {}
+        self._rows: list[Controller] = []
+        self._torques = np.zeros((0, n))
+
+    # -- which form the law is written in --------------------------------------------------
+
+    @classmethod
+    def is_batched(cls) -> bool:
+        """Whether the class writes its law in batched form (:meth:`_torque_batch`)."""
+        return cls._torque_batch is not Controller._torque_batch
+
+    @property
+    def signals(self) -> dict[str, np.ndarray]:
+        if self.is_batched():
+            self._ready()
+            return {name: value[0] for name, value in self.batch_signals.items()}
+        return self._signals
+
+    @signals.setter
+    def signals(self, value: dict[str, np.ndarray]) -> None:
+        self._signals = value
+
+    # -- the simulator's interface ---------------------------------------------------------
+
+    def start(self, batch: int, threads: int = 1) -> None:
+        """Set up ``batch`` runs at their initial state (weights, counters).
+
+        ``threads``: threads a batched law may use for its model evaluations (e.g. Ĝ);
+        results do not depend on it.
+        """
+        if batch < 1:
+            raise SimulationError(f"expected at least one run, got {batch}")
+        self.batch, self.threads = batch, threads
+        self._batched = self.is_batched()
+        self.samples = 0
+        self._torques = np.zeros((batch, self.n))
+        if self.is_batched():
+            self._allocate(batch)
+            return
+        self._rows = []
+        self.reset()
+        if batch == 1:
+            self._rows = [self]
+        else:  # independent copies; models (read-only) are shared, not copied
+            memo = {id(value): value for value in vars(self).values() if _is_model(value)}
+            self._rows = [copy.deepcopy(self, memo=dict(memo)) for _ in range(batch)]
+        self.batch_signals = {
+            name: np.zeros((batch, *np.shape(value))) for name, value in self._signals.items()
+        }
+        self._gather_signals()
+
+    def compute(
+        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
+    ) -> np.ndarray:
+        """The torque [N·m] of this sample, without adapting (see :meth:`step`).
+
+        ``q``, ``v`` are ``(n,)`` for one run (the controller becomes a batch of one) or
+        ``(B, n)`` for the B runs set up by :meth:`start`; the reference ``q_d``, ``v_d``,
+        ``a_d`` is ``(n,)``, shared by the runs. Returns ``(n,)`` or ``(B, n)``.
+        """
+        if np.ndim(q) == 1:
+            self._ensure(1)
+            tau = self._torque_batch(
+                np.asarray(q, float)[None], np.asarray(v, float)[None], q_d, v_d, a_d
+            )
+            return np.array(tau[0])
+        if np.shape(q) != (self.batch, self.n):
+            raise SimulationError(
+                f"expected states of shape ({self.batch}, {self.n}), got {np.shape(q)}"
+            )
+        return self._torque_batch(q, v, q_d, v_d, a_d)
+
+    def commit(self) -> None:
+        """Close the sample: adapt once (after :meth:`compute`) and count it."""
+        self._adapt_batch()
+        self.samples += 1
 
     def step(
         self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
     ) -> np.ndarray:
-        """One control sample: the torque [N·m] ``(n,)`` to hold until the next sample.
+        """One control sample: the torque [N·m] to hold until the next sample.
 
         Args:
-            q, v: Measured joint positions [rad] and velocities [rad/s].
-            q_d, v_d, a_d: Reference position, velocity, acceleration at this sample.
+            q, v: Measured joint positions [rad] and velocities [rad/s], ``(n,)`` or ``(B, n)``.
+            q_d, v_d, a_d: Reference position, velocity, acceleration at this sample, ``(n,)``.
         """
         tau = self.compute(q, v, q_d, v_d, a_d)
         self.commit()
         return tau
 
-    def compute(
-        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
-    ) -> np.ndarray:
-        """The torque [N·m] ``(n,)`` of this sample, without adapting (see :meth:`step`)."""
-        return self._torque(q, v, q_d, v_d, a_d)
-
-    def commit(self) -> None:
-        """Close the sample: adapt once (after :meth:`compute`) and count it."""
-        self._adapt()
-        self.samples += 1
-
-    @abstractmethod
-    def _torque(
-        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
-    ) -> np.ndarray:
-        """The torque of this sample; also updates :attr:`signals`."""
-
-    def _adapt(self) -> None:  # noqa: B027 (a hook: non-learning controllers keep it empty)
-        """Update learned parameters once per sample, after :meth:`_torque` (default: none)."""
-
     def reset(self) -> None:
-        """Return to the initial state (weights, counters)."""
-        self.samples = 0
+        """Return to the initial state (weights, counters).
+
+        A batched law restarts every run it is set up for. A per-run law that keeps state of its
+        own overrides this (calling ``super().reset()``); :meth:`start` calls it before copying.
+        """
+        if self.is_batched():
+            self.start(self.batch or 1, self.threads)
+        else:
+            self.samples = 0
 
     def describe(self) -> dict[str, object]:
         """Parameters, for the resolved experiment and the report."""
         return {"kind": self.kind}
+
+    # -- the batched form (override these three for a batched law) --------------------------
+
+    def _allocate(self, batch: int) -> None:
+        """Make the state of ``batch`` runs at its initial value and :attr:`batch_signals`."""
+
+    def _torque_batch(
+        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
+    ) -> np.ndarray:
+        """Torques ``(B, n)`` for states ``(B, n)``; updates :attr:`batch_signals`.
+
+        This default runs a per-run law (:meth:`_torque`) on each run's own copy.
+        """
+        out = self._torques
+        for index, row in enumerate(self._rows):
+            tau = np.asarray(row._torque(q[index], v[index], q_d, v_d, a_d), dtype=float)
+            if tau.shape != (self.n,):
+                raise SimulationError(
+                    f"{type(self).__name__}._torque returned shape {tau.shape}, "
+                    f"expected ({self.n},)"
+                )
+            out[index] = tau
+        self._gather_signals()
+        return out.copy()
+
+    def _adapt_batch(self) -> None:
+        """Adapt every run once (default: each run's copy of a per-run law adapts)."""
+        if self._batched:
+            return
+        for row in self._rows:
+            row._adapt()
+            if row is not self:
+                row.samples += 1
+
+    # -- the per-run form ------------------------------------------------------------------
+
+    def _torque(
+        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
+    ) -> np.ndarray:
+        """The torque ``(n,)`` of one run at this sample; also updates :attr:`signals`."""
+        raise NotImplementedError(
+            f"{type(self).__name__} implements neither _torque nor _torque_batch"
+        )
+
+    def _adapt(self) -> None:
+        """Update one run's learned parameters once per sample, after :meth:`_torque`."""
+
+    # -- helpers ---------------------------------------------------------------------------
+
+    def _ensure(self, batch: int) -> None:
+        if self.batch != batch:
+            self.start(batch)
+
+    def _ready(self) -> None:
+        """Set up one run if nothing has been set up yet (for single-run inspection)."""
+        if self.batch == 0:
+            self.start(1)
+
+    def _gather_signals(self) -> None:
+        for name, log in self.batch_signals.items():
+            for index, row in enumerate(self._rows):
+                log[index] = row._signals[name]
+
+
+def _is_model(value: object) -> bool:
+    """Whether ``value`` is a (read-only, shareable) robot model."""
+    from ..model import ArmModel
+
+    return isinstance(value, ArmModel)
 
 
 class ContinuousController(Controller):
@@ -123,12 +270,13 @@ class ContinuousController(Controller):
     correctly alongside the plant. :meth:`compute` (used for logging at the samples) evaluates
     the law at the current state.
 
-    Subclasses implement :meth:`evaluate` and own :attr:`state` (a flat ``(p,)`` array).
+    Batched form: :meth:`_allocate` sets :attr:`batch_state` ``(B, p)``, and
+    :meth:`evaluate_batch` maps it to (τ ``(B, n)``, ż ``(B, p)``). Per-run form: own
+    :attr:`state` ``(p,)`` and implement :meth:`evaluate`.
     """
 
-    state: np.ndarray
+    batch_state: np.ndarray
 
-    @abstractmethod
     def evaluate(
         self,
         q: np.ndarray,
@@ -139,9 +287,79 @@ class ContinuousController(Controller):
         state: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:
         """(τ [N·m] ``(n,)``, ż ``(p,)``) at this state; also updates :attr:`signals`."""
+        if not self.is_batched():
+            raise NotImplementedError(f"{type(self).__name__} implements no evaluate")
+        self._ensure(1)
+        tau, rate = self.evaluate_batch(
+            np.asarray(q, float)[None],
+            np.asarray(v, float)[None],
+            q_d,
+            v_d,
+            a_d,
+            np.asarray(state, float)[None],
+        )
+        return np.array(tau[0]), np.array(rate[0])
+
+    def evaluate_batch(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        q_d: np.ndarray,
+        v_d: np.ndarray,
+        a_d: np.ndarray,
+        state: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(τ ``(B, n)``, ż ``(B, p)``) for states ``(B, n)`` and z ``(B, p)``.
+
+        This default evaluates a per-run law (:meth:`evaluate`) on each run's own copy.
+        """
+        torques = self._torques
+        rates = np.zeros_like(state)
+        for index, row in enumerate(self._continuous_rows()):
+            tau, rate = row.evaluate(q[index], v[index], q_d, v_d, a_d, state[index])
+            torques[index], rates[index] = tau, rate
+        self._gather_signals()
+        return torques, rates
+
+    def start(self, batch: int, threads: int = 1) -> None:
+        super().start(batch, threads)
+        if not self.is_batched():
+            rows = self._continuous_rows()
+            self.batch_state = np.array([row.state for row in rows], dtype=float)
+
+    def store_state(self) -> None:
+        """Copy :attr:`batch_state` back into each run's own ``state`` (per-run laws)."""
+        if not self.is_batched():
+            for index, row in enumerate(self._continuous_rows()):
+                row.state[...] = self.batch_state[index]
+
+    def _continuous_rows(self) -> list[ContinuousController]:
+        return cast(list[ContinuousController], self._rows)
+
+    @classmethod
+    def is_batched(cls) -> bool:
+        return cls.evaluate_batch is not ContinuousController.evaluate_batch
+
+    def _torque_batch(
+        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
+    ) -> np.ndarray:
+        tau, _ = self.evaluate_batch(q, v, q_d, v_d, a_d, self.batch_state)
+        return tau
 
     def _torque(
         self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
     ) -> np.ndarray:
         tau, _ = self.evaluate(q, v, q_d, v_d, a_d, self.state)
         return tau
+
+    @property
+    def state(self) -> np.ndarray:
+        """z of the (first) run, ``(p,)``; a per-run law assigns its own."""
+        if self.is_batched():
+            self._ready()
+            return self.batch_state[0]
+        return self._state
+
+    @state.setter
+    def state(self, value: np.ndarray) -> None:
+        self._state = value

@@ -7,11 +7,15 @@ per joint; K_p [1/s²] and K_d [1/s] are accelerations gains, not torque gains.
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
-from .._kernels import pd_torque
 from ..model import ArmModel
+from ..plant import ModelBatch
 from .base import Controller, gain_vector
+from .pd import pd_law
+from .registry import BuildContext, ControllerSettings, ControllerType, Gains
 
 #: Default outer-loop natural frequency [rad/s] and damping ratio.
 DEFAULT_OMEGA = 10.0
@@ -35,18 +39,48 @@ class ComputedTorqueController(Controller):
         self.kp = gain_vector(DEFAULT_OMEGA**2 if kp is None else kp, n, "kp")
         self.kd = gain_vector(2 * DEFAULT_ZETA * DEFAULT_OMEGA if kd is None else kd, n, "kd")
         self.nominal = nominal
-        self.error, self.error_rate = np.zeros(n), np.zeros(n)
-        self.a_cmd = np.zeros(n)  # commanded acceleration [rad/s²]
-        self.tau_model = np.zeros(n)  # [N·m]
-        self.signals = {"a_cmd": self.a_cmd, "tau_model": self.tau_model}
 
-    def _torque(
+    def _allocate(self, batch: int) -> None:
+        shape = (batch, self.n)
+        self.error, self.error_rate = np.zeros(shape), np.zeros(shape)
+        self.a_cmd = np.zeros(shape)  # commanded acceleration [rad/s²]
+        self.tau_model = np.zeros(shape)  # [N·m]
+        self._model = ModelBatch(self.nominal.model, batch, threads=self.threads)
+        self.batch_signals = {"a_cmd": self.a_cmd, "tau_model": self.tau_model}
+
+    def _torque_batch(
         self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
     ) -> np.ndarray:
-        pd_torque(q, v, q_d, v_d, self.kp, self.kd, self.error, self.error_rate, self.a_cmd)
+        pd_law(q, v, q_d, v_d, self.kp, self.kd, self.error, self.error_rate, self.a_cmd)
         self.a_cmd += a_d
-        self.tau_model[:] = self.nominal.inverse_dynamics(q, v, self.a_cmd)
+        self._model.inverse_dynamics(q, v, self.a_cmd, self.tau_model)
+        self.tau_model += self.nominal.damping * v  # RNEA + B̂q̇
         return self.tau_model.copy()
 
     def describe(self) -> dict[str, object]:
         return {"kind": self.kind, "kp": self.kp.tolist(), "kd": self.kd.tolist()}
+
+
+# ---------------------------------------------------------------------------- configuration
+# The experiment-file table of this controller and its builder (see registry.py).
+
+
+class ComputedTorqueConfig(ControllerSettings):
+    """``[controllers.NAME]`` of ``type = "ctc"``."""
+
+    type: Literal["ctc"]
+    kp: Gains = None  # outer-loop K_p [1/s²]; default ω² = 100
+    kd: Gains = None  # outer-loop K_d [1/s]; default 2ζω = 20
+
+
+def build_ctc(
+    config: ComputedTorqueConfig, nominal: ArmModel, context: BuildContext
+) -> Controller:
+    """Computed torque on ``nominal`` (its own defaults for unset gains)."""
+    return ComputedTorqueController(nominal, config.kp, config.kd)
+
+
+#: Registered by :mod:`~pdrbf_pin.controllers.registry`.
+CONTROLLER_TYPES = (
+    ControllerType("ctc", ComputedTorqueConfig, build_ctc, "computed torque, nominal model"),
+)

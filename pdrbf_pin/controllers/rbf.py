@@ -25,14 +25,19 @@ Two network layouts:
 
 from __future__ import annotations
 
-from typing import ClassVar
+import math
+from typing import Any, ClassVar, Literal
 
 import numpy as np
+from numba import njit
+from pydantic import Field
 
-from .._kernels import rbf_per_joint, rbf_stacked, rbf_update_per_joint, rbf_update_stacked
 from ..errors import ConfigError
 from ..model import ArmModel
+from ..references import Reference
+from .base import Controller
 from .pd import PDGravityController
+from .registry import BuildContext, ControllerSettings, ControllerType, Gains
 
 #: Table 3: Gaussian centres, rows (e, ė), columns neurons.
 PAPER_CENTRES = ((1.0, 0.0, 1.0, 0.0, -1.0), (0.0, 1.0, 0.0, -1.0, 1.0))
@@ -92,6 +97,103 @@ def _widths(widths: object, shape: tuple[int, ...], name: str = "widths") -> np.
     return result
 
 
+@njit(cache=True)
+def _per_joint_network(
+    error: np.ndarray,
+    error_rate: np.ndarray,
+    scale: np.ndarray,
+    centres: np.ndarray,
+    gamma: np.ndarray,
+    weights: np.ndarray,
+    phi: np.ndarray,
+    tau_nn: np.ndarray,
+    tau: np.ndarray,
+) -> None:
+    """Per run b and joint j: x = [e_bj / s_e,j, ė_bj / s_ė,j],
+    φ_bjm = exp(γ_jm ‖x - c_jm‖²), τ_NN,bj = Σ_m W_bjm φ_bjm (eqs. 8, 10); τ_bj += τ_NN,bj.
+
+    Shapes: error, error_rate, tau_nn, tau (B, n); scale (n, 2); centres (n, M, 2);
+    gamma = -1/(2σ²) (n, M); weights, phi (B, n, M).
+    """
+    for b in range(error.shape[0]):
+        for j in range(centres.shape[0]):
+            x_e = error[b, j] / scale[j, 0]
+            x_r = error_rate[b, j] / scale[j, 1]
+            total = 0.0
+            for m in range(centres.shape[1]):
+                de = x_e - centres[j, m, 0]
+                dr = x_r - centres[j, m, 1]
+                value = math.exp(gamma[j, m] * (de * de + dr * dr))
+                phi[b, j, m] = value
+                total += weights[b, j, m] * value
+            tau_nn[b, j] = total
+            tau[b, j] += total
+
+
+@njit(cache=True)
+def _stacked_network(
+    error: np.ndarray,
+    error_rate: np.ndarray,
+    scale: np.ndarray,
+    centres: np.ndarray,
+    gamma: np.ndarray,
+    weights: np.ndarray,
+    phi: np.ndarray,
+    tau_nn: np.ndarray,
+    tau: np.ndarray,
+) -> None:
+    """Per run b, one network on x = [e / s_e; ė / s_ė] ∈ R^{2n}: φ_bm = exp(γ_m ‖x - c_m‖²),
+    τ_NN,b = W_bᵀ φ_b; τ_b += τ_NN,b.
+
+    Shapes: error, error_rate, tau_nn, tau (B, n); scale (n, 2); centres (M, 2n); gamma (M,);
+    weights (B, M, n); phi (B, M).
+    """
+    n = error.shape[1]
+    for b in range(error.shape[0]):
+        for j in range(n):
+            tau_nn[b, j] = 0.0
+        for m in range(centres.shape[0]):
+            squared = 0.0
+            for k in range(n):
+                d = error[b, k] / scale[k, 0] - centres[m, k]
+                squared += d * d
+            for k in range(n):
+                d = error_rate[b, k] / scale[k, 1] - centres[m, n + k]
+                squared += d * d
+            value = math.exp(gamma[m] * squared)
+            phi[b, m] = value
+            for j in range(n):
+                tau_nn[b, j] += weights[b, m, j] * value
+        for j in range(n):
+            tau[b, j] += tau_nn[b, j]
+
+
+@njit(cache=True)
+def _per_joint_update(
+    weights: np.ndarray, phi: np.ndarray, signal: np.ndarray, alpha: float, leakage: float
+) -> None:
+    """W_bjm += α · (signal_bj · φ_bjm - leakage · W_bjm) (eq. 12 with signal = PD; leakage
+    is the σ-modification, 0 in the paper). Shapes: weights, phi (B, n, M); signal (B, n)."""
+    for b in range(weights.shape[0]):
+        for j in range(weights.shape[1]):
+            scaled = alpha * signal[b, j]
+            for m in range(weights.shape[2]):
+                weights[b, j, m] += scaled * phi[b, j, m] - alpha * leakage * weights[b, j, m]
+
+
+@njit(cache=True)
+def _stacked_update(
+    weights: np.ndarray, phi: np.ndarray, signal: np.ndarray, alpha: float, leakage: float
+) -> None:
+    """W_bmj += α · (φ_bm · signal_bj - leakage · W_bmj). Shapes: weights (B, M, n);
+    phi (B, M); signal (B, n)."""
+    for b in range(weights.shape[0]):
+        for m in range(weights.shape[1]):
+            scaled = alpha * phi[b, m]
+            for j in range(weights.shape[2]):
+                weights[b, m, j] += scaled * signal[b, j] - alpha * leakage * weights[b, m, j]
+
+
 class RBFNNController(PDGravityController):
     """PD+G plus the adaptive RBF compensator of the paper (see the module docstring).
 
@@ -130,8 +232,6 @@ class RBFNNController(PDGravityController):
             raise ConfigError(f"expected a finite leakage >= 0, got {leakage}", field="leakage")
         self.leakage = float(leakage)  # σ of the σ-modification (0: the paper's law)
         self.error_scale = _widths(error_scale, (self.n, 2), "error_scale")  # [rad, rad/s]
-        self._scaled = bool(np.any(self.error_scale != 1.0))
-        self._scaled_error, self._scaled_rate = np.zeros(self.n), np.zeros(self.n)
         if layout not in LAYOUTS:
             raise ConfigError(
                 f"unknown layout {layout!r}; expected one of {LAYOUTS}", field="layout"
@@ -146,13 +246,15 @@ class RBFNNController(PDGravityController):
             neurons = self.centres.shape[1]
             self.widths = _widths(widths, (n, neurons))  # (n, M)
             weight_shape: tuple[int, ...] = (n, neurons)
-            self._input = np.zeros(0)  # unused: the kernel reads e, ė directly
+            self._network = _per_joint_network
+            self._update = _per_joint_update
         else:
             self.centres = stacked_centres(centres, n)  # (M, 2n)
             neurons = self.centres.shape[0]
             self.widths = _widths(widths, (neurons,))  # (M,)
             weight_shape = (neurons, n)
-            self._input = np.zeros(2 * n)  # x = [e; ė]
+            self._network = _stacked_network
+            self._update = _stacked_update
         self.neurons = neurons
         self._gamma = -0.5 / self.widths**2
         initial = _array(initial_weights, "initial_weights")
@@ -163,55 +265,65 @@ class RBFNNController(PDGravityController):
                 f"expected a number or shape {weight_shape}, got {initial.shape}",
                 field="initial_weights",
             ) from None
-        self.weights = self.initial_weights.copy()  # W [N·m]
-        self.phi = np.zeros(self.centres.shape[:-1])  # φ(x): (n, M) or (M,)
-        self.tau_nn = np.zeros(n)  # [N·m]
-        self.signals = {
-            "tau_pd": self.tau_pd,
-            "tau_g": self.tau_g,
-            "tau_nn": self.tau_nn,
-            "weights": self.weights,
-        }
+
+    def _allocate(self, batch: int) -> None:
+        super()._allocate(batch)
+        self.batch_weights = np.repeat(self.initial_weights[None], batch, axis=0)  # W [N·m]
+        self.phi = np.zeros((batch, *self.centres.shape[:-1]))  # φ(x): (B, n, M) or (B, M)
+        self.tau_nn = np.zeros((batch, self.n))  # [N·m]
+        self.batch_signals["tau_nn"] = self.tau_nn
+        self.batch_signals["weights"] = self.batch_weights
+        # The kernels' arguments, bound once (the loop then looks up nothing).
+        self._network_arguments = (
+            self.error,
+            self.error_rate,
+            self.error_scale,
+            self.centres,
+            self._gamma,
+            self.batch_weights,
+            self.phi,
+            self.tau_nn,
+        )
+        self._update_arguments = (
+            self.batch_weights,
+            self.phi,
+            self.tau_pd,
+            self.alpha,
+            self.leakage,
+        )
+
+    @property
+    def weights(self) -> np.ndarray:
+        """W [N·m] of the (first) run: ``(n, M)`` per joint or ``(M, n)`` stacked."""
+        self._ready()
+        return self.batch_weights[0]
 
     def basis(self, error: np.ndarray, error_rate: np.ndarray) -> np.ndarray:
         """φ(x) for e, ė ``(n,)``: ``(n, M)`` (per_joint) or ``(M,)`` (stacked)."""
-        phi = np.zeros_like(self.phi)
+        phi = np.zeros((1, *self.centres.shape[:-1]))
         self._network(
-            np.asarray(error, float), np.asarray(error_rate, float), phi, np.zeros(self.n)
+            np.asarray(error, float)[None],
+            np.asarray(error_rate, float)[None],
+            self.error_scale,
+            self.centres,
+            self._gamma,
+            np.zeros((1, *self.initial_weights.shape)),
+            phi,
+            np.zeros((1, self.n)),
+            np.zeros((1, self.n)),
         )
-        return phi
+        return phi[0]
 
-    def _network(
-        self, error: np.ndarray, error_rate: np.ndarray, phi: np.ndarray, tau_nn: np.ndarray
-    ) -> None:
-        if self._scaled:  # the network sees [e_j / s_e,j, ė_j / s_ė,j]
-            error = np.divide(error, self.error_scale[:, 0], out=self._scaled_error)
-            error_rate = np.divide(error_rate, self.error_scale[:, 1], out=self._scaled_rate)
-        if self.layout == "per_joint":
-            rbf_per_joint(error, error_rate, self.centres, self._gamma, self.weights, phi, tau_nn)
-        else:
-            self._input[: self.n] = error
-            self._input[self.n :] = error_rate
-            rbf_stacked(self._input, self.centres, self._gamma, self.weights, phi, tau_nn)
-
-    def _torque(
+    def _torque_batch(
         self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
     ) -> np.ndarray:
         tau = self._pdg(q, v, q_d, v_d)
-        self._network(self.error, self.error_rate, self.phi, self.tau_nn)
-        tau += self.tau_nn
+        self._network(*self._network_arguments, tau)  # τ = τ_PD + Ĝ + τ_NN (eq. 13)
         return tau
 
-    def _adapt(self) -> None:
+    def _adapt_batch(self) -> None:
         # α·PD(t)·φ(x), PD = K_p e + K_d ė of this sample (eq. 12).
-        if self.layout == "per_joint":
-            rbf_update_per_joint(self.weights, self.phi, self.tau_pd, self.alpha, self.leakage)
-        else:
-            rbf_update_stacked(self.weights, self.phi, self.tau_pd, self.alpha, self.leakage)
-
-    def reset(self) -> None:
-        super().reset()
-        self.weights[...] = self.initial_weights
+        self._update(*self._update_arguments)
 
     def describe(self) -> dict[str, object]:
         return {
@@ -221,3 +333,77 @@ class RBFNNController(PDGravityController):
             "neurons": self.neurons,
             "leakage": self.leakage,
         }
+
+
+# ---------------------------------------------------------------------------- configuration
+# The experiment-file table of this controller and its builder (see registry.py).
+
+
+#: Centres as in Table 3: ``(2, M)`` rows (e, ė) or per joint ``(n, 2, M)`` (``(2n, M)``
+#: for the stacked layout); entries in units of the error scale ([rad], [rad/s] unscaled).
+Centres = list[list[float]] | list[list[list[float]]]
+#: Per joint (s_e [rad], s_ė [rad/s]): a number, ``[s_e, s_ė]``, ``(n, 2)``, or ``"auto"``.
+ErrorScale = float | list[float] | list[list[float]] | Literal["auto"]
+
+
+def expected_error_scale(reference: Reference, q0: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """``error_scale = "auto"``: per joint (s_e [rad], s_ė [rad/s]), ``(n, 2)``.
+
+    s_e = max(max_t |q_d(t) - q0|, 0.05 rad): the largest error the joint can see (its
+    distance to the reference); s_ė = max(max_t |q̇_d(t)|, 2 s⁻¹ · s_e). Table 3's unit
+    centres then span the expected error range of each joint.
+    """
+    q_d, v_d, _ = reference.evaluate(times)
+    error = np.maximum(np.abs(q_d - q0).max(axis=0), 0.05)
+    rate = np.maximum(np.abs(v_d).max(axis=0), 2.0 * error)
+    return np.column_stack([error, rate])
+
+
+def resolve_error_scale(value: Any, context: BuildContext) -> Any:
+    """``value``, or :func:`expected_error_scale` over the context's reference for "auto"."""
+    if isinstance(value, str) and value == "auto":
+        return expected_error_scale(context.reference, context.q0, context.times)
+    return value
+
+
+def paper_centres() -> Centres:
+    """Table 3's centres as nested lists (the tables' default)."""
+    return [list(row) for row in PAPER_CENTRES]
+
+
+class RBFNNConfig(ControllerSettings):
+    """``[controllers.NAME]`` of ``type = "pdg_rbfnn"`` (eqs. 8-13)."""
+
+    type: Literal["pdg_rbfnn"]
+    kp: Gains = None  # K_p [N·m/rad]; default ω²·D_ii(q0)
+    kd: Gains = None  # K_d [N·m·s/rad]; default 2ζω·D_ii(q0)
+    alpha: float = PAPER_ALPHA  # α, adaptation gain per control sample [-]
+    centres: Centres = Field(default_factory=paper_centres)  # [-] (scaled e, ė)
+    widths: list[float] | float | list[list[float]] = 1.0  # σ [-] (scaled units)
+    layout: Literal["per_joint", "stacked"] = "per_joint"
+    initial_weights: float | list[list[float]] = 0.0  # W(0) [N·m]
+    leakage: float = 0.0  # σ-modification [-]; 0 = the paper's law
+    error_scale: ErrorScale = "auto"  # [rad, rad/s] per joint; "auto": expected error range
+
+
+def build_rbfnn(config: RBFNNConfig, nominal: ArmModel, context: BuildContext) -> Controller:
+    """PD+G+RBFNN on ``nominal``; unset gains from the nominal inertia at q0."""
+    kp, kd = context.gains(nominal, config.kp, config.kd)
+    return RBFNNController(
+        nominal,
+        kp,
+        kd,
+        alpha=config.alpha,
+        centres=config.centres,
+        widths=config.widths,
+        layout=config.layout,
+        initial_weights=config.initial_weights,
+        leakage=config.leakage,
+        error_scale=resolve_error_scale(config.error_scale, context),
+    )
+
+
+#: Registered by :mod:`~pdrbf_pin.controllers.registry`.
+CONTROLLER_TYPES = (
+    ControllerType("pdg_rbfnn", RBFNNConfig, build_rbfnn, "PD+G + adaptive RBF network"),
+)

@@ -1,0 +1,763 @@
+// pdrbf_pin._native: Pinocchio's ABA / RNEA / generalized gravity on batches of rows, with the
+// plant integrators (RK4, semi-implicit Euler) of pdrbf_pin.plant, in C++.
+//
+// The Python facade (pdrbf_pin/plant.py) is the public interface; it validates every argument
+// before calling in here. The checks below repeat the essential ones so that a direct call
+// cannot read or write out of bounds.
+//
+// Models come in as the Python `pinocchio.Model` objects of the installed `pin` wheel, through
+// its Boost.Python registry (`pinocchio` is imported when this module is). They are copied, so
+// later changes to the Python objects are not seen. Build against that wheel's headers and
+// libraries, never with -march=native (Eigen's alignment, hence Model's layout, would change),
+// and with PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION: `aba`, `rnea` and
+// `computeGeneralizedGravity` called with `Eigen::Ref<const VectorXd>` arguments then resolve
+// to the explicit instantiations compiled into libpinocchio_default.
+//
+// Arithmetic: element-wise, in the order written (no FMA contraction: -ffp-contract=off), the
+// same operations as the numpy fallback in plant.py, so both give the same bits.
+//
+// Threads: rows are split in contiguous chunks, one per thread; each row has its own
+// pinocchio::Data and its own arithmetic, so results do not depend on the thread count. The
+// GIL is released while rows are computed.
+
+// Pinocchio first: its fwd.hpp configures Boost.MPL before any other Boost header is seen.
+#include <pinocchio/fwd.hpp>
+#include <pinocchio/multibody.hpp>
+#include <pinocchio/algorithm/aba.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
+
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+
+#include <boost/python/extract.hpp>
+#include <boost/python/handle.hpp>
+#include <boost/python/object.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <exception>
+#include <limits>
+#include <memory>
+#include <mutex>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <utility>
+#include <vector>
+
+#ifndef PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION
+#error "build with -DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION (use libpinocchio_default's code)"
+#endif
+
+namespace py = pybind11;
+namespace bp = boost::python;
+
+namespace
+{
+
+using Model = pinocchio::Model;
+using Data = pinocchio::Data;
+using Vector = Eigen::VectorXd;
+using ConstRef = Eigen::Ref<const Vector>;
+using ConstMap = Eigen::Map<const Vector>;
+
+#define PDRBF_STR2(x) #x
+#define PDRBF_STR(x) PDRBF_STR2(x)
+constexpr const char * kEigenVersion =
+  PDRBF_STR(EIGEN_WORLD_VERSION) "." PDRBF_STR(EIGEN_MAJOR_VERSION) "." PDRBF_STR(
+    EIGEN_MINOR_VERSION);
+
+// ------------------------------------------------------------------------------ arguments
+
+std::string shape_text(std::initializer_list<py::ssize_t> shape)
+{
+  std::ostringstream text;
+  text << "(";
+  std::size_t i = 0;
+  for (auto extent : shape)
+  {
+    text << (i++ ? ", " : "") << extent;
+  }
+  text << (shape.size() == 1 ? ",)" : ")");
+  return text.str();
+}
+
+std::string shape_of(const py::array & array)
+{
+  std::ostringstream text;
+  text << "(";
+  for (py::ssize_t i = 0; i < array.ndim(); ++i)
+  {
+    text << (i ? ", " : "") << array.shape(i);
+  }
+  text << (array.ndim() == 1 ? ",)" : ")");
+  return text.str();
+}
+
+/// A checked view of a C-contiguous numpy array: its data pointer and byte range.
+struct View
+{
+  const char * name;
+  char * data;
+  std::size_t bytes;
+  bool writable;
+};
+
+template<typename T>
+View checked(
+  const py::array & array,
+  const char * name,
+  std::initializer_list<py::ssize_t> shape,
+  bool writable,
+  const char * dtype_name)
+{
+  bool same_shape = static_cast<std::size_t>(array.ndim()) == shape.size();
+  py::ssize_t axis = 0;
+  for (auto extent : shape)
+  {
+    same_shape = same_shape && array.shape(axis++) == extent;
+  }
+  const bool same_dtype = array.dtype().equal(py::dtype::of<T>());
+  const bool contiguous = (array.flags() & py::array::c_style) != 0;
+  if (same_shape && same_dtype && contiguous && (array.writeable() || !writable))
+  {
+    return View{
+      name, static_cast<char *>(const_cast<void *>(array.data())),
+      static_cast<std::size_t>(array.nbytes()), writable};
+  }
+  // The messages follow pdrbf_pin.plant's.
+  const std::string expected =
+    std::string(name) + ": expected a C-contiguous " + dtype_name + " array of shape "
+    + shape_text(shape) + ", got ";
+  if (!same_dtype)
+  {
+    throw py::type_error(
+      expected + "dtype " + py::str(array.dtype()).cast<std::string>() + " and shape "
+      + shape_of(array));
+  }
+  if (!same_shape)
+  {
+    throw py::value_error(expected + "shape " + shape_of(array));
+  }
+  if (!contiguous)
+  {
+    throw py::value_error(expected + "a strided view");
+  }
+  throw py::value_error(std::string(name) + ": expected a writable array, got a read-only one");
+}
+
+View checked_f64(
+  const py::array & array,
+  const char * name,
+  std::initializer_list<py::ssize_t> shape,
+  bool writable = false)
+{
+  return checked<double>(array, name, shape, writable, "float64");
+}
+
+/// An array written to must not share memory with any other argument.
+void check_no_overlap(std::initializer_list<View> views)
+{
+  const View * begin = views.begin();
+  const std::size_t count = views.size();
+  for (std::size_t i = 0; i < count; ++i)
+  {
+    for (std::size_t j = i + 1; j < count; ++j)
+    {
+      const View & a = begin[i];
+      const View & b = begin[j];
+      if ((a.writable || b.writable) && a.bytes && b.bytes && a.data < b.data + b.bytes
+          && b.data < a.data + a.bytes)
+      {
+        throw py::value_error(
+          std::string(a.name) + " and " + b.name + " share memory; pass separate arrays");
+      }
+    }
+  }
+}
+
+const Model & extract_model(const py::handle & object)
+{
+  bp::object boxed{bp::handle<>(bp::borrowed(object.ptr()))};
+  bp::extract<const Model &> model(boxed);
+  if (!model.check())
+  {
+    throw py::type_error(
+      "expected a pinocchio.Model (of Pinocchio " PINOCCHIO_VERSION
+      ", the one this extension was built against), got "
+      + py::str(py::type::of(object)).cast<std::string>());
+  }
+  return model();
+}
+
+// ------------------------------------------------------------------------------- threads
+
+/// Run body(thread_index, begin, end) on up to `threads` contiguous chunks of [0, rows), the
+/// first on the calling thread; rethrow the first error after all chunks are done. A chunk
+/// holds at least `min_rows` rows: starting a thread costs tens of µs here, more than a few
+/// rows of work (a batch of 64 ran slower on two threads than on one). Which thread takes a
+/// row never changes its arithmetic, so results do not depend on the chunking.
+/// Least rows per thread: a plant step (4 ABA per sub-step) and a single evaluation.
+constexpr std::size_t kStepRowsPerThread = 128;
+constexpr std::size_t kEvaluationRowsPerThread = 512;
+
+template<typename Body>
+void parallel_rows(std::size_t rows, std::size_t threads, std::size_t min_rows, Body && body)
+{
+  const std::size_t count =
+    std::max<std::size_t>(1, std::min(threads, rows / std::max<std::size_t>(1, min_rows)));
+  if (count == 1)
+  {
+    body(std::size_t(0), std::size_t(0), rows);
+    return;
+  }
+  std::vector<std::exception_ptr> errors(count);
+  auto run = [&](std::size_t index, std::size_t begin, std::size_t end) {
+    try
+    {
+      body(index, begin, end);
+    }
+    catch (...)
+    {
+      errors[index] = std::current_exception();
+    }
+  };
+  const std::size_t base = rows / count, extra = rows % count;
+  std::vector<std::pair<std::size_t, std::size_t>> chunks;
+  std::size_t begin = 0;
+  for (std::size_t index = 0; index < count; ++index)
+  {
+    const std::size_t end = begin + base + (index < extra ? 1 : 0);
+    chunks.emplace_back(begin, end);
+    begin = end;
+  }
+  std::vector<std::thread> workers;
+  workers.reserve(count - 1);
+  std::size_t index = 1;
+  try
+  {
+    for (; index < count; ++index)
+    {
+      workers.emplace_back(run, index, chunks[index].first, chunks[index].second);
+    }
+  }
+  catch (...) // no more threads: the calling thread takes the remaining chunks
+  {
+    for (; index < count; ++index)
+    {
+      run(index, chunks[index].first, chunks[index].second);
+    }
+  }
+  run(0, chunks[0].first, chunks[0].second);
+  for (auto & worker : workers)
+  {
+    worker.join();
+  }
+  for (auto & error : errors)
+  {
+    if (error)
+    {
+      std::rethrow_exception(error);
+    }
+  }
+}
+
+std::size_t checked_threads(int threads)
+{
+  if (threads < 1)
+  {
+    throw py::value_error("threads: expected a whole number >= 1, got " + std::to_string(threads));
+  }
+  return static_cast<std::size_t>(threads);
+}
+
+// ----------------------------------------------------------------------------- dynamics
+
+/// ABA(model, data, q, v, tau) in Pinocchio's default (LOCAL) convention, as pin.aba computes
+/// it; the Ref arguments select libpinocchio_default's explicit instantiation.
+inline const Vector & aba(
+  const Model & model, Data & data, const double * q, const double * v, const double * tau)
+{
+  const Eigen::Index n = model.nv;
+  const ConstMap q_map(q, model.nq), v_map(v, n), tau_map(tau, n);
+  return pinocchio::aba(
+    model, data, ConstRef(q_map), ConstRef(v_map), ConstRef(tau_map),
+    pinocchio::Convention::LOCAL);
+}
+
+/// Per-thread scratch vectors of one plant step.
+struct Scratch
+{
+  explicit Scratch(Eigen::Index n)
+  : u(n)
+  , tau_eff(n)
+  , q_stage(n)
+  , v2(n)
+  , v3(n)
+  , v4(n)
+  , a1(n)
+  , a2(n)
+  , a3(n)
+  {
+  }
+  Vector u, tau_eff, q_stage, v2, v3, v4, a1, a2, a3;
+};
+
+/// Running max of |v|, forced to +inf by a non-finite q or v (as _kernels._speed).
+inline double row_speed(const double * q, const double * v, Eigen::Index n)
+{
+  double speed = 0.0;
+  for (Eigen::Index i = 0; i < n; ++i)
+  {
+    if (!(std::isfinite(q[i]) && std::isfinite(v[i])))
+    {
+      speed = std::numeric_limits<double>::infinity();
+    }
+    else
+    {
+      speed = std::max(speed, std::abs(v[i]));
+    }
+  }
+  return speed;
+}
+
+// -------------------------------------------------------------------------------- plants
+
+class PlantBatch
+{
+public:
+  PlantBatch(
+    const py::sequence & models, const py::array & damping, int threads, int min_rows = 0)
+  : threads_(checked_threads(threads))
+  , step_rows_(min_rows > 0 ? std::size_t(min_rows) : kStepRowsPerThread)
+  , evaluation_rows_(min_rows > 0 ? std::size_t(min_rows) : kEvaluationRowsPerThread)
+  {
+    const std::size_t batch = py::len(models);
+    if (batch == 0)
+    {
+      throw py::value_error("models: expected at least one pinocchio.Model");
+    }
+    for (std::size_t b = 0; b < batch; ++b)
+    {
+      const Model & model = extract_model(models[b]);
+      if (b == 0)
+      {
+        n_ = model.nv;
+      }
+      if (model.nv != n_)
+      {
+        throw py::value_error(
+          "models: every model must have the same nv; model 0 has " + std::to_string(n_)
+          + ", model " + std::to_string(b) + " has " + std::to_string(model.nv));
+      }
+      if (model.nq != model.nv)
+      {
+        throw py::value_error(
+          "models: model " + std::to_string(b) + " has nq = " + std::to_string(model.nq)
+          + " != nv = " + std::to_string(model.nv) + "; the plant integrates q += h v");
+      }
+      models_.push_back(std::make_unique<Model>(model));
+      datas_.push_back(std::make_unique<Data>(*models_.back()));
+    }
+    batch_ = static_cast<py::ssize_t>(batch);
+    const View view = checked_f64(damping, "damping", {batch_, n_});
+    const auto * values = reinterpret_cast<const double *>(view.data);
+    damping_.assign(values, values + batch * static_cast<std::size_t>(n_));
+    for (std::size_t t = 0; t < threads_; ++t)
+    {
+      scratch_.emplace_back(n_);
+    }
+  }
+
+  py::ssize_t batch() const
+  {
+    return batch_;
+  }
+  py::ssize_t n() const
+  {
+    return n_;
+  }
+  int threads() const
+  {
+    return static_cast<int>(threads_);
+  }
+
+  /// Returns the number of alive rows whose speed exceeds max_speed (non-finite: +inf).
+  int step(
+    const py::array & q,
+    const py::array & v,
+    const py::array & tau,
+    const py::object & disturbance,
+    double h,
+    int substeps,
+    const std::string & integrator,
+    const py::array & alive,
+    const py::array & speed,
+    double max_speed)
+  {
+    const bool rk4 = integrator == "rk4";
+    if (!rk4 && integrator != "semi_implicit_euler")
+    {
+      throw py::value_error(
+        "integrator: expected 'rk4' or 'semi_implicit_euler', got '" + integrator + "'");
+    }
+    if (!(std::isfinite(h) && h > 0.0))
+    {
+      throw py::value_error("h: expected a finite step > 0");
+    }
+    if (substeps < 1)
+    {
+      throw py::value_error("substeps: expected a whole number >= 1");
+    }
+    const View qv = checked_f64(q, "q", {batch_, n_}, true);
+    const View vv = checked_f64(v, "v", {batch_, n_}, true);
+    const View tv = checked_f64(tau, "tau", {batch_, n_});
+    const View av = checked<bool>(alive, "alive", {batch_}, false, "bool");
+    const View sv = checked_f64(speed, "speed", {batch_}, true);
+    View dv{"disturbance", nullptr, 0, false};
+    if (!disturbance.is_none())
+    {
+      if (!py::isinstance<py::array>(disturbance))
+      {
+        throw py::type_error("disturbance: expected None or a float64 array");
+      }
+      dv = checked_f64(
+        disturbance.cast<py::array>(), "disturbance", {py::ssize_t(substeps), n_});
+    }
+    check_no_overlap({qv, vv, tv, av, sv, dv});
+
+    double * q_data = reinterpret_cast<double *>(qv.data);
+    double * v_data = reinterpret_cast<double *>(vv.data);
+    const double * tau_data = reinterpret_cast<const double *>(tv.data);
+    const double * dist_data = reinterpret_cast<const double *>(dv.data);
+    const auto * alive_data = reinterpret_cast<const std::uint8_t *>(av.data);
+    double * speed_data = reinterpret_cast<double *>(sv.data);
+
+    // GIL first, then the object's lock (Data and scratch are per object): a second Python
+    // thread calling in waits on the lock without holding the GIL.
+    py::gil_scoped_release release;
+    std::lock_guard<std::mutex> lock(mutex_);
+    parallel_rows(
+      static_cast<std::size_t>(batch_), threads_, step_rows_,
+      [&](std::size_t thread, std::size_t begin, std::size_t end) {
+        Scratch & scratch = scratch_[thread];
+        for (std::size_t b = begin; b < end; ++b)
+        {
+          if (!alive_data[b])
+          {
+            continue;
+          }
+          const std::size_t offset = b * static_cast<std::size_t>(n_);
+          double * q_row = q_data + offset;
+          double * v_row = v_data + offset;
+          step_row(
+            *models_[b], *datas_[b], damping_.data() + offset, q_row, v_row, tau_data + offset,
+            dist_data, h, substeps, rk4, scratch);
+          speed_data[b] = row_speed(q_row, v_row, n_);
+        }
+      });
+    int fast = 0;
+    for (py::ssize_t b = 0; b < batch_; ++b)
+    {
+      fast += (alive_data[b] && speed_data[b] > max_speed) ? 1 : 0;
+    }
+    return fast;
+  }
+
+  void accelerations(
+    const py::array & q,
+    const py::array & v,
+    const py::array & tau,
+    const py::array & alive,
+    const py::array & out)
+  {
+    const View qv = checked_f64(q, "q", {batch_, n_});
+    const View vv = checked_f64(v, "v", {batch_, n_});
+    const View tv = checked_f64(tau, "tau", {batch_, n_});
+    const View av = checked<bool>(alive, "alive", {batch_}, false, "bool");
+    const View ov = checked_f64(out, "out", {batch_, n_}, true);
+    check_no_overlap({qv, vv, tv, av, ov});
+
+    const double * q_data = reinterpret_cast<const double *>(qv.data);
+    const double * v_data = reinterpret_cast<const double *>(vv.data);
+    const double * tau_data = reinterpret_cast<const double *>(tv.data);
+    const auto * alive_data = reinterpret_cast<const std::uint8_t *>(av.data);
+    double * out_data = reinterpret_cast<double *>(ov.data);
+
+    py::gil_scoped_release release;
+    std::lock_guard<std::mutex> lock(mutex_);
+    parallel_rows(
+      static_cast<std::size_t>(batch_), threads_, evaluation_rows_,
+      [&](std::size_t thread, std::size_t begin, std::size_t end) {
+        Scratch & scratch = scratch_[thread];
+        double * tau_eff = scratch.tau_eff.data();
+        for (std::size_t b = begin; b < end; ++b)
+        {
+          if (!alive_data[b])
+          {
+            continue;
+          }
+          const std::size_t offset = b * static_cast<std::size_t>(n_);
+          const double * damping = damping_.data() + offset;
+          const double * v_row = v_data + offset;
+          const double * tau_row = tau_data + offset;
+          for (Eigen::Index i = 0; i < n_; ++i)
+          {
+            tau_eff[i] = tau_row[i] - damping[i] * v_row[i];
+          }
+          const Vector & a = aba(*models_[b], *datas_[b], q_data + offset, v_row, tau_eff);
+          std::copy(a.data(), a.data() + n_, out_data + offset);
+        }
+      });
+  }
+
+private:
+  /// `substeps` plant steps of one row, in place (the arithmetic of plant.rk4 and
+  /// plant.semi_implicit_euler, in the same order).
+  void step_row(
+    const Model & model,
+    Data & data,
+    const double * damping,
+    double * q,
+    double * v,
+    const double * tau,
+    const double * disturbance,
+    double h,
+    int substeps,
+    bool rk4,
+    Scratch & s) const
+  {
+    const Eigen::Index n = n_;
+    const double half = 0.5 * h;
+    const double sixth = h / 6.0;
+    double * u = s.u.data();
+    double * te = s.tau_eff.data();
+    double * qs = s.q_stage.data();
+    double * v2 = s.v2.data();
+    double * v3 = s.v3.data();
+    double * v4 = s.v4.data();
+    double * a1 = s.a1.data();
+    double * a2 = s.a2.data();
+    double * a3 = s.a3.data();
+    for (int sub = 0; sub < substeps; ++sub)
+    {
+      if (disturbance)
+      {
+        const double * d = disturbance + static_cast<std::size_t>(sub) * n;
+        for (Eigen::Index i = 0; i < n; ++i)
+        {
+          u[i] = tau[i] + d[i];
+        }
+      }
+      else
+      {
+        std::copy(tau, tau + n, u);
+      }
+      for (Eigen::Index i = 0; i < n; ++i)
+      {
+        te[i] = u[i] - damping[i] * v[i];
+      }
+      if (!rk4)
+      {
+        const Vector & a = aba(model, data, q, v, te);
+        for (Eigen::Index i = 0; i < n; ++i)
+        {
+          v[i] += h * a[i];
+          q[i] += h * v[i];
+        }
+        continue;
+      }
+      {
+        const Vector & a = aba(model, data, q, v, te);
+        std::copy(a.data(), a.data() + n, a1);
+      }
+      // Stage k of RK4: qs = q + c·dq, vs = v + c·dv, te = u - damping ⊙ vs, out = ABA(...).
+      auto stage = [&](double c, const double * dq, const double * dv, double * vs, double * out) {
+        for (Eigen::Index i = 0; i < n; ++i)
+        {
+          qs[i] = q[i] + c * dq[i];
+          vs[i] = v[i] + c * dv[i];
+          te[i] = u[i] - damping[i] * vs[i];
+        }
+        const Vector & a = aba(model, data, qs, vs, te);
+        if (out)
+        {
+          std::copy(a.data(), a.data() + n, out);
+        }
+        return a.data();
+      };
+      stage(half, v, a1, v2, a2);
+      stage(half, v2, a2, v3, a3);
+      const double * a4 = stage(h, v3, a3, v4, nullptr);
+      for (Eigen::Index i = 0; i < n; ++i)
+      {
+        q[i] += sixth * (v[i] + 2.0 * (v2[i] + v3[i]) + v4[i]);
+        v[i] += sixth * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]);
+      }
+    }
+  }
+
+  std::size_t threads_;
+  std::size_t step_rows_ = kStepRowsPerThread;
+  std::size_t evaluation_rows_ = kEvaluationRowsPerThread;
+  py::ssize_t batch_ = 0;
+  py::ssize_t n_ = 0;
+  std::vector<std::unique_ptr<Model>> models_;
+  std::vector<std::unique_ptr<Data>> datas_;
+  std::vector<double> damping_;
+  std::vector<Scratch> scratch_;
+  std::mutex mutex_;
+};
+
+// ------------------------------------------------------------------------- one model, B rows
+
+class ModelBatch
+{
+public:
+  ModelBatch(const py::handle & model, py::ssize_t batch, int threads, int min_rows = 0)
+  : threads_(checked_threads(threads))
+  , evaluation_rows_(min_rows > 0 ? std::size_t(min_rows) : kEvaluationRowsPerThread)
+  , model_(std::make_unique<Model>(extract_model(model)))
+  {
+    if (batch < 1)
+    {
+      throw py::value_error("batch: expected a whole number >= 1, got " + std::to_string(batch));
+    }
+    batch_ = batch;
+    for (py::ssize_t b = 0; b < batch; ++b)
+    {
+      datas_.push_back(std::make_unique<Data>(*model_));
+    }
+  }
+
+  py::ssize_t batch() const
+  {
+    return batch_;
+  }
+  py::ssize_t n() const
+  {
+    return model_->nv;
+  }
+  py::ssize_t nq() const
+  {
+    return model_->nq;
+  }
+  int threads() const
+  {
+    return static_cast<int>(threads_);
+  }
+
+  void gravity(const py::array & q, const py::array & out)
+  {
+    const View qv = checked_f64(q, "q", {batch_, nq()});
+    const View ov = checked_f64(out, "out", {batch_, n()}, true);
+    check_no_overlap({qv, ov});
+    const double * q_data = reinterpret_cast<const double *>(qv.data);
+    double * out_data = reinterpret_cast<double *>(ov.data);
+    const std::size_t nq_ = static_cast<std::size_t>(nq()), nv = static_cast<std::size_t>(n());
+
+    py::gil_scoped_release release;
+    std::lock_guard<std::mutex> lock(mutex_);
+    parallel_rows(
+      static_cast<std::size_t>(batch_), threads_, evaluation_rows_,
+      [&](std::size_t, std::size_t begin, std::size_t end) {
+        for (std::size_t b = begin; b < end; ++b)
+        {
+          const ConstMap q_row(q_data + b * nq_, model_->nq);
+          const Vector & g =
+            pinocchio::computeGeneralizedGravity(*model_, *datas_[b], ConstRef(q_row));
+          std::copy(g.data(), g.data() + nv, out_data + b * nv);
+        }
+      });
+  }
+
+  void inverse_dynamics(
+    const py::array & q, const py::array & v, const py::array & a, const py::array & out)
+  {
+    const View qv = checked_f64(q, "q", {batch_, nq()});
+    const View vv = checked_f64(v, "v", {batch_, n()});
+    const View av = checked_f64(a, "a", {batch_, n()});
+    const View ov = checked_f64(out, "out", {batch_, n()}, true);
+    check_no_overlap({qv, vv, av, ov});
+    const double * q_data = reinterpret_cast<const double *>(qv.data);
+    const double * v_data = reinterpret_cast<const double *>(vv.data);
+    const double * a_data = reinterpret_cast<const double *>(av.data);
+    double * out_data = reinterpret_cast<double *>(ov.data);
+    const std::size_t nq_ = static_cast<std::size_t>(nq()), nv = static_cast<std::size_t>(n());
+
+    py::gil_scoped_release release;
+    std::lock_guard<std::mutex> lock(mutex_);
+    parallel_rows(
+      static_cast<std::size_t>(batch_), threads_, evaluation_rows_,
+      [&](std::size_t, std::size_t begin, std::size_t end) {
+        for (std::size_t b = begin; b < end; ++b)
+        {
+          const ConstMap q_row(q_data + b * nq_, model_->nq);
+          const ConstMap v_row(v_data + b * nv, model_->nv), a_row(a_data + b * nv, model_->nv);
+          const Vector & tau = pinocchio::rnea(
+            *model_, *datas_[b], ConstRef(q_row), ConstRef(v_row), ConstRef(a_row));
+          std::copy(tau.data(), tau.data() + nv, out_data + b * nv);
+        }
+      });
+  }
+
+private:
+  std::size_t threads_;
+  std::size_t step_rows_ = kStepRowsPerThread;
+  std::size_t evaluation_rows_ = kEvaluationRowsPerThread;
+  std::unique_ptr<Model> model_;
+  py::ssize_t batch_ = 0;
+  std::vector<std::unique_ptr<Data>> datas_;
+  std::mutex mutex_;
+};
+
+} // namespace
+
+PYBIND11_MODULE(_native, m)
+{
+  // The Boost.Python converters for pinocchio.Model are registered by the pinocchio module;
+  // the build must match the installed one (same Model layout).
+  const std::string installed =
+    py::module_::import("pinocchio").attr("__version__").cast<std::string>();
+  if (installed != PINOCCHIO_VERSION)
+  {
+    throw py::import_error(
+      "pdrbf_pin._native was built against Pinocchio " PINOCCHIO_VERSION
+      ", but Pinocchio " + installed + " is installed; reinstall pdrbf-pin");
+  }
+
+  m.doc() = "Pinocchio's ABA/RNEA on batches of rows (see pdrbf_pin.plant, the public API).";
+  m.attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
+  m.attr("EIGEN_VERSION") = kEigenVersion;
+
+  py::class_<PlantBatch>(m, "PlantBatch")
+    .def(
+      py::init<const py::sequence &, const py::array &, int, int>(), py::arg("models"),
+      py::arg("damping"), py::arg("threads") = 1, py::arg("min_rows") = 0)
+    .def_property_readonly("batch", &PlantBatch::batch)
+    .def_property_readonly("n", &PlantBatch::n)
+    .def_property_readonly("threads", &PlantBatch::threads)
+    .def(
+      "step", &PlantBatch::step, py::arg("q"), py::arg("v"), py::arg("tau"),
+      py::arg("disturbance"), py::arg("h"), py::arg("substeps"), py::arg("integrator"),
+      py::arg("alive"), py::arg("speed"),
+      py::arg("max_speed") = std::numeric_limits<double>::infinity())
+    .def(
+      "accelerations", &PlantBatch::accelerations, py::arg("q"), py::arg("v"), py::arg("tau"),
+      py::arg("alive"), py::arg("out"));
+
+  py::class_<ModelBatch>(m, "ModelBatch")
+    .def(
+      py::init<const py::handle &, py::ssize_t, int, int>(), py::arg("model"), py::arg("batch"),
+      py::arg("threads") = 1, py::arg("min_rows") = 0)
+    .def_property_readonly("batch", &ModelBatch::batch)
+    .def_property_readonly("n", &ModelBatch::n)
+    .def_property_readonly("nq", &ModelBatch::nq)
+    .def_property_readonly("threads", &ModelBatch::threads)
+    .def("gravity", &ModelBatch::gravity, py::arg("q"), py::arg("out"))
+    .def(
+      "inverse_dynamics", &ModelBatch::inverse_dynamics, py::arg("q"), py::arg("v"),
+      py::arg("a"), py::arg("out"));
+}

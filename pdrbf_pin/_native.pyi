@@ -1,0 +1,57 @@
+"""Types of the compiled extension (pdrbf_pin/_native.cpp); use pdrbf_pin.plant instead."""
+
+from collections.abc import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+PINOCCHIO_VERSION: str
+EIGEN_VERSION: str
+
+class PlantBatch:
+    def __init__(
+        self,
+        models: Sequence[pin.Model],
+        damping: np.ndarray,
+        threads: int = 1,
+        min_rows: int = 0,
+    ) -> None: ...
+    @property
+    def batch(self) -> int: ...
+    @property
+    def n(self) -> int: ...
+    @property
+    def threads(self) -> int: ...
+    def step(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        tau: np.ndarray,
+        disturbance: np.ndarray | None,
+        h: float,
+        substeps: int,
+        integrator: str,
+        alive: np.ndarray,
+        speed: np.ndarray,
+        max_speed: float = ...,
+    ) -> int: ...
+    def accelerations(
+        self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, alive: np.ndarray, out: np.ndarray
+    ) -> None: ...
+
+class ModelBatch:
+    def __init__(
+        self, model: pin.Model, batch: int, threads: int = 1, min_rows: int = 0
+    ) -> None: ...
+    @property
+    def batch(self) -> int: ...
+    @property
+    def n(self) -> int: ...
+    @property
+    def nq(self) -> int: ...
+    @property
+    def threads(self) -> int: ...
+    def gravity(self, q: np.ndarray, out: np.ndarray) -> None: ...
+    def inverse_dynamics(
+        self, q: np.ndarray, v: np.ndarray, a: np.ndarray, out: np.ndarray
+    ) -> None: ...

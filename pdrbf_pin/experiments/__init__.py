@@ -1,0 +1,77 @@
+"""Experiments: configuration (:mod:`.config`), runs (:mod:`.runner`), results (:mod:`.results`).
+
+An experiment file is parsed and validated once into an :class:`Experiment`, then built once
+into a :class:`Setup` (:meth:`Experiment.build`) that runs, sweeps, tuning, checks and the
+viewer take. The file format is described in :mod:`.config`.
+"""
+
+from ..controllers.adaptive import FilteredRBFConfig
+from ..controllers.computed_torque import ComputedTorqueConfig
+from ..controllers.pd import PDConfig
+from ..controllers.rbf import RBFNNConfig, expected_error_scale
+from .config import (
+    DEFAULT_SAMPLES,
+    Experiment,
+    ExperimentConfig,
+    InitialConfig,
+    ModelSourceConfig,
+    NoDisturbanceConfig,
+    Setup,
+    SinusoidDisturbanceConfig,
+    SinusoidReferenceConfig,
+    StepDisturbanceConfig,
+    StepReferenceConfig,
+    apply_override,
+    as_setup,
+    parse_value,
+    perturbed_arm,
+)
+from .results import format_table, load_results, metrics_table, run_summary_markdown, save_run
+from .runner import (
+    ControllerRun,
+    ControllerTask,
+    ExperimentRun,
+    improvement,
+    run_controller,
+    run_experiment,
+    run_experiments,
+    run_on_plants,
+    run_task,
+)
+
+__all__ = [
+    "DEFAULT_SAMPLES",
+    "ComputedTorqueConfig",
+    "ControllerRun",
+    "ControllerTask",
+    "Experiment",
+    "ExperimentConfig",
+    "ExperimentRun",
+    "FilteredRBFConfig",
+    "InitialConfig",
+    "ModelSourceConfig",
+    "NoDisturbanceConfig",
+    "PDConfig",
+    "RBFNNConfig",
+    "Setup",
+    "SinusoidDisturbanceConfig",
+    "SinusoidReferenceConfig",
+    "StepDisturbanceConfig",
+    "StepReferenceConfig",
+    "apply_override",
+    "as_setup",
+    "expected_error_scale",
+    "format_table",
+    "improvement",
+    "load_results",
+    "metrics_table",
+    "parse_value",
+    "perturbed_arm",
+    "run_controller",
+    "run_experiment",
+    "run_experiments",
+    "run_on_plants",
+    "run_summary_markdown",
+    "run_task",
+    "save_run",
+]

@@ -1,0 +1,643 @@
+"""Experiment files: parse, validate, override, and build once into a :class:`Setup`.
+
+An experiment file is TOML. Its stable, scriptable contract::
+
+    name = "step"                 # results go to results/<name> by default
+    duration = 15.0               # [s]
+    control_period = 0.001        # [s]   (optional; also plant_step, integrator, max_speed,
+                                  #        delay_samples, aggregation)
+    [plant]                       # the "real" arm: urdf = PATH (relative to this file)
+    urdf = "../../urdf/arm2dof.urdf"     # or robot = "ur5" (example-robot-data)
+    [nominal]                     # what the controllers believe
+    urdf = "../../urdf/arm2dof.urdf"
+    [initial]                     # optional; default at rest at q = 0
+    q = [0.0, 0.0]
+    [reference]                   # kind = "step" | "sinusoid"
+    kind = "step"
+    amplitude = [0.5, 0.3]        # [rad], one per joint
+    step_time = [0.0, 5.0]        # [s]
+    [disturbance]                 # optional; kind = "none" | "step"
+    kind = "step"
+    time = 8.0
+    amplitude = [3.0, 3.0]        # [N·m]
+    [controllers.pdg]             # one table per controller; the key is its name in output,
+    kp = [49.8072, 18.4379]       # its kind is `type` (default: the key): pd, pdg, pdg_rbfnn
+    kd = [16.0914, 19.6671]
+    [provenance]                  # free notes carried into the report (strings, numbers)
+
+Overrides (``--set a.b=VALUE``) take VALUE as TOML (``[0.5, 0.3]``, ``1e-3``, ``"text"``); a
+bare word that is not TOML is taken as a string (``--set plant.robot=ur5``). Paths given in
+the file are relative to the file; paths given with ``--set`` are relative to the working
+directory.
+
+Each controller's table (its fields, units and defaults) is defined next to the controller in
+:mod:`pdrbf_pin.controllers` and found through :mod:`~pdrbf_pin.controllers.registry` by its
+``type``. :meth:`Experiment.build` resolves a validated experiment once into a :class:`Setup`
+(models, reference, settings, disturbance, initial state, controller factory) that every
+command takes.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import tomli_w
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SerializeAsAny,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from ..controllers import Controller, registry
+from ..controllers.registry import BuildContext, ControllerSettings
+from ..errors import ConfigError, PdrbfError
+from ..model import ArmModel
+from ..references import Reference, SinusoidReference, StepReference
+from ..simulation import (
+    Disturbance,
+    SimulationSettings,
+    SinusoidDisturbance,
+    StepDisturbance,
+)
+from ..urdf_tools import Perturbation
+
+Number = float | int
+Vector = list[float]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+class ModelSourceConfig(_Strict):
+    """Exactly one of ``urdf`` (path) or ``robot`` (example-robot-data name), optionally
+    perturbed on load: ``set`` / ``scale`` tables as in perturbation spec files, e.g. an
+    unknown payload ``set = {ee_link = {mass = 2.0}}`` on the plant only."""
+
+    urdf: str | None = None
+    robot: str | None = None
+    set: dict[str, dict[str, float]] | None = None
+    scale: dict[str, dict[str, float]] | None = None
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> ModelSourceConfig:
+        if (self.urdf is None) == (self.robot is None):
+            raise ValueError("give exactly one of urdf or robot")
+        return self
+
+    def load(self) -> ArmModel:
+        arm = ArmModel.load(urdf=self.urdf, robot=self.robot)
+        if not (self.set or self.scale):
+            return arm
+        return perturbed_arm(arm, Perturbation.from_tables(self.set, self.scale))
+
+    def key(self) -> str:
+        """Identity of the model this loads (equal keys load equal models)."""
+        return self.model_dump_json()
+
+
+def perturbed_arm(arm: ArmModel, perturbation: Perturbation) -> ArmModel:
+    """``arm`` with ``perturbation`` (values set and scales) applied, in memory.
+
+    The plant is a copy of ``arm``'s Pinocchio model with the new inertias, joint placements,
+    damping and friction (:meth:`ArmModel.perturbed`), validated as physical; no file is
+    written, so the plant always reflects the current source.
+    """
+    return arm.perturbed(perturbation.resolve(arm.parameters()))
+
+
+class InitialConfig(_Strict):
+    q: Vector | None = None  # [rad]
+    v: Vector | None = None  # [rad/s]
+
+
+PerJoint = Vector | float  # a number applies to every joint
+
+
+class StepReferenceConfig(_Strict):
+    kind: Literal["step"]
+    amplitude: PerJoint  # [rad]
+    step_time: PerJoint  # [s]
+    initial: PerJoint | None = None  # [rad]
+
+
+class SinusoidReferenceConfig(_Strict):
+    kind: Literal["sinusoid"]
+    amplitude: PerJoint  # [rad]
+    frequency: PerJoint  # [Hz]
+    phase: PerJoint | None = None  # [rad]
+    phase_per_joint: float = 0.0  # [rad] added to joint j's phase j times
+    offset: PerJoint | Literal["initial"] | None = None  # [rad]; "initial": around initial.q
+
+
+class NoDisturbanceConfig(_Strict):
+    kind: Literal["none"] = "none"
+
+
+class StepDisturbanceConfig(_Strict):
+    kind: Literal["step"]
+    time: float  # [s]
+    amplitude: Vector  # [N·m]
+
+
+class SinusoidDisturbanceConfig(_Strict):
+    kind: Literal["sinusoid"]
+    amplitude: Vector  # [N·m]
+    frequency: float  # [Hz]
+    phase: float = 0.0  # [rad]
+
+
+class ExperimentConfig(_Strict):
+    """A validated experiment (see the module docstring for the file format)."""
+
+    name: str
+    title: str = ""
+    description: str = ""
+    duration: float  # [s]
+    control_period: float = 1e-3  # [s]
+    plant_step: float | None = None  # [s]
+    integrator: Literal["rk4", "semi_implicit_euler"] = "rk4"
+    max_speed: float = 100.0  # [rad/s]
+    delay_samples: int = 0
+    aggregation: Literal["sum", "mean", "norm"] = "sum"
+    plant: ModelSourceConfig
+    nominal: ModelSourceConfig
+    initial: InitialConfig = InitialConfig()
+    reference: Annotated[
+        StepReferenceConfig | SinusoidReferenceConfig, Field(discriminator="kind")
+    ]
+    disturbance: Annotated[
+        NoDisturbanceConfig | StepDisturbanceConfig | SinusoidDisturbanceConfig,
+        Field(discriminator="kind"),
+    ] = NoDisturbanceConfig()
+    #: Tables validated by the registry's discriminated union on ``type`` (built-ins and
+    #: any type registered with :func:`pdrbf_pin.controllers.registry.register`).
+    controllers: dict[str, SerializeAsAny[ControllerSettings]]
+    provenance: dict[str, str | float | int | list[float] | list[str]] = Field(
+        default_factory=dict
+    )
+
+    @field_validator("controllers", mode="before")
+    @classmethod
+    def _controller_tables(cls, value: Any) -> Any:
+        return registry.validate_configs(value)
+
+    @model_validator(mode="after")
+    def _some_controller(self) -> ExperimentConfig:
+        if not self.controllers:
+            raise ValueError("list at least one [controllers.NAME] table")
+        return self
+
+
+def _format_validation_error(exc: ValidationError, source: str | Path | None) -> ConfigError:
+    """The first pydantic error as one line naming the key, with valid keys where useful."""
+    error = exc.errors()[0]
+    location = [str(part) for part in error["loc"]]
+    # Drop pydantic's union-branch tags ("step", "pdg_rbfnn", ...) from the dotted key.
+    tags = {"step", "sinusoid", "none", "function-after", *registry.names()}
+    cleaned: list[str] = []
+    for index, part in enumerate(location):
+        if part in tags and index > 0 and location[index - 1] in {"reference", "disturbance"}:
+            continue
+        if part in tags and len(cleaned) >= 2 and cleaned[-2] == "controllers":
+            continue
+        cleaned.append(part)
+    key = ".".join(cleaned)
+    message = str(error["msg"])
+    if error["type"] == "extra_forbidden":
+        valid = _valid_keys(cleaned[:-1], location)
+        message = f"unknown key; valid keys here: {', '.join(valid)}" if valid else "unknown key"
+    elif error["type"] == "missing":
+        message = "required key is missing"
+    elif "input" in error and error["type"] not in ("value_error",):
+        message = f"{message}, got {error['input']!r}"
+    message = message.removeprefix("Value error, ")
+    return ConfigError(message, source=source, field=key or None)
+
+
+def _valid_keys(parent: Sequence[str], location: Sequence[str]) -> list[str]:
+    model: type[BaseModel] = ExperimentConfig
+    if not parent:
+        return list(ExperimentConfig.model_fields)
+    head = parent[0]
+    if head == "controllers" and len(parent) >= 2:
+        types = registry.names()
+        kind = next((part for part in location[2:3] if part in types), "pdg")
+        return list(registry.get(kind).config.model_fields)
+    nested: dict[str, type[BaseModel]] = {
+        "plant": ModelSourceConfig,
+        "nominal": ModelSourceConfig,
+        "initial": InitialConfig,
+        "disturbance": StepDisturbanceConfig,
+    }
+    if head == "reference":
+        model = SinusoidReferenceConfig if "sinusoid" in location else StepReferenceConfig
+    elif head in nested:
+        model = nested[head]
+    else:
+        return []
+    return list(model.model_fields)
+
+
+def parse_value(text: str) -> Any:
+    """An override's value: TOML if it parses, else the text itself (a bare string)."""
+    try:
+        return tomllib.loads(f"value = {text}")["value"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_override(raw: dict[str, Any], assignment: str) -> None:
+    """Apply ``a.b.c=VALUE`` to the raw experiment table, in place."""
+    key, sep, text = assignment.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError(f"expected KEY=VALUE, got {assignment!r}", field="--set")
+    parts = key.split(".")
+    node = raw
+    for depth, part in enumerate(parts[:-1]):
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise ConfigError(
+                f"{'.'.join(parts[: depth + 1])} is a value, not a table", field=f"--set {key}"
+            )
+        node = child
+    value = parse_value(text.strip())
+    if parts[-1] == "urdf" and isinstance(value, str):
+        value = str(Path(value).resolve())
+    node[parts[-1]] = value
+    if parts[:1] in (["plant"], ["nominal"]) and parts[-1] in ("urdf", "robot"):
+        # Choosing one source replaces the other.
+        node.pop("robot" if parts[-1] == "urdf" else "urdf", None)
+
+
+def _resolve_paths(raw: dict[str, Any], base: Path) -> None:
+    for section in ("plant", "nominal"):
+        table = raw.get(section)
+        if isinstance(table, dict) and isinstance(table.get("urdf"), str):
+            table["urdf"] = str((base / table["urdf"]).resolve())
+
+
+def _tag_controllers(raw: dict[str, Any]) -> None:
+    controllers = raw.get("controllers")
+    if isinstance(controllers, dict):
+        for name, table in controllers.items():
+            if isinstance(table, dict):
+                table.setdefault("type", name)
+                types = registry.names()
+                if table["type"] not in types:
+                    raise ConfigError(
+                        f"unknown controller type {table['type']!r}; expected one of "
+                        f"{', '.join(types)}",
+                        field=f"controllers.{name}.type",
+                    )
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A validated experiment and where it came from.
+
+    Attributes:
+        config: The validated content.
+        source: The file it was read from (``None`` when built in code).
+        overrides: The ``--set`` assignments applied on top of the file.
+    """
+
+    config: ExperimentConfig
+    source: Path | None = None
+    overrides: tuple[str, ...] = ()
+
+    @classmethod
+    def from_dict(
+        cls,
+        raw: Mapping[str, Any],
+        *,
+        source: Path | None = None,
+        overrides: Sequence[str] = (),
+        base: Path | None = None,
+    ) -> Experiment:
+        table = copy.deepcopy(dict(raw))
+        if base is not None:
+            _resolve_paths(table, base)
+        try:
+            for assignment in overrides:
+                apply_override(table, assignment)
+            _tag_controllers(table)
+            config = ExperimentConfig.model_validate(table)
+        except ValidationError as exc:
+            raise _format_validation_error(exc, source) from None
+        except ConfigError as exc:
+            raise ConfigError(exc.message, source=source, field=exc.field) from None
+        return cls(config, source, tuple(overrides))
+
+    @classmethod
+    def load(cls, path: str | Path, overrides: Sequence[str] = ()) -> Experiment:
+        """Read, resolve paths, apply ``overrides`` and validate an experiment file."""
+        path = Path(path)
+        try:
+            raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ConfigError("file not found", source=path) from None
+        except IsADirectoryError:
+            raise ConfigError("is a directory, expected a TOML file", source=path) from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"malformed TOML ({exc})", source=path) from None
+        return cls.from_dict(raw, source=path, overrides=overrides, base=path.parent)
+
+    def with_overrides(self, overrides: Sequence[str]) -> Experiment:
+        """A copy with more ``--set`` assignments applied (paths relative to the cwd)."""
+        changed = Experiment.from_dict(self.to_dict(), source=self.source, overrides=overrides)
+        return replace(changed, overrides=(*self.overrides, *overrides))
+
+    def with_controllers(self, names: Sequence[str]) -> Experiment:
+        """A copy that runs only the controllers ``names`` (in that order)."""
+        raw = self.to_dict()
+        raw["controllers"] = {name: raw["controllers"][name] for name in names}
+        return replace(self, config=ExperimentConfig.model_validate(raw))
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.config.model_dump(mode="json", exclude_none=True)
+
+    def to_toml(self) -> str:
+        return tomli_w.dumps(self.to_dict())
+
+    @property
+    def name(self) -> str:
+        return self.config.name
+
+    # -- building the objects ---------------------------------------------------------------
+
+    def settings(self) -> SimulationSettings:
+        c = self.config
+        return _wrap(
+            self.source,
+            "",
+            lambda: SimulationSettings(
+                duration=c.duration,
+                control_period=c.control_period,
+                plant_step=c.plant_step,
+                integrator=c.integrator,
+                max_speed=c.max_speed,
+                delay_samples=c.delay_samples,
+            ),
+        )
+
+    def models(self, cache: dict[str, ArmModel] | None = None) -> tuple[ArmModel, ArmModel]:
+        """(plant, nominal), each loaded once: equal sources share one model.
+
+        Args:
+            cache: Models already loaded, by :meth:`ModelSourceConfig.key`; filled as
+                models are loaded (so that derived setups reuse them).
+        """
+        cache = {} if cache is None else cache
+        loaded = []
+        for prefix, source in (("plant", self.config.plant), ("nominal", self.config.nominal)):
+            key = source.key()
+            if key not in cache:
+                cache[key] = _wrap(self.source, prefix, source.load)
+            loaded.append(cache[key])
+        plant, nominal = loaded
+        if plant.n != nominal.n:
+            raise ConfigError(
+                f"the plant has {plant.n} joints but the nominal model {nominal.n}",
+                source=self.source,
+                field="nominal",
+            )
+        return plant, nominal
+
+    def reference(self, n: int | None = None) -> Reference:
+        """The reference for an ``n``-joint arm (numbers in the file apply to every joint)."""
+        r = self.config.reference
+        if n is None:
+            lengths = [len(v) for v in r.model_dump().values() if isinstance(v, list)]
+            if not lengths:
+                raise ConfigError(
+                    "every reference field is a number: the joint count comes from the arm",
+                    source=self.source,
+                    field="reference",
+                )
+            n = lengths[0]
+
+        def per_joint(value: Any) -> Any:
+            return [float(value)] * n if isinstance(value, int | float) else value
+
+        if isinstance(r, StepReferenceConfig):
+            return _wrap(
+                self.source,
+                "",
+                lambda: StepReference.create(
+                    per_joint(r.amplitude), per_joint(r.step_time), per_joint(r.initial)
+                ),
+            )
+        phase = np.asarray(per_joint(r.phase if r.phase is not None else 0.0), dtype=float)
+        if phase.shape == (n,):
+            phase = phase + r.phase_per_joint * np.arange(n)
+        offset = r.offset
+        if offset == "initial":
+            offset = self.config.initial.q if self.config.initial.q is not None else 0.0
+        return _wrap(
+            self.source,
+            "",
+            lambda: SinusoidReference.create(
+                per_joint(r.amplitude), per_joint(r.frequency), phase, per_joint(offset)
+            ),
+        )
+
+    def disturbance(self) -> Disturbance | None:
+        d = self.config.disturbance
+        if isinstance(d, StepDisturbanceConfig):
+            return StepDisturbance(d.time, tuple(d.amplitude))
+        if isinstance(d, SinusoidDisturbanceConfig):
+            return SinusoidDisturbance(tuple(d.amplitude), d.frequency, d.phase)
+        return None
+
+    def controller(self, name: str, nominal: ArmModel) -> Controller:
+        """Controller ``name``, built on the nominal model (defaults from it where unset).
+
+        Prefer :meth:`build` then :meth:`Setup.controller`, which resolve the rest once.
+        """
+        self._controller_config(name)
+        q0, _ = self.initial_state(nominal.n)
+        return self._controller(name, nominal, self._context(nominal.n, q0))
+
+    def _context(self, n: int, q0: np.ndarray | None) -> BuildContext:
+        return BuildContext(
+            q0=np.zeros(n) if q0 is None else q0,
+            reference=self.reference(n),
+            times=np.linspace(0.0, self.config.duration, DEFAULT_SAMPLES),
+        )
+
+    def _controller_config(self, name: str) -> ControllerSettings:
+        if name not in self.config.controllers:
+            raise ConfigError(
+                f"no controller {name!r}; the file has {', '.join(self.config.controllers)}",
+                source=self.source,
+                field="controllers",
+            )
+        return self.config.controllers[name]
+
+    def _controller(self, name: str, nominal: ArmModel, context: BuildContext) -> Controller:
+        config = self._controller_config(name)
+        return _wrap(
+            self.source,
+            f"controllers.{name}",
+            lambda: registry.build(config, nominal, context),
+        )
+
+    def initial_state(self, n: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+        init = self.config.initial
+        for key, values in (("q", init.q), ("v", init.v)):
+            if values is not None and len(values) != n:
+                raise ConfigError(
+                    f"expected {n} values (one per joint), got {values}",
+                    source=self.source,
+                    field=f"initial.{key}",
+                )
+        return (
+            None if init.q is None else np.array(init.q),
+            None if init.v is None else np.array(init.v),
+        )
+
+    def build(self, *, models: dict[str, ArmModel] | None = None) -> Setup:
+        """Resolve and check everything once: the :class:`Setup` every command runs on.
+
+        Bad input fails here, before any run or write, with one line naming the file, key
+        and value. Each distinct model is loaded once (plant and nominal share one when
+        their sources are equal); every controller is built once to validate its table.
+
+        Args:
+            models: Models already loaded (see :meth:`models`), e.g. by another setup.
+        """
+        cache = {} if models is None else models
+        settings = self.settings()
+        plant, nominal = self.models(cache)
+        reference = self.reference(plant.n)
+        if reference.n != plant.n:
+            raise ConfigError(
+                f"the reference has {reference.n} joints, the arm {plant.n}",
+                source=self.source,
+                field="reference.amplitude",
+            )
+        disturbance = self.disturbance()
+        if disturbance is not None:
+            _wrap(self.source, "", lambda: disturbance.sample(np.zeros(1), plant.n))
+        q0, v0 = self.initial_state(plant.n)
+        context = BuildContext(
+            q0=np.zeros(plant.n) if q0 is None else q0,
+            reference=reference,
+            times=np.linspace(0.0, self.config.duration, DEFAULT_SAMPLES),
+        )
+        for name in self.config.controllers:
+            self._controller(name, nominal, context)
+        steps = reference.step_instants() if isinstance(reference, StepReference) else None
+        return Setup(
+            experiment=self,
+            plant=plant,
+            nominal=nominal,
+            reference=reference,
+            settings=settings,
+            disturbance=disturbance,
+            q0=q0,
+            v0=v0,
+            step_instants=steps,
+            context=context,
+            model_cache=cache,
+        )
+
+    def check(self) -> Setup:
+        """Build everything once (see :meth:`build`), so bad input fails before any run."""
+        return self.build()
+
+
+#: Reference samples over the run used by defaults that look at the reference.
+DEFAULT_SAMPLES = 2001
+
+
+@dataclass(frozen=True, eq=False)
+class Setup:
+    """An experiment resolved once: what runs, sweeps, tuning, checks and the viewer take.
+
+    Built by :meth:`Experiment.build`, which validated every part. Controllers are stateful,
+    so :meth:`controller` makes a fresh one per run from the validated table.
+
+    Attributes:
+        experiment: The validated experiment it was built from.
+        plant: The "real" arm that is integrated.
+        nominal: The model the controllers believe (the same object as ``plant`` when both
+            come from the same source).
+        reference: The desired trajectory, one entry per joint.
+        settings: Simulation settings (duration, periods, integrator, delay).
+        disturbance: Added joint torque, or ``None``.
+        q0, v0: Initial state [rad], [rad/s], or ``None`` (at rest at q = 0) as the file says.
+        step_instants: Per joint, the instant [s] of its step (step references), else None.
+        context: The q0 / reference / times that controller defaults are computed from.
+        model_cache: Models loaded so far by source; derived setups reuse them.
+    """
+
+    experiment: Experiment
+    plant: ArmModel
+    nominal: ArmModel
+    reference: Reference
+    settings: SimulationSettings
+    disturbance: Disturbance | None
+    q0: np.ndarray | None
+    v0: np.ndarray | None
+    step_instants: np.ndarray | None
+    context: BuildContext
+    model_cache: dict[str, ArmModel] = field(default_factory=dict, repr=False)
+
+    @property
+    def config(self) -> ExperimentConfig:
+        return self.experiment.config
+
+    @property
+    def name(self) -> str:
+        return self.experiment.name
+
+    @property
+    def source(self) -> Path | None:
+        return self.experiment.source
+
+    @property
+    def controller_names(self) -> tuple[str, ...]:
+        """The controllers of the file, in its order."""
+        return tuple(self.config.controllers)
+
+    def controller(self, name: str) -> Controller:
+        """A fresh controller ``name`` (its own state), from the validated table."""
+        return self.experiment._controller(name, self.nominal, self.context)
+
+    def with_overrides(self, overrides: Sequence[str]) -> Setup:
+        """The setup of ``experiment.with_overrides(overrides)``, reusing loaded models."""
+        return self.experiment.with_overrides(overrides).build(models=self.model_cache)
+
+    def with_controllers(self, names: Sequence[str]) -> Setup:
+        """This setup running only the controllers ``names`` (in that order)."""
+        return replace(self, experiment=self.experiment.with_controllers(names))
+
+
+def as_setup(item: Experiment | Setup) -> Setup:
+    """``item`` if it is a setup, else ``item.build()``."""
+    return item if isinstance(item, Setup) else item.build()
+
+
+def _wrap(source: Path | None, prefix: str, build: Any) -> Any:
+    """Run ``build`` and re-raise a toolkit error with the experiment file and key prefix."""
+    try:
+        return build()
+    except PdrbfError as exc:
+        if exc.source is not None and exc.source != str(source):
+            # An error in another file (a URDF): keep its own one-line text, say where from.
+            raise ConfigError(str(exc), source=source, field=prefix or None) from None
+        field = ".".join(part for part in (prefix, exc.field or "") if part) or None
+        raise ConfigError(exc.message, source=source, field=field) from None

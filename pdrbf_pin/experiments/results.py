@@ -1,0 +1,116 @@
+"""Results directories (save and load) and the metrics tables printed and reported."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from .._io import atomic_directory, atomic_write_text
+from ..errors import ResultsError
+from ..simulation import RunResult
+from .config import Experiment
+from .runner import ExperimentRun
+
+
+def save_run(run: ExperimentRun, out_dir: str | Path, *, figures: bool = True) -> Path:
+    """Write a results directory atomically (built aside, then moved into place).
+
+    Contents: ``experiment.toml`` (resolved), ``metrics.json``, ``trajectories/NAME.npz``,
+    ``figures/*.png`` and ``README.md`` (a short report).
+    """
+    out_dir = Path(out_dir)
+    with atomic_directory(out_dir) as staging:
+        atomic_write_text(staging / "experiment.toml", run.experiment.to_toml())
+        payload = run.metrics_dict()
+        atomic_write_text(staging / "metrics.json", json.dumps(payload, indent=2) + "\n")
+        for name, controller_run in run.runs.items():
+            controller_run.result.to_npz(staging / "trajectories" / f"{name}.npz")
+        if figures:
+            from ..plots import save_experiment_figures
+
+            save_experiment_figures(run, staging / "figures")
+        atomic_write_text(staging / "README.md", run_summary_markdown(run))
+    return out_dir
+
+
+def metrics_table(run: ExperimentRun) -> list[list[str]]:
+    """Rows of the per-controller metrics table (header first), for printing.
+
+    A diverged run adds a one-cell row saying when and why.
+    """
+    steps = any(
+        joint.settling_time_s is not None or joint.overshoot_pct is not None
+        for controller_run in run.runs.values()
+        for joint in controller_run.metrics.joints
+    )
+    rows = [["controller", "ITAE", "ISE", "IAE", "RMSE"]]
+    if steps:
+        rows[0] += ["joint", "settling [s]", "overshoot [%]"]
+    for name, controller_run in run.runs.items():
+        aggregate = controller_run.metrics.aggregate
+        if not steps:
+            values = (aggregate.itae, aggregate.ise, aggregate.iae, aggregate.rmse)
+            rows.append([name, *(f"{v:.4g}" for v in values)])
+        for index, joint in enumerate(controller_run.metrics.joints if steps else ()):
+            values = (aggregate.itae, aggregate.ise, aggregate.iae, aggregate.rmse)
+            head = [name, *(f"{v:.4g}" for v in values)] if index == 0 else [""] * 5
+            settling = "-" if joint.settling_time_s is None else f"{joint.settling_time_s:.3f}"
+            overshoot = "-" if joint.overshoot_pct is None else f"{joint.overshoot_pct:.2f}"
+            rows.append([*head, f"q{index + 1}", settling, overshoot])
+        result = controller_run.result
+        if result.diverged:
+            rows.append([f"  {name} DIVERGED at t = {result.diverged_at:g} s: {result.reason}"])
+    return rows
+
+
+def format_table(rows: list[list[str]]) -> str:
+    """Plain-text columns; one-cell rows are printed as they are."""
+    full = [row for row in rows if len(row) == len(rows[0])]
+    widths = [max(len(row[i]) for row in full) for i in range(len(rows[0]))]
+    lines = []
+    for row in rows:
+        cells = zip(row, widths, strict=False) if len(row) == len(widths) else [(row[0], 0)]
+        lines.append("  ".join(cell.ljust(width) for cell, width in cells).rstrip())
+    return "\n".join(lines)
+
+
+def run_summary_markdown(run: ExperimentRun) -> str:
+    """A short Markdown report of one experiment's results directory."""
+    config = run.experiment.config
+    lines = [f"# {config.title or config.name}", ""]
+    if config.description:
+        lines += [config.description, ""]
+    lines += [
+        f"Duration {config.duration:g} s, control period {config.control_period:g} s, "
+        f"integrator {config.integrator}, aggregation over joints: {config.aggregation}.",
+        "",
+        "```",
+        format_table(metrics_table(run)),
+        "```",
+        "",
+        "Files: `experiment.toml` (resolved; rerun with `pdrbf run experiment.toml`), "
+        "`metrics.json`, `trajectories/*.npz`, `figures/*.png`.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def load_results(directory: str | Path) -> tuple[Experiment, dict[str, RunResult]]:
+    """A results directory written by :func:`save_run`: its experiment and trajectories.
+
+    Raises:
+        ResultsError: missing directory, ``experiment.toml`` or trajectories.
+    """
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise ResultsError("no such results directory", source=directory)
+    files = sorted((directory / "trajectories").glob("*.npz"))
+    if not files:
+        raise ResultsError("no trajectories/*.npz in this results directory", source=directory)
+    experiment_file = directory / "experiment.toml"
+    if not experiment_file.is_file():
+        raise ResultsError("no experiment.toml in this results directory", source=directory)
+    experiment = Experiment.load(experiment_file)
+    runs = {path.stem: RunResult.from_npz(path) for path in files}
+    order = [name for name in experiment.config.controllers if name in runs]
+    return experiment, {name: runs[name] for name in order + sorted(set(runs) - set(order))}

@@ -1,0 +1,531 @@
+"""Batched plant dynamics for the simulation engine: Pinocchio's ABA, RNEA and generalized
+gravity on B rows, in a compiled extension when one is installed, else in numpy.
+
+:class:`PlantBatch` steps B plants (one ``pinocchio.Model`` each, same ``nv``) in lock-step;
+:class:`ModelBatch` evaluates one model (e.g. a controller's nominal model) on B rows. Each
+row has its own ``pinocchio.Data``. Both run in ``pdrbf_pin._native`` (C++, built against the
+installed ``pin`` wheel, linked to ``libpinocchio_default``) when it loads, else in numpy with
+``pin.aba`` per row. The two give the same bits: the same Pinocchio algorithms (ABA in the
+LOCAL convention, ``pin.aba``'s default) and the same element-wise arithmetic, in the same
+order, as :func:`rk4` and :func:`semi_implicit_euler` here. The compiled path splits rows
+across ``threads`` (contiguous chunks, GIL released); results do not depend on the count.
+
+Plant step (per row, per sub-step s, torque held): u = τ + τ_dist[s] and
+τ_eff(v') = u - b ⊙ v' (viscous damping b [N·m·s/rad]); q̈ = ABA(q, v', τ_eff(v')).
+
+``PDRBF_NATIVE=0`` in the environment forces the numpy fallback. :func:`native_status` says
+which path is in use, and why.
+
+Arguments of the per-step methods must be numpy arrays of exactly the documented shape,
+dtype float64 (``alive``: bool) and C-contiguous; outputs must be writable and share no
+memory with another argument. Anything else raises :class:`SimulationError` (nothing is
+converted or copied silently). Models are copied at construction: later changes to the
+``pinocchio.Model`` objects are not seen. Shapes: B rows, n = nv joints; SI units.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import SimulationError
+
+__all__ = [
+    "INTEGRATORS",
+    "NATIVE",
+    "ModelBatch",
+    "PlantBatch",
+    "native_status",
+    "rk4",
+    "semi_implicit_euler",
+]
+
+INTEGRATORS = ("rk4", "semi_implicit_euler")
+
+State = tuple[np.ndarray, ...]
+Slopes = Callable[[State], State]
+
+
+# ------------------------------------------------------------------------- the extension
+
+
+def _probe_native() -> str | None:
+    """Why the compiled extension cannot be used, or ``None`` when it can."""
+    if os.environ.get("PDRBF_NATIVE", "").strip() == "0":
+        return "PDRBF_NATIVE=0 in the environment"
+    if importlib.util.find_spec(f"{__package__}._native") is None:
+        return "pdrbf_pin._native is not built (reinstall pdrbf-pin with a C++ compiler)"
+    try:
+        from . import _native
+    except ImportError as exc:
+        return f"pdrbf_pin._native cannot be loaded ({' '.join(str(exc).split())})"
+    if pin.__version__ != _native.PINOCCHIO_VERSION:
+        return (
+            f"pdrbf_pin._native was built for Pinocchio {_native.PINOCCHIO_VERSION}, "
+            f"but Pinocchio {pin.__version__} is installed"
+        )
+    try:  # the extension reads pinocchio.Model objects through Pinocchio's own converters
+        _native.ModelBatch(pin.Model(), 1, 1)
+    except (TypeError, ValueError) as exc:
+        return f"pdrbf_pin._native cannot read pinocchio.Model objects ({exc})"
+    return None
+
+
+_NATIVE_REASON = _probe_native()
+
+#: True when the compiled extension is loaded and in use by default.
+NATIVE: bool = _NATIVE_REASON is None
+
+
+def native_status() -> str:
+    """One line: ``compiled extension (Pinocchio X.Y.Z)`` or ``numpy fallback: <reason>``."""
+    if NATIVE:
+        return f"compiled extension (Pinocchio {pin.__version__})"
+    return f"numpy fallback: {_NATIVE_REASON}"
+
+
+def _use_native(native: bool | None) -> bool:
+    if native is None:
+        return NATIVE
+    if native and not NATIVE:
+        raise SimulationError(
+            f"the compiled extension is not available: {_NATIVE_REASON}", field="native"
+        )
+    return bool(native)
+
+
+# ------------------------------------------------------------------------ the integrators
+
+
+def rk4(slopes: Slopes, state: State, h: float) -> State:
+    """One classical Runge-Kutta step of x' = slopes(x) over h [s], for a tuple of arrays.
+
+    In this order (the compiled plant step does the same)::
+
+        k1 = slopes(x)
+        k2 = slopes(x + half*k1);  k3 = slopes(x + half*k2);  k4 = slopes(x + h*k3)
+        x + sixth*(k1 + 2.0*(k2 + k3) + k4)        half = 0.5*h, sixth = h/6.0
+
+    element-wise per array of the tuple. A time-varying right-hand side can carry the time
+    as one more 0-d array in ``state`` with slope ``1.0`` (stages at t, t + h/2, t + h).
+
+    Returns:
+        The new state (new arrays; ``state`` is not modified).
+    """
+    half, sixth = 0.5 * h, h / 6.0
+    k1 = slopes(state)
+    k2 = slopes(tuple(x + half * k for x, k in zip(state, k1, strict=True)))
+    k3 = slopes(tuple(x + half * k for x, k in zip(state, k2, strict=True)))
+    k4 = slopes(tuple(x + h * k for x, k in zip(state, k3, strict=True)))
+    return tuple(
+        x + sixth * (a + 2.0 * (b + c) + d)
+        for x, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)
+    )
+
+
+def semi_implicit_euler(slopes: Slopes, state: State, h: float) -> State:
+    """One semi-implicit (symplectic) Euler step of a mechanical state ``(q, v, *others)``.
+
+    With ``(_, a, *rates) = slopes(state)``: v⁺ = v + h·a, then q⁺ = q + h·v⁺ (the new
+    velocity); any further arrays (e.g. a controller's state) take an explicit Euler step,
+    x⁺ = x + h·ẋ. The first slope (q̇ = v) is not used.
+
+    Returns:
+        The new state (new arrays; ``state`` is not modified).
+    """
+    if len(state) < 2:
+        raise SimulationError(
+            f"expected a state (q, v, ...), got {len(state)} array(s)", field="state"
+        )
+    rates = slopes(state)
+    v = state[1] + h * rates[1]
+    q = state[0] + h * v
+    others = tuple(x + h * k for x, k in zip(state[2:], rates[2:], strict=True))
+    return (q, v, *others)
+
+
+_STEPPERS: dict[str, Callable[[Slopes, State, float], State]] = {
+    "rk4": rk4,
+    "semi_implicit_euler": semi_implicit_euler,
+}
+
+
+def _plant_slopes(model: pin.Model, data: pin.Data, damping: np.ndarray, u: np.ndarray) -> Slopes:
+    """(q, v) ↦ (v, ABA(q, v, u - damping ⊙ v))."""
+
+    def slopes(state: State) -> State:
+        q, v = state
+        return v, pin.aba(model, data, q, v, u - damping * v)
+
+    return slopes
+
+
+def _row_speed(q: np.ndarray, v: np.ndarray) -> float:
+    """max|v|, or +inf when q or v holds a NaN or an infinity."""
+    if not (np.isfinite(q).all() and np.isfinite(v).all()):
+        return math.inf
+    return float(np.abs(v).max(initial=0.0))
+
+
+# -------------------------------------------------------------------------- the arguments
+
+_F64 = np.dtype(np.float64)
+_BOOL = np.dtype(np.bool_)
+
+
+def _shape_text(shape: tuple[int, ...]) -> str:
+    return "(" + ", ".join(str(extent) for extent in shape) + (",)" if len(shape) == 1 else ")")
+
+
+def _check(
+    array: object,
+    name: str,
+    shape: tuple[int, ...],
+    *,
+    writable: bool = False,
+    dtype: np.dtype = _F64,
+) -> None:
+    """Raise SimulationError unless ``array`` is a C-contiguous ``dtype`` array of ``shape``."""
+    if (
+        type(array) is np.ndarray
+        and (array.dtype is dtype or array.dtype == dtype)
+        and array.shape == shape
+        and array.flags.c_contiguous
+        and (array.flags.writeable or not writable)
+    ):
+        return
+    expected = f"a C-contiguous {dtype.name} array of shape {_shape_text(shape)}"
+    if not isinstance(array, np.ndarray):
+        got = type(array).__name__
+    elif array.dtype != dtype or array.shape != shape:
+        got = f"a {array.dtype.name} array of shape {_shape_text(array.shape)}"
+    elif not array.flags.c_contiguous:
+        got = "a non-contiguous (strided) view"
+    else:
+        expected, got = "a writable array", "a read-only one"
+    raise SimulationError(f"expected {expected}, got {got}", field=name)
+
+
+def _check_separate(outputs: Sequence[tuple[str, np.ndarray]], arrays: dict[str, object]) -> None:
+    """Outputs must share no memory with any other argument (the compiled path checks too)."""
+    for name, out in outputs:
+        for other_name, other in arrays.items():
+            if (
+                other_name != name
+                and isinstance(other, np.ndarray)
+                and np.may_share_memory(out, other)
+            ):
+                raise SimulationError(
+                    f"{name} and {other_name} share memory; pass separate arrays", field=name
+                )
+
+
+def _check_threads(threads: object) -> int:
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise SimulationError(f"expected a whole number >= 1, got {threads!r}", field="threads")
+    return threads
+
+
+def _check_step(h: object, substeps: object, integrator: object) -> None:
+    if isinstance(h, bool) or not isinstance(h, int | float) or not (math.isfinite(h) and h > 0):
+        raise SimulationError(f"expected a finite step > 0 [s], got {h!r}", field="h")
+    if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+        raise SimulationError(f"expected a whole number >= 1, got {substeps!r}", field="substeps")
+    if integrator not in INTEGRATORS:
+        raise SimulationError(
+            f"unknown integrator {integrator!r}; expected one of {INTEGRATORS}", field="integrator"
+        )
+
+
+def _check_model(model: object, where: str, field: str) -> pin.Model:
+    if not isinstance(model, pin.Model):
+        raise SimulationError(
+            f"{where} is a {type(model).__name__}, expected a pinocchio.Model", field=field
+        )
+    return model
+
+
+# ------------------------------------------------------------------------------- classes
+
+
+class PlantBatch:
+    """B plants (one pin.Model each, same nv) stepped in lock-step.
+
+    Args:
+        models: One ``pinocchio.Model`` per row (copied), all with the same ``nv`` and with
+            ``nq == nv``.
+        damping: Viscous joint damping [N·m·s/rad], ``(B, n)`` (copied).
+        threads: Worker threads of the compiled path (rows split in contiguous chunks);
+            the numpy fallback runs on the calling thread.
+        min_rows_per_thread: Least rows a thread takes (default: 128 for a plant step,
+            512 for one evaluation; starting a thread costs more than a few rows of work).
+            Results never depend on it or on ``threads``.
+        native: ``None``: the compiled extension when :data:`NATIVE`; ``False``: force the
+            numpy fallback; ``True``: require the extension (SimulationError if absent).
+
+    Attributes:
+        batch: B. n: joints (``nv``). native: whether the compiled path is used.
+        threads: As given.
+    """
+
+    def __init__(
+        self,
+        models: Sequence[pin.Model],
+        damping: np.ndarray,
+        *,
+        threads: int = 1,
+        native: bool | None = None,
+        min_rows_per_thread: int | None = None,
+    ):
+        models = [_check_model(model, f"model {i}", "models") for i, model in enumerate(models)]
+        if not models:
+            raise SimulationError("expected at least one pinocchio.Model", field="models")
+        n = int(models[0].nv)
+        for i, model in enumerate(models):
+            if model.nv != n:
+                raise SimulationError(
+                    f"every model must have the same nv: model 0 has {n}, model {i} has "
+                    f"{model.nv}",
+                    field="models",
+                )
+            if model.nq != model.nv:
+                raise SimulationError(
+                    f"model {i} has nq = {model.nq} != nv = {model.nv}; the plant integrates "
+                    "q += h·v",
+                    field="models",
+                )
+        try:
+            damping_rows = np.array(damping, dtype=np.float64, order="C")
+        except (TypeError, ValueError) as exc:
+            raise SimulationError(f"expected numbers ({exc})", field="damping") from None
+        if damping_rows.shape != (len(models), n):
+            raise SimulationError(
+                f"expected finite values of shape {_shape_text((len(models), n))}, got shape "
+                f"{_shape_text(damping_rows.shape)}",
+                field="damping",
+            )
+        if not np.isfinite(damping_rows).all():
+            raise SimulationError(
+                "expected finite values, got a NaN or an infinity", field="damping"
+            )
+        self.batch: int = len(models)
+        self.n: int = n
+        self.threads: int = _check_threads(threads)
+        self.native: bool = _use_native(native)
+        self._shape, self._rows = (self.batch, n), (self.batch,)
+        self._damping = damping_rows
+        self._damping.setflags(write=False)
+        if self.native:
+            from . import _native
+
+            try:
+                self._compiled: _native.PlantBatch | None = _native.PlantBatch(
+                    models, damping_rows, self.threads, min_rows_per_thread or 0
+                )
+            except (TypeError, ValueError) as exc:
+                raise SimulationError(str(exc), field="models") from None
+            self._models: list[pin.Model] = []
+            self._datas: list[pin.Data] = []
+        else:
+            self._compiled = None
+            self._models = [model.copy() for model in models]
+            self._datas = [model.createData() for model in self._models]
+
+    @property
+    def damping(self) -> np.ndarray:
+        """Viscous damping [N·m·s/rad], ``(B, n)`` (read-only)."""
+        return self._damping
+
+    def step(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        tau: np.ndarray,
+        disturbance: np.ndarray | None,
+        h: float,
+        substeps: int,
+        integrator: str,
+        alive: np.ndarray,
+        speed: np.ndarray,
+        max_speed: float = math.inf,
+    ) -> int:
+        """Advance the alive rows of q, v (B, n) in place by `substeps` plant steps of h [s],
+        with the torque tau (B, n) [N·m] held (zero-order hold). disturbance: None or
+        (substeps, n), shared by all rows: sub-step s uses u = tau + disturbance[s].
+        integrator 'rk4' or 'semi_implicit_euler'. speed (B,) float64 out: for each alive row,
+        max|v| after the last sub-step, or +inf when q or v holds a non-finite value. Rows with
+        alive[b] False are untouched.
+
+        Returns the number of alive rows whose speed exceeds ``max_speed`` [rad/s] (a
+        non-finite state counts, for any finite ``max_speed``)."""
+        if self._compiled is not None:
+            # The extension checks every argument itself (dtype, shape, contiguity, overlap);
+            # only when it refuses one do the checks below run, to name it as the fallback does.
+            try:
+                return self._compiled.step(
+                    q, v, tau, disturbance, h, substeps, integrator, alive, speed, max_speed
+                )
+            except (ValueError, TypeError) as exc:
+                self._check_step_arguments(
+                    q, v, tau, disturbance, h, substeps, integrator, alive, speed
+                )
+                raise SimulationError(str(exc)) from None
+        self._check_step_arguments(q, v, tau, disturbance, h, substeps, integrator, alive, speed)
+        arrays = {"q": q, "v": v, "tau": tau, "disturbance": disturbance, "alive": alive}
+        _check_separate((("q", q), ("v", v), ("speed", speed)), {**arrays, "speed": speed})
+        stepper = _STEPPERS[integrator]
+        h = float(h)
+        for b in np.flatnonzero(alive):
+            model, data, damping, tau_b = self._models[b], self._datas[b], self._damping[b], tau[b]
+            state: State = (q[b], v[b])
+            for s in range(substeps):
+                u = tau_b if disturbance is None else tau_b + disturbance[s]
+                state = stepper(_plant_slopes(model, data, damping, u), state, h)
+            q[b], v[b] = state
+            speed[b] = _row_speed(q[b], v[b])
+        return int(np.count_nonzero(alive & (speed > max_speed)))
+
+    def _check_step_arguments(
+        self,
+        q: object,
+        v: object,
+        tau: object,
+        disturbance: object,
+        h: object,
+        substeps: object,
+        integrator: object,
+        alive: object,
+        speed: object,
+    ) -> None:
+        shape, rows = self._shape, self._rows
+        _check_step(h, substeps, integrator)
+        _check(q, "q", shape, writable=True)
+        _check(v, "v", shape, writable=True)
+        _check(tau, "tau", shape)
+        if disturbance is not None:
+            _check(disturbance, "disturbance", (substeps, self.n))  # type: ignore[arg-type]
+        _check(alive, "alive", rows, dtype=_BOOL)
+        _check(speed, "speed", rows, writable=True)
+
+    def accelerations(
+        self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, alive: np.ndarray, out: np.ndarray
+    ) -> None:
+        """out[b] = ABA(model_b, q[b], v[b], tau[b] - damping[b]*v[b]) for alive rows (B, n)."""
+        if self._compiled is not None:
+            try:
+                self._compiled.accelerations(q, v, tau, alive, out)
+                return
+            except (ValueError, TypeError) as exc:
+                shape = (self.batch, self.n)
+                _check(q, "q", shape)
+                _check(v, "v", shape)
+                _check(tau, "tau", shape)
+                _check(alive, "alive", (self.batch,), dtype=_BOOL)
+                _check(out, "out", shape, writable=True)
+                raise SimulationError(str(exc)) from None
+        shape = (self.batch, self.n)
+        _check(q, "q", shape)
+        _check(v, "v", shape)
+        _check(tau, "tau", shape)
+        _check(alive, "alive", (self.batch,), dtype=_BOOL)
+        _check(out, "out", shape, writable=True)
+        _check_separate((("out", out),), {"q": q, "v": v, "tau": tau, "alive": alive})
+        for b in np.flatnonzero(alive):
+            damping = self._damping[b]
+            out[b] = pin.aba(self._models[b], self._datas[b], q[b], v[b], tau[b] - damping * v[b])
+
+    def __repr__(self) -> str:
+        path = "native" if self.native else "numpy"
+        return f"PlantBatch(batch={self.batch}, n={self.n}, threads={self.threads}, {path})"
+
+
+class ModelBatch:
+    """One model (e.g. a controller's nominal model) evaluated on B rows; one Data per row.
+
+    Args:
+        model: The ``pinocchio.Model`` (copied).
+        batch: B, the number of rows of every call.
+        threads, native: As for :class:`PlantBatch`.
+
+    Attributes:
+        batch: B. n: ``nv``. nq: ``nq`` (q is ``(B, nq)``). native, threads: as given.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        batch: int,
+        *,
+        threads: int = 1,
+        native: bool | None = None,
+        min_rows_per_thread: int | None = None,
+    ):
+        model = _check_model(model, "the model", "model")
+        if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
+            raise SimulationError(f"expected a whole number >= 1, got {batch!r}", field="batch")
+        self.batch: int = batch
+        self.n: int = int(model.nv)
+        self.nq: int = int(model.nq)
+        self.threads: int = _check_threads(threads)
+        self.native: bool = _use_native(native)
+        if self.native:
+            from . import _native
+
+            try:
+                self._compiled: _native.ModelBatch | None = _native.ModelBatch(
+                    model, batch, self.threads, min_rows_per_thread or 0
+                )
+            except (TypeError, ValueError) as exc:
+                raise SimulationError(str(exc), field="model") from None
+            self._datas: list[pin.Data] = []
+        else:
+            self._compiled = None
+            self._model = model.copy()
+            self._datas = [self._model.createData() for _ in range(batch)]
+
+    def gravity(self, q: np.ndarray, out: np.ndarray) -> None:
+        """out[b] = G(q[b]) [N·m] (``computeGeneralizedGravity``), ``(B, n)``."""
+        if self._compiled is not None:
+            try:
+                self._compiled.gravity(q, out)
+                return
+            except (ValueError, TypeError) as exc:
+                _check(q, "q", (self.batch, self.nq))
+                _check(out, "out", (self.batch, self.n), writable=True)
+                raise SimulationError(str(exc)) from None
+        _check(q, "q", (self.batch, self.nq))
+        _check(out, "out", (self.batch, self.n), writable=True)
+        _check_separate((("out", out),), {"q": q})
+        for b, data in enumerate(self._datas):
+            out[b] = pin.computeGeneralizedGravity(self._model, data, q[b])
+
+    def inverse_dynamics(
+        self, q: np.ndarray, v: np.ndarray, a: np.ndarray, out: np.ndarray
+    ) -> None:
+        """out[b] = RNEA(q[b], v[b], a[b]) [N·m] (no damping), ``(B, n)``."""
+        if self._compiled is not None:
+            try:
+                self._compiled.inverse_dynamics(q, v, a, out)
+                return
+            except (ValueError, TypeError) as exc:
+                _check(q, "q", (self.batch, self.nq))
+                _check(v, "v", (self.batch, self.n))
+                _check(a, "a", (self.batch, self.n))
+                _check(out, "out", (self.batch, self.n), writable=True)
+                raise SimulationError(str(exc)) from None
+        _check(q, "q", (self.batch, self.nq))
+        _check(v, "v", (self.batch, self.n))
+        _check(a, "a", (self.batch, self.n))
+        _check(out, "out", (self.batch, self.n), writable=True)
+        _check_separate((("out", out),), {"q": q, "v": v, "a": a})
+        for b, data in enumerate(self._datas):
+            out[b] = pin.rnea(self._model, data, q[b], v[b], a[b])
+
+    def __repr__(self) -> str:
+        path = "native" if self.native else "numpy"
+        return f"ModelBatch(batch={self.batch}, n={self.n}, threads={self.threads}, {path})"
