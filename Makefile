@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: reproduce test lint typecheck unit bench clean
+.PHONY: reproduce test lint typecheck unit bench docs docs-schema clean
 
 $(STAMP): pyproject.toml setup.py pdrbf_pin/_native.cpp
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -32,6 +32,15 @@ test: lint typecheck unit
 bench: $(STAMP)
 	$(BIN)/python benchmarks/single_run.py
 	$(BIN)/python benchmarks/batch.py
+
+# API documentation and guides into build/docs (mkdocs.yml), strict: a warning is an error
+# (not --quiet: it hides the warnings from the strict count).
+docs: $(STAMP)
+	$(BIN)/mkdocs build --strict
+
+# Regenerate docs/experiment-files.md from the experiment files' schema (a test checks it).
+docs-schema: $(STAMP)
+	$(BIN)/pdrbf schema --markdown --out docs/experiment-files.md
 
 clean:
 	rm -rf $(VENV) results .mypy_cache .ruff_cache .pytest_cache

@@ -300,9 +300,10 @@ struct Scratch
   , a1(n)
   , a2(n)
   , a3(n)
+  , applied(n)
   {
   }
-  Vector u, tau_eff, q_stage, v2, v3, v4, a1, a2, a3;
+  Vector u, tau_eff, q_stage, v2, v3, v4, a1, a2, a3, applied;
 };
 
 /// Running max of |v|, forced to +inf by a non-finite q or v (as _kernels._speed).
@@ -329,7 +330,13 @@ class PlantBatch
 {
 public:
   PlantBatch(
-    const py::sequence & models, const py::array & damping, int threads, int min_rows = 0)
+    const py::sequence & models,
+    const py::array & damping,
+    int threads,
+    int min_rows,
+    const py::object & friction,
+    const py::object & effort_limit,
+    double friction_velocity)
   : threads_(checked_threads(threads))
   , step_rows_(min_rows > 0 ? std::size_t(min_rows) : kStepRowsPerThread)
   , evaluation_rows_(min_rows > 0 ? std::size_t(min_rows) : kEvaluationRowsPerThread)
@@ -365,6 +372,29 @@ public:
     const View view = checked_f64(damping, "damping", {batch_, n_});
     const auto * values = reinterpret_cast<const double *>(view.data);
     damping_.assign(values, values + batch * static_cast<std::size_t>(n_));
+    const std::size_t size = batch * static_cast<std::size_t>(n_);
+    friction_.assign(size, 0.0);
+    limit_.assign(size, std::numeric_limits<double>::infinity());
+    if (!friction.is_none())
+    {
+      const View f = checked_f64(friction.cast<py::array>(), "friction", {batch_, n_});
+      const auto * data = reinterpret_cast<const double *>(f.data);
+      friction_.assign(data, data + size);
+      has_friction_ = std::any_of(friction_.begin(), friction_.end(), [](double x) { return x != 0.0; });
+    }
+    if (!effort_limit.is_none())
+    {
+      const View l = checked_f64(effort_limit.cast<py::array>(), "effort_limit", {batch_, n_});
+      const auto * data = reinterpret_cast<const double *>(l.data);
+      limit_.assign(data, data + size);
+      saturates_ = std::any_of(
+        limit_.begin(), limit_.end(), [](double x) { return x != std::numeric_limits<double>::infinity(); });
+    }
+    if (!(std::isfinite(friction_velocity) && friction_velocity > 0.0))
+    {
+      throw py::value_error("friction_velocity: expected a finite value > 0");
+    }
+    friction_velocity_ = friction_velocity;
     for (std::size_t t = 0; t < threads_; ++t)
     {
       scratch_.emplace_back(n_);
@@ -395,7 +425,8 @@ public:
     const std::string & integrator,
     const py::array & alive,
     const py::array & speed,
-    double max_speed)
+    double max_speed,
+    const py::object & applied)
   {
     const bool rk4 = integrator == "rk4";
     if (!rk4 && integrator != "semi_implicit_euler")
@@ -426,12 +457,18 @@ public:
       dv = checked_f64(
         disturbance.cast<py::array>(), "disturbance", {py::ssize_t(substeps), n_});
     }
-    check_no_overlap({qv, vv, tv, av, sv, dv});
+    View pv{"applied", nullptr, 0, true};
+    if (!applied.is_none())
+    {
+      pv = checked_f64(applied.cast<py::array>(), "applied", {batch_, n_}, true);
+    }
+    check_no_overlap({qv, vv, tv, av, sv, dv, pv});
 
     double * q_data = reinterpret_cast<double *>(qv.data);
     double * v_data = reinterpret_cast<double *>(vv.data);
     const double * tau_data = reinterpret_cast<const double *>(tv.data);
     const double * dist_data = reinterpret_cast<const double *>(dv.data);
+    double * applied_data = reinterpret_cast<double *>(pv.data);
     const auto * alive_data = reinterpret_cast<const std::uint8_t *>(av.data);
     double * speed_data = reinterpret_cast<double *>(sv.data);
 
@@ -452,9 +489,21 @@ public:
           const std::size_t offset = b * static_cast<std::size_t>(n_);
           double * q_row = q_data + offset;
           double * v_row = v_data + offset;
+          // The actuators: the torque the plant receives, clipped to the effort limits.
+          const double * torque = tau_data + offset;
+          if (saturates_ || applied_data)
+          {
+            double * clipped = applied_data ? applied_data + offset : scratch.applied.data();
+            const double * limit = limit_.data() + offset;
+            for (Eigen::Index i = 0; i < n_; ++i)
+            {
+              clipped[i] = std::min(std::max(torque[i], -limit[i]), limit[i]);
+            }
+            torque = clipped;
+          }
           step_row(
-            *models_[b], *datas_[b], damping_.data() + offset, q_row, v_row, tau_data + offset,
-            dist_data, h, substeps, rk4, scratch);
+            *models_[b], *datas_[b], offset, q_row, v_row, torque, dist_data, h, substeps, rk4,
+            scratch);
           speed_data[b] = row_speed(q_row, v_row, n_);
         }
       });
@@ -500,13 +549,8 @@ public:
             continue;
           }
           const std::size_t offset = b * static_cast<std::size_t>(n_);
-          const double * damping = damping_.data() + offset;
           const double * v_row = v_data + offset;
-          const double * tau_row = tau_data + offset;
-          for (Eigen::Index i = 0; i < n_; ++i)
-          {
-            tau_eff[i] = tau_row[i] - damping[i] * v_row[i];
-          }
+          effective_torque(offset, tau_data + offset, v_row, tau_eff);
           const Vector & a = aba(*models_[b], *datas_[b], q_data + offset, v_row, tau_eff);
           std::copy(a.data(), a.data() + n_, out_data + offset);
         }
@@ -516,10 +560,33 @@ public:
 private:
   /// `substeps` plant steps of one row, in place (the arithmetic of plant.rk4 and
   /// plant.semi_implicit_euler, in the same order).
+  /// te = u - b ⊙ v - f ⊙ tanh(v / v_s): the joints' viscous damping and (regularised)
+  /// Coulomb friction; the friction term only where f ≠ 0, so a frictionless joint's
+  /// arithmetic is exactly u - b v.
+  void effective_torque(std::size_t offset, const double * u, const double * v, double * te) const
+  {
+    const double * damping = damping_.data() + offset;
+    for (Eigen::Index i = 0; i < n_; ++i)
+    {
+      te[i] = u[i] - damping[i] * v[i];
+    }
+    if (has_friction_)
+    {
+      const double * friction = friction_.data() + offset;
+      for (Eigen::Index i = 0; i < n_; ++i)
+      {
+        if (friction[i] != 0.0)
+        {
+          te[i] -= friction[i] * std::tanh(v[i] / friction_velocity_);
+        }
+      }
+    }
+  }
+
   void step_row(
     const Model & model,
     Data & data,
-    const double * damping,
+    std::size_t offset,
     double * q,
     double * v,
     const double * tau,
@@ -555,10 +622,7 @@ private:
       {
         std::copy(tau, tau + n, u);
       }
-      for (Eigen::Index i = 0; i < n; ++i)
-      {
-        te[i] = u[i] - damping[i] * v[i];
-      }
+      effective_torque(offset, u, v, te);
       if (!rk4)
       {
         const Vector & a = aba(model, data, q, v, te);
@@ -579,8 +643,8 @@ private:
         {
           qs[i] = q[i] + c * dq[i];
           vs[i] = v[i] + c * dv[i];
-          te[i] = u[i] - damping[i] * vs[i];
         }
+        effective_torque(offset, u, vs, te);
         const Vector & a = aba(model, data, qs, vs, te);
         if (out)
         {
@@ -607,6 +671,11 @@ private:
   std::vector<std::unique_ptr<Model>> models_;
   std::vector<std::unique_ptr<Data>> datas_;
   std::vector<double> damping_;
+  std::vector<double> friction_;  // Coulomb friction [N·m]
+  std::vector<double> limit_;  // effort limits [N·m] (+inf: none)
+  double friction_velocity_ = 1e-2;  // v_s of tanh(v / v_s) [rad/s]
+  bool has_friction_ = false;
+  bool saturates_ = false;
   std::vector<Scratch> scratch_;
   std::mutex mutex_;
 };
@@ -734,8 +803,12 @@ PYBIND11_MODULE(_native, m)
 
   py::class_<PlantBatch>(m, "PlantBatch")
     .def(
-      py::init<const py::sequence &, const py::array &, int, int>(), py::arg("models"),
-      py::arg("damping"), py::arg("threads") = 1, py::arg("min_rows") = 0)
+      py::init<
+        const py::sequence &, const py::array &, int, int, const py::object &, const py::object &,
+        double>(),
+      py::arg("models"), py::arg("damping"), py::arg("threads") = 1, py::arg("min_rows") = 0,
+      py::arg("friction") = py::none(), py::arg("effort_limit") = py::none(),
+      py::arg("friction_velocity") = 1e-2)
     .def_property_readonly("batch", &PlantBatch::batch)
     .def_property_readonly("n", &PlantBatch::n)
     .def_property_readonly("threads", &PlantBatch::threads)
@@ -743,7 +816,8 @@ PYBIND11_MODULE(_native, m)
       "step", &PlantBatch::step, py::arg("q"), py::arg("v"), py::arg("tau"),
       py::arg("disturbance"), py::arg("h"), py::arg("substeps"), py::arg("integrator"),
       py::arg("alive"), py::arg("speed"),
-      py::arg("max_speed") = std::numeric_limits<double>::infinity())
+      py::arg("max_speed") = std::numeric_limits<double>::infinity(),
+      py::arg("applied") = py::none())
     .def(
       "accelerations", &PlantBatch::accelerations, py::arg("q"), py::arg("v"), py::arg("tau"),
       py::arg("alive"), py::arg("out"));

@@ -15,6 +15,9 @@ class PlantBatch:
         damping: np.ndarray,
         threads: int = 1,
         min_rows: int = 0,
+        friction: np.ndarray | None = None,
+        effort_limit: np.ndarray | None = None,
+        friction_velocity: float = ...,
     ) -> None: ...
     @property
     def batch(self) -> int: ...
@@ -34,6 +37,7 @@ class PlantBatch:
         alive: np.ndarray,
         speed: np.ndarray,
         max_speed: float = ...,
+        applied: np.ndarray | None = None,
     ) -> int: ...
     def accelerations(
         self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, alive: np.ndarray, out: np.ndarray

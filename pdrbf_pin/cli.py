@@ -1,12 +1,16 @@
-"""The ``pdrbf`` command. It parses, calls the library, prints, and maps errors to exit 2.
+"""The ``pdrbf`` command. It parses, calls the library, prints, and maps outcomes to exit codes.
 
-Only this module imports click and only this module prints or exits.
+Only this module imports click and only this module prints or exits. Exit codes: 0 ok, 1 a
+check failed (``verify``), 2 bad input, 3 a run diverged, 130 interrupted (Ctrl-C). Library
+errors name parameters as the library does (``count``); :func:`_error_line` shows them as the
+command's flags (``--count``).
 """
 
 from __future__ import annotations
 
 import functools
 import json
+import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -18,10 +22,53 @@ from .errors import PdrbfError
 
 F = TypeVar("F", bound=Callable[..., Any])
 
+#: Exit status of a check that ran and failed (``verify``).
+EXIT_CHECK_FAILED = 1
 #: Exit status for bad input (files, fields, values), as for click's usage errors.
 EXIT_BAD_INPUT = 2
-#: Exit status of a check that ran and failed.
-EXIT_CHECK_FAILED = 1
+#: Exit status when a run diverged (its results are written, its metrics are null).
+EXIT_DIVERGED = 3
+#: Exit status after Ctrl-C (128 + SIGINT, as shells report it).
+EXIT_INTERRUPTED = 130
+
+#: Library parameter names whose flag is not the command's option of the same name (the
+#: rest map to the option whose Python name they are: ``count`` → ``--count``, ``fraction``
+#: → ``--perturb`` in ``sweep montecarlo``).
+PARAMETER_FLAGS = {"overrides": "--set", "random": "--random"}
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during a command that can pick up where it stopped; ``hint`` says how."""
+
+    def __init__(self, hint: str):
+        super().__init__(hint)
+        self.hint = hint
+
+
+def _flag(parameter: str) -> str | None:
+    """The current command's flag for the library parameter ``parameter``, if it has one."""
+    if parameter in PARAMETER_FLAGS:
+        return PARAMETER_FLAGS[parameter]
+    context = click.get_current_context(silent=True)
+    if context is None:
+        return None
+    for option in context.command.params:
+        if isinstance(option, click.Option) and option.name == parameter:
+            return max(option.opts, key=len)
+    return None
+
+
+def _error_line(exc: PdrbfError) -> str:
+    """The one line shown for a toolkit error: its text, with the parameter as a flag."""
+    field = exc.field
+    if field and not field.startswith("-"):
+        head, space, rest = field.partition(" ")
+        flag = _flag(head)
+        if flag is not None:
+            field = f"{flag}{space}{rest}"
+    where = ": ".join(part for part in (exc.source, field) if part)
+    text = f"{where}: {exc.message}" if where else exc.message
+    return " ".join(text.split())
 
 
 def _fail(message: str) -> None:
@@ -30,18 +77,29 @@ def _fail(message: str) -> None:
 
 
 def handle_errors(function: F) -> F:
-    """Turn the toolkit's errors (and a user's Ctrl-C) into one line on stderr, exit 2."""
+    """Turn the toolkit's errors into one line on stderr and exit 2, and a user's Ctrl-C into
+    ``pdrbf: interrupted`` (with how to resume, where a command can) and exit 130."""
 
     @functools.wraps(function)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return function(*args, **kwargs)
         except PdrbfError as exc:
-            _fail(str(exc))
-        except KeyboardInterrupt:
-            _fail("interrupted")
+            _fail(_error_line(exc))
+        except KeyboardInterrupt as exc:
+            hint = exc.hint if isinstance(exc, Interrupted) else None
+            click.echo("pdrbf: interrupted" + (f"; {hint}" if hint else ""), err=True)
+            sys.exit(EXIT_INTERRUPTED)
 
     return wrapper  # type: ignore[return-value]
+
+
+def _report_divergence(diverged: dict[str, str]) -> None:
+    """One line on stderr per diverged controller, then exit 3 (when any diverged)."""
+    for name, note in diverged.items():
+        click.echo(f"pdrbf: {name} {note}; its metrics are null", err=True)
+    if diverged:
+        sys.exit(EXIT_DIVERGED)
 
 
 @functools.cache
@@ -69,25 +127,95 @@ def _load_arm(urdf: str | None, robot: str | None) -> Any:
     from .model import ArmModel
 
     if urdf is None and robot is None:
-        urdf = str(Path(__file__).resolve().parent.parent / "urdf" / "arm2dof.urdf")
+        from .data import paper_urdf
+
+        urdf = str(paper_urdf())
     if urdf is not None and robot is not None:
         raise click.UsageError("give --urdf or --robot, not both")
     return ArmModel.load(urdf=urdf, robot=robot)
 
 
+def _force_option(function: F) -> F:
+    """``--force``, on every command that writes."""
+    return click.option(
+        "--force",
+        is_flag=True,
+        help="Replace an output (file or folder) that pdrbf did not write.",
+    )(function)
+
+
+def _check_out(path: str | Path, force: bool, *, flag: str = "--out", file: bool = False) -> Path:
+    """Refuse, before anything runs, an output that would replace data pdrbf did not write
+    or that cannot be written (the rules: :mod:`pdrbf_pin._io`)."""
+    from ._io import OutputExistsError, check_output
+
+    try:
+        check_output(path, force=force, single_file=file)
+    except OutputExistsError as exc:
+        raise OutputExistsError(
+            f"{exc.message}; choose another {flag}, or pass --force", source=exc.source
+        ) from exc
+    return Path(path)
+
+
+class _NoProgress:
+    def update(self, count: int) -> None:
+        pass
+
+    def __enter__(self) -> _NoProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+
+def _progress(length: int, label: str) -> Any:
+    """A progress bar on stderr when it is a terminal; outside one (a log, a pipe) nothing."""
+    if not sys.stderr.isatty():
+        return _NoProgress()
+    return click.progressbar(length=length, label=label, file=sys.stderr, show_eta=True)
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="pdrbf-pin")
 def main() -> None:
-    """Adaptive PD+G and RBF-network control of robot manipulators, on Pinocchio."""
+    """Adaptive PD+G and RBF-network control of robot manipulators, on Pinocchio.
+
+    \b
+    Exit codes:
+      0    ok
+      1    a check failed (verify)
+      2    bad input (a file, key, value or option), one line on stderr
+      3    a run diverged (run, tune's rerun, reproduce's tests); its metrics are null
+      130  interrupted (Ctrl-C); sweep montecarlo says how to --resume
+    """
 
 
 @main.command("robots")
-def robots_command() -> None:
-    """List the example-robot-data robots usable by name."""
-    from .model import ROBOTS
+@click.option("--json", "as_json", is_flag=True, help="Print JSON: name, dof, urdf, locked.")
+@handle_errors
+def robots_command(as_json: bool) -> None:
+    """List every example-robot-data arm usable by name, with its DOF and source."""
+    from .model import ROBOTS, ArmModel
 
+    rows = []
     for entry in ROBOTS.values():
-        click.echo(f"{entry.name:<16} {entry.description}")
+        arm = ArmModel.from_robot(entry.name)
+        rows.append(
+            {
+                "name": entry.name,
+                "dof": arm.n,
+                "urdf": str(arm.source.urdf),
+                "locked": list(arm.source.locked_joints),
+                "description": entry.description,
+            }
+        )
+    if as_json:
+        click.echo(json.dumps(rows, indent=2))
+        return
+    for row in rows:
+        click.echo(f"{row['name']:<28} {row['dof']} DOF  {row['description']}")
+        click.echo(f"{'':<28} {row['urdf']}")
 
 
 # ---------------------------------------------------------------------------- verify
@@ -246,6 +374,7 @@ def sweep_group() -> None:
 @click.option("--threshold", type=float, default=2.0, show_default=True, help="ITAE × limit.")
 @click.option("--set", "overrides", multiple=True, help="KEY=VALUE applied to FILE.")
 @click.option("--out", type=str, default=None, help="Folder [default: results/NAME_delay].")
+@_force_option
 @click.option("--jobs", type=int, default=None, help="Local processes [default: 2].")
 @click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
 @click.option("--json", "as_json", is_flag=True)
@@ -257,6 +386,7 @@ def sweep_delay(
     threshold: float,
     overrides: tuple[str, ...],
     out: str | None,
+    force: bool,
     jobs: int | None,
     dask: str | None,
     as_json: bool,
@@ -266,20 +396,26 @@ def sweep_delay(
     from .sweeps import delay_sweep, save_delay_sweep
 
     setup = Experiment.load(file, overrides).build()
+    target = _check_out(out or Path("results") / f"{setup.name}_delay", force)
     with _executor(jobs, dask, default_jobs=2) as executor:
         sweep = delay_sweep(
             setup, max_ms=max_ms, step_ms=step_ms, threshold=threshold, executor=executor
         )
-    target = Path(out) if out else Path("results") / f"{setup.name}_delay"
-    figure = save_delay_sweep(sweep, target)
+    figure = save_delay_sweep(sweep, target, force=force)
     if as_json:
         click.echo(json.dumps(sweep.to_dict(), indent=2))
         return
     for name in sweep.itae:
         margin = sweep.margin_ms(name)
-        text = "none (fails without delay)" if margin is None else f"{margin:g} ms"
+        first = sweep.first_divergence(name)
+        if margin is None and first is not None and first[0] == 0.0:
+            text = f"none (without delay it {first[1]})"
+        else:
+            text = "none (fails without delay)" if margin is None else f"{margin:g} ms"
+        diverges = "" if first is None else f"; at {first[0]:g} ms it {first[1]}"
         click.echo(
             f"{name}: tolerates delays up to {text} (ITAE ≤ {threshold:g}× its delay-free value)"
+            f"{diverges}"
         )
     for name, why in sweep.skipped.items():
         click.echo(f"{name}: skipped ({why})")
@@ -295,7 +431,12 @@ def sweep_delay(
 @click.option("--batch-size", type=int, default=64, show_default=True, help="Runs in lock-step.")
 @click.option("--jobs", type=int, default=None, help="Local processes [default: all cores].")
 @click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
-@click.option("--resume", is_flag=True, help="Keep samples already in OUT, run the rest.")
+@click.option(
+    "--resume",
+    is_flag=True,
+    help="Keep OUT's samples (same settings; a larger --count extends), run the rest.",
+)
+@_force_option
 @click.option("--set", "overrides", multiple=True, help="KEY=VALUE applied to FILE.")
 @handle_errors
 def sweep_montecarlo(
@@ -308,35 +449,55 @@ def sweep_montecarlo(
     jobs: int | None,
     dask: str | None,
     resume: bool,
+    force: bool,
     overrides: tuple[str, ...],
 ) -> None:
     """Every controller of FILE on COUNT plants with all parameters perturbed by ±P."""
     from .executors import make_executor
     from .experiments import Experiment
-    from .sweeps import montecarlo, montecarlo_markdown
+    from .sweeps import check_montecarlo_target, montecarlo, montecarlo_markdown
 
     setup = Experiment.load(file, overrides).build()
     target = Path(out) if out else Path("results") / f"{setup.name}_mc"
+    if not (resume and (target / "samples.csv").is_file()):
+        _check_out(target, force)
+    if 0.0 < fraction < 1.0 and count >= 1:  # else montecarlo says what is wrong
+        check_montecarlo_target(
+            setup,
+            count=count,
+            fraction=fraction,
+            seed=seed,
+            out_dir=target,
+            resume=resume,
+            force=force,
+        )
     _note_engine()
     with make_executor(jobs, dask) as executor:
         controllers = len(setup.controller_names)
         click.echo(
             f"{count} plants × {controllers} controllers on {executor.description}", err=True
         )
-        with click.progressbar(
-            length=count, label="plants", file=sys.stderr, show_eta=True
-        ) as bar:
-            result = montecarlo(
-                setup,
-                count=count,
-                fraction=fraction,
-                seed=seed,
-                out_dir=target,
-                executor=executor,
-                batch_size=batch_size,
-                resume=resume,
-                progress=bar.update,
-            )
+        try:
+            with _progress(count, "plants") as bar:
+                result = montecarlo(
+                    setup,
+                    count=count,
+                    fraction=fraction,
+                    seed=seed,
+                    out_dir=target,
+                    executor=executor,
+                    batch_size=batch_size,
+                    resume=resume,
+                    force=force,
+                    progress=bar.update,
+                )
+        except KeyboardInterrupt:
+            if not (target / "samples.csv").is_file():
+                raise
+            raise Interrupted(
+                f"the finished samples are kept in {target / 'samples.csv'}; run the same "
+                "command with --resume to run only the rest"
+            ) from None
     click.echo(montecarlo_markdown(result.summary()))
     click.echo(f"results: {target} (samples.csv, summary.json, summary.md, improvement.png)")
 
@@ -344,9 +505,16 @@ def sweep_montecarlo(
 @main.command("tune")
 @click.argument("file", type=str)
 @click.option("--params", required=True, help="Comma-separated: kp, kd, alpha.")
-@click.option("--objective", default="itae", show_default=True, help="itae, or itae:1,ise:10.")
+@click.option(
+    "--objective",
+    default="itae",
+    show_default=True,
+    help="itae, itae:1,ise:10, or torque-aware: itae,torque_excess:1e-3 (or effort:1e-6).",
+)
 @click.option("--controller", default=None, help="Controller to tune [default: the last].")
-@click.option("--budget", type=int, default=200, show_default=True, help="About this many runs.")
+@click.option(
+    "--budget", type=int, default=200, show_default=True, help="At most this many runs (>= 5)."
+)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--spread", type=float, default=5.0, show_default=True, help="Search ×/÷ this.")
 @click.option("--robust", type=int, default=0, show_default=True, help="Mean over N plants.")
@@ -354,6 +522,7 @@ def sweep_montecarlo(
 @click.option("--jobs", type=int, default=None, help="Local processes [default: all cores].")
 @click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
 @click.option("--out", type=str, default=None, help="Folder [default: results/NAME_tuned].")
+@_force_option
 @click.option("--set", "overrides", multiple=True, help="KEY=VALUE applied to FILE.")
 @handle_errors
 def tune_command(
@@ -369,11 +538,16 @@ def tune_command(
     jobs: int | None,
     dask: str | None,
     out: str | None,
+    force: bool,
     overrides: tuple[str, ...],
 ) -> None:
     """Tune gains of a controller of FILE by differential evolution; rerun with the best.
 
-    With --robust N, each candidate is scored by its mean over N perturbed plants.
+    At most --budget candidate runs: a population of min(6 × parameters, budget / 2) (at
+    least 5), the file's own gains among them, for budget / population - 1 generations. With
+    --robust N, each candidate is scored by its mean over N perturbed plants (one run each).
+    A diverged candidate scores worse than any other; exit 3 when every candidate or the
+    rerun with the tuned gains diverged.
     """
     from .executors import make_executor
     from .experiments import Experiment, format_table, metrics_table, run_experiment, save_run
@@ -382,7 +556,8 @@ def tune_command(
     setup = Experiment.load(file, overrides).build()
     name = controller or setup.controller_names[-1]
     names = [part.strip() for part in params.split(",") if part.strip()]
-    bar = click.progressbar(length=budget, label="runs", file=sys.stderr, show_eta=True)
+    target = _check_out(out or Path("results") / f"{setup.name}_tuned", force)
+    bar = _progress(max(budget, 1), "runs")
     _note_engine()
     with make_executor(jobs, dask) as executor, bar:
         result = tune(
@@ -398,22 +573,33 @@ def tune_command(
             executor=executor,
             progress=bar.update,
         )
-    target = Path(out) if out else Path("results") / f"{setup.name}_tuned"
     tuned = setup.with_overrides(result.overrides())
     run = run_experiment(tuned)
-    save_run(run, target)
-    from ._io import atomic_write_text
+    tuning = json.dumps(result.to_dict(), indent=2) + "\n"
+    save_run(run, target, force=force, command="tune", extra={"tuning.json": tuning})
 
-    atomic_write_text(target / "tuning.json", json.dumps(result.to_dict(), indent=2) + "\n")
-    scores = f"{result.initial_score:.5g} -> {result.best_score:.5g}"
-    click.echo(f"{name}: objective {objective} {scores} ({result.evaluations} runs)")
+    def shown(score: float) -> str:
+        return "diverged" if math.isinf(score) else f"{score:.5g}"
+
+    scores = f"{shown(result.initial_score)} -> {shown(result.best_score)}"
+    diverged = f", {result.diverged} diverged" if result.diverged else ""
+    click.echo(f"{name}: objective {objective} {scores} ({result.evaluations} runs{diverged})")
+    if result.all_diverged:
+        click.echo("  every candidate diverged: the gains are left as they were")
     for key in result.best:
         before = ", ".join(f"{v:.5g}" for v in result.initial[key])
         after = ", ".join(f"{v:.5g}" for v in result.best[key])
         click.echo(f"  {key}: [{before}] -> [{after}]")
-    click.echo("best objective per generation: " + ", ".join(f"{v:.4g}" for v in result.history))
+    click.echo("best objective per generation: " + ", ".join(shown(v) for v in result.history))
     click.echo(format_table(metrics_table(run)))
     click.echo(f"results: {target} (tuning.json, the rerun with the tuned gains)")
+    if result.all_diverged:
+        click.echo(
+            f"pdrbf: every one of the {result.evaluations} candidates of {name} diverged",
+            err=True,
+        )
+        sys.exit(EXIT_DIVERGED)
+    _report_divergence(run.diverged)
 
 
 # ---------------------------------------------------------------------------- perturb
@@ -429,10 +615,10 @@ def _assignments(items: tuple[str, ...], option: str) -> dict[str, float]:
             raise PerturbationError(f"expected ELEMENT.PARAM=VALUE, got {item!r}", field=option)
         try:
             values[key.strip()] = float(text)
-        except ValueError:
+        except ValueError as exc:
             raise PerturbationError(
-                f"expected a number, got {text!r}", field=f"{option} {key}"
-            ) from None
+                f"expected a number, got {text!r}", field=f"{option} {key}", value=text
+            ) from exc
     return values
 
 
@@ -448,6 +634,7 @@ def _assignments(items: tuple[str, ...], option: str) -> dict[str, float]:
 @click.option("--count", type=int, default=1, show_default=True, help="Samples with --random.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed with --random.")
 @click.option("--lengths", is_flag=True, help="With --random, perturb link lengths too.")
+@_force_option
 @handle_errors
 def perturb_command(
     source: str | None,
@@ -459,6 +646,7 @@ def perturb_command(
     count: int,
     seed: int,
     lengths: bool,
+    force: bool,
 ) -> None:
     """Write a perturbed copy of the URDF SOURCE (overrides, scales, a spec, or random draws).
 
@@ -482,8 +670,10 @@ def perturb_command(
             {**loaded.perturbation.values, **extra.values},
             {**loaded.perturbation.scales, **extra.scales},
         )
-        target = Path(out) if out else loaded.output
-        values = perturb_urdf(source or loaded.source, target, merged, note=loaded.note)
+        target = _check_out(out or loaded.output, force, file=True)
+        values = perturb_urdf(
+            source or loaded.source, target, merged, note=loaded.note, force=force
+        )
         click.echo(f"wrote {target} ({len(values)} parameters changed)")
         return
     if source is None:
@@ -493,19 +683,22 @@ def perturb_command(
     if fraction is not None:
         if sets or scales:
             raise click.UsageError("--random does not combine with --set/--scale")
+        _check_out(out, force)
         rows = perturb_random(
             source,
             out,
             RandomPerturbation(fraction, include_lengths=lengths),
             count=count,
             seed=seed,
+            force=force,
         )
         click.echo(f"wrote {len(rows)} URDFs and manifest.csv/json to {out}")
         return
     perturbation = Perturbation.from_tables(
         _assignments(sets, "--set"), _assignments(scales, "--scale")
     )
-    values = perturb_urdf(source, out, perturbation)
+    _check_out(out, force, file=True)
+    values = perturb_urdf(source, out, perturbation, force=force)
     for key, value in values.items():
         click.echo(f"  {key} = {value:g}")
     click.echo(f"wrote {out}")
@@ -520,6 +713,7 @@ def perturb_command(
 @click.option("--set", "overrides", multiple=True, help="KEY=VALUE (TOML), e.g. duration=5.0")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON only.")
 @click.option("--no-figures", is_flag=True, help="Skip the PNG figures.")
+@_force_option
 @click.option("--jobs", type=int, default=None, help="Worker processes [default: 1].")
 @click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
 @handle_errors
@@ -529,33 +723,35 @@ def run_command(
     overrides: tuple[str, ...],
     as_json: bool,
     no_figures: bool,
+    force: bool,
     jobs: int | None,
     dask: str | None,
 ) -> None:
-    """Run the experiment FILE with each of its controllers and write a results directory."""
+    """Run the experiment FILE with each of its controllers and write a results directory.
+
+    Exit 3 when a controller's run diverged (one line on stderr each; its metrics are null).
+    """
+    from .controllers.custom import imports
     from .experiments import Experiment, format_table, metrics_table, run_experiment, save_run
 
-    setup = Experiment.load(file, overrides).build()
+    loaded = Experiment.load(file, overrides)
+    for line in imports(loaded.config.controllers):  # a user's class: its code runs
+        click.echo(f"pdrbf: note: {line}", err=True)
+    setup = loaded.build()
     experiment = setup.experiment
+    target = _check_out(out or Path("results") / experiment.name, force)
     with _executor(jobs, dask, default_jobs=1) as executor:
         run = run_experiment(setup, executor=executor)
-    target = Path(out) if out else Path("results") / experiment.name
-    save_run(run, target, figures=not no_figures)
+    save_run(run, target, figures=not no_figures, force=force)
     if as_json:
         payload = run.metrics_dict()
         payload["results_dir"] = str(target)
         click.echo(json.dumps(payload, indent=2))
-        return
-    click.echo(f"{experiment.config.title or experiment.name}")
-    click.echo(format_table(metrics_table(run)))
-    for name, controller_run in run.runs.items():
-        if controller_run.result.diverged:
-            click.echo(
-                f"warning: {name} diverged at t = {controller_run.result.diverged_at:g} s "
-                f"({controller_run.result.reason})",
-                err=True,
-            )
-    click.echo(f"results: {target}")
+    else:
+        click.echo(f"{experiment.config.title or experiment.name}")
+        click.echo(format_table(metrics_table(run)))
+        click.echo(f"results: {target}")
+    _report_divergence(run.diverged)
 
 
 # ---------------------------------------------------------------------------- reproduce
@@ -569,40 +765,75 @@ def run_command(
 @click.option("--jobs", type=int, default=None, help="Worker processes [default: 2].")
 @click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
 @click.option("--no-sensitivity", is_flag=True, help="Skip the sensitivity study.")
+@_force_option
 @handle_errors
 def reproduce_command(
-    out: str, experiments_dir: str | None, jobs: int | None, dask: str | None, no_sensitivity: bool
+    out: str,
+    experiments_dir: str | None,
+    jobs: int | None,
+    dask: str | None,
+    no_sensitivity: bool,
+    force: bool,
 ) -> None:
-    """Reproduce the paper's Tables 4, 5, 6, 8, 9 and Figures 5-8 into OUT/report.md."""
+    """Reproduce the paper's Tables 4, 5, 6, 8, 9 and Figures 5-8 into OUT/report.md.
+
+    Exit 3 when a run of the four tests diverged (sensitivity variants may diverge).
+    """
+    from ._io import results_directory
     from .reproduction import reproduce
 
+    target = _check_out(out, force)
     bar: Any = None
 
     def start(total: int) -> None:
         nonlocal bar
-        bar = click.progressbar(length=total, label="simulating", file=sys.stderr, show_eta=True)
+        bar = _progress(total, "simulating")
         bar.__enter__()
 
     def advance(count: int) -> None:
         if bar is not None:
             bar.update(count)
 
-    try:
-        with _executor(jobs, dask, default_jobs=2) as executor:
-            result = reproduce(
-                out,
-                experiments_dir=experiments_dir,
-                executor=executor,
-                sensitivity=not no_sensitivity,
-                progress=advance,
-                on_total=start,
-            )
-    finally:
-        if bar is not None:
-            bar.__exit__(None, None, None)
+    # Built beside OUT and put in place when complete: an interrupted run leaves OUT as it was.
+    with results_directory(target, "reproduce", force=force) as staging:
+        try:
+            with _executor(jobs, dask, default_jobs=2) as executor:
+                result = reproduce(
+                    staging.resolve(),
+                    experiments_dir=experiments_dir,
+                    executor=executor,
+                    sensitivity=not no_sensitivity,
+                    progress=advance,
+                    on_total=start,
+                )
+        finally:
+            if bar is not None:
+                bar.__exit__(None, None, None)
+        _retarget(staging, target, ("report.md", "reproduction.json"))
     for line in result.summary_lines():
         click.echo(line)
     click.echo(f"report: {Path(out) / 'report.md'}")
+    _report_divergence(
+        {
+            f"{test}: {name}": note
+            for test, run in result.runs.items()
+            for name, note in run.diverged.items()
+        }
+    )
+
+
+def _retarget(staging: Path, target: Path, names: tuple[str, ...]) -> None:
+    """Make the files ``names`` of a folder built at ``staging`` name ``target`` instead (the
+    sensitivity study's URDFs are written under it, and named by path in the report)."""
+    from ._io import atomic_write_text
+
+    old, new = str(staging.resolve()), str(target.resolve())
+    for name in names:
+        path = staging / name
+        if path.is_file():
+            text = path.read_text(encoding="utf-8")
+            if old in text:
+                atomic_write_text(path, text.replace(old, new))
 
 
 @main.command("fit-steps")
@@ -660,6 +891,7 @@ def fit_steps_command(file: str, aggregation: str, as_json: bool) -> None:
     show_default=True,
     help="Meshes to draw (auto: visual unless over 2 MB, then collision).",
 )
+@_force_option
 @handle_errors
 def view_command(
     results_dir: str,
@@ -672,6 +904,7 @@ def view_command(
     fps: float,
     wait: bool,
     geometry: str,
+    force: bool,
 ) -> None:
     """Play the runs of RESULTS_DIR in meshcat: live in a browser, or as a saved page."""
     from .viewer import Recording, Viewer, ViewerError
@@ -679,24 +912,100 @@ def view_command(
     if not (speed > 0 and fps > 0):
         raise ViewerError("expected positive --speed and --fps")
     recording = Recording.load(results_dir)
+    if html_file is not None:
+        _check_out(html_file, force, flag="--html", file=True)
     viewer = Viewer(recording, host=host, port=port, layout=layout, geometry=geometry)
     with viewer:
         if html_file is not None:
-            path = viewer.save_html(html_file, fps=fps)
+            path = viewer.save_html(html_file, fps=fps, force=force)
             size = path.stat().st_size / 1e6
             click.echo(f"wrote {path} ({size:.1f} MB, {fps:g} frames/s); open it from disk")
             return
         if viewer.server.note:
             click.echo(viewer.server.note)
-        click.echo(f"meshcat viewer: {viewer.url}", nl=True)
-        sys.stdout.flush()
-        try:
+        try:  # from the moment the address is out, Ctrl-C is the way to stop
+            click.echo(f"meshcat viewer: {viewer.url}", nl=True)
+            sys.stdout.flush()
             if wait:
                 click.echo("waiting for a browser to open the page (Ctrl-C to stop)...")
                 viewer.wait_for_browser()
             viewer.play(speed=speed, loop=loop)
         except KeyboardInterrupt:
             click.echo("stopped")
+
+
+# ---------------------------------------------------------------------------- results, schema
+
+
+@main.command("compare")
+@click.argument("results_dirs", nargs=-1, required=True, type=str)
+@click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON only.")
+@click.option("--out", type=str, default=None, help="Write compare.md/.json/.png to this folder.")
+@_force_option
+@handle_errors
+def compare_command(
+    results_dirs: tuple[str, ...], as_json: bool, out: str | None, force: bool
+) -> None:
+    """The aggregate indices of RESULTS_DIRS (of `pdrbf run`) side by side.
+
+    Relative differences are to the first directory, 100·(X − first)/first [%]; a diverged
+    run shows as "diverged at t = … s".
+    """
+    from .compare import compare_results, save_comparison
+
+    target = None if out is None else _check_out(out, force)
+    comparison = compare_results(results_dirs)
+    if target is not None:
+        save_comparison(comparison, target, force=force)
+    if as_json:
+        click.echo(json.dumps(comparison.to_dict(), indent=2))
+        return
+    click.echo(comparison.text())
+    if target is not None:
+        click.echo(f"results: {target} (compare.md, compare.json, compare.png)")
+
+
+@main.command("plot")
+@click.argument("results_dir", type=str)
+@click.option("--out", type=str, default=None, help="Folder [default: RESULTS_DIR/figures].")
+@click.option(
+    "--format", "fmt", type=click.Choice(["png", "svg", "pdf"]), default="png", show_default=True
+)
+@_force_option
+@handle_errors
+def plot_command(results_dir: str, out: str | None, fmt: str, force: bool) -> None:
+    """Redraw the figures of RESULTS_DIR from its saved trajectories."""
+    from .compare import plot_results
+
+    target = None if out is None else _check_out(out, force)
+    paths = plot_results(results_dir, target, fmt=fmt, force=force)
+    for path in paths:
+        click.echo(f"wrote {path}")
+
+
+@main.command("schema")
+@click.option("--markdown", is_flag=True, help="The reference (docs/experiment-files.md).")
+@click.option("--out", type=str, default=None, help="Write to this file instead of stdout.")
+@_force_option
+@handle_errors
+def schema_command(markdown: bool, out: str | None, force: bool) -> None:
+    """Print the JSON Schema of experiment files (or, with --markdown, their reference).
+
+    \b
+    Editors validate TOML against it: pdrbf schema > experiment.schema.json, then a first
+    line `#:schema ./experiment.schema.json` in the experiment file (Taplo, Even Better TOML).
+    """
+    from .schema_docs import experiment_files_markdown, schema_json
+
+    text = experiment_files_markdown() if markdown else schema_json()
+    if out is None:
+        click.echo(text, nl=False)
+        return
+    from ._io import write_file
+
+    _check_out(out, force, file=True)  # both outputs carry the generated-file signature
+    write_file(out, text, force=force, checked=False)
+    click.echo(f"wrote {out}")
 
 
 if __name__ == "__main__":  # pragma: no cover

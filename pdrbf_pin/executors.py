@@ -11,6 +11,8 @@ Dask is optional (``pip install pdrbf-pin[distributed]``) and imported only when
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
+import logging
 import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
@@ -88,9 +90,16 @@ class ProcessExecutor(Executor):
 
 
 class DaskExecutor(Executor):
-    """A Dask distributed scheduler at ``address``, or a new ``LocalCluster`` ("local")."""
+    """A Dask distributed scheduler at ``address``, or a new ``LocalCluster`` ("local").
 
-    def __init__(self, address: str, workers: int | None = None):
+    A lost worker costs nothing but time: Dask runs its tasks again elsewhere (each task
+    carries its inputs and seeds, so the results are the same). A lost scheduler ends
+    :meth:`map_unordered` with an :class:`ExecutorError`; what was received before stays
+    with the caller. ``quiet`` silences Dask's own log lines below CRITICAL (the command
+    line reports failures itself).
+    """
+
+    def __init__(self, address: str, workers: int | None = None, *, quiet: bool = False):
         try:
             from distributed import Client, LocalCluster
         except ImportError:
@@ -98,6 +107,11 @@ class DaskExecutor(Executor):
                 "Dask is not installed; install it with `pip install pdrbf-pin[distributed]`",
                 field="--dask",
             ) from None
+        if quiet:  # Dask sets levels per logger (distributed.client, ...): each of them
+            for name in ["distributed", "tornado", *logging.root.manager.loggerDict]:
+                if name.split(".")[0] in ("distributed", "tornado"):
+                    logging.getLogger(name).setLevel(logging.CRITICAL)
+        self.address = address
         self._cluster: Any = None
         try:
             if address == "local":
@@ -120,28 +134,55 @@ class DaskExecutor(Executor):
                 field="--dask",
             ) from None
         scheduler = self._client.scheduler
-        self.description = f"Dask at {getattr(scheduler, 'address', address)}"
+        self.address = str(getattr(scheduler, "address", address))
+        self.description = f"Dask at {self.address}"
 
     def map_unordered(
         self, function: Callable[[Any], Any], tasks: Sequence[Any]
     ) -> Iterator[tuple[int, Any]]:
-        from distributed import as_completed
+        from distributed import KilledWorker, as_completed
 
-        futures = self._client.map(function, list(tasks), pure=False)
-        index = {future.key: i for i, future in enumerate(futures)}
-        for future in as_completed(futures):
-            yield index[future.key], future.result()
+        futures: list[Any] = []
+        try:
+            futures = self._client.map(function, list(tasks), pure=False)
+            index = {future.key: i for i, future in enumerate(futures)}
+            for future in as_completed(futures):
+                yield index[future.key], future.result()
+        except PdrbfError:
+            raise  # a task's own error, as it would be raised locally
+        except concurrent.futures.CancelledError as exc:
+            raise self._lost(exc) from exc
+        except (OSError, TimeoutError) as exc:
+            if self._client.status == "running":
+                raise  # a task's own error
+            raise self._lost(exc) from exc
+        except KilledWorker as exc:
+            raise ExecutorError(
+                f"a task ended every Dask worker that ran it ({exc})", field="--dask"
+            ) from exc
+        finally:
+            if futures and self._client.status == "running":
+                with contextlib.suppress(Exception):
+                    self._client.cancel(futures)
+
+    def _lost(self, exc: BaseException) -> ExecutorError:
+        return ExecutorError(
+            f"lost the Dask scheduler at {self.address} ({type(exc).__name__})", field="--dask"
+        )
 
     def close(self) -> None:
-        self._client.close()
+        with contextlib.suppress(Exception):
+            self._client.close(timeout=DASK_CONNECT_TIMEOUT)
         if self._cluster is not None:
-            self._cluster.close()
+            with contextlib.suppress(Exception):
+                self._cluster.close()
 
 
 def make_executor(jobs: int | None = None, dask: str | None = None) -> Executor:
-    """The executor the CLI options ask for."""
+    """The executor the CLI options ask for (Dask's own log lines silenced: see
+    :class:`DaskExecutor`)."""
     if dask is not None:
-        return DaskExecutor(dask, workers=jobs)
+        return DaskExecutor(dask, workers=jobs, quiet=True)
     if jobs == 1:
         return SerialExecutor()
     return ProcessExecutor(jobs)

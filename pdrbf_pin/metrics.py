@@ -21,7 +21,8 @@ Overshoot (steps only): 100 · max(0, max over the window of (q_j - r_j)·sign(A
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -63,22 +64,82 @@ class AggregateMetrics:
     iae: float
     rmse: float
     aggregation: str
+    effort: float | None = None  # ∫ Σ_j τ_j² dt [N²·m²·s], the controller's torque
+    torque_excess: float | None = None  # ∫ Σ_j max(0, |τ_j| - τmax_j)² dt [N²·m²·s]
+
+
+def divergence_note(diverged_at: float | None, reason: str | None) -> str:
+    """How a diverged run is shown in every table, figure title and summary:
+    ``diverged at t = 0.412 s (|q̇| = 101 rad/s exceeds max_speed 100 rad/s)``."""
+    when = "?" if diverged_at is None else f"{diverged_at:.4g}"
+    return f"diverged at t = {when} s ({reason or 'unknown reason'})"
 
 
 @dataclass(frozen=True)
 class Metrics:
-    """Per-joint and aggregate indices of one run."""
+    """Per-joint and aggregate indices of one run.
+
+    A run that diverged is not a result: ``diverged`` is set, with ``diverged_at`` [s] and
+    ``reason``. Its indices are still those of the samples before it stopped (so that the
+    streamed and the logged computations stay comparable), but everything the toolkit writes
+    shows it as diverged: :meth:`to_dict` gives ``null`` for every index, :meth:`index`
+    gives ``None``, and tables print :attr:`note` instead of numbers.
+    """
 
     joints: tuple[JointMetrics, ...]
     aggregate: AggregateMetrics
     duration: float
+    diverged: bool = False
+    diverged_at: float | None = None
+    reason: str | None = None
+
+    @property
+    def note(self) -> str | None:
+        """``"diverged at t = … s (reason)"`` for a diverged run, else ``None``."""
+        return divergence_note(self.diverged_at, self.reason) if self.diverged else None
+
+    def index(self, key: str) -> float | None:
+        """Aggregate index ``key`` (``itae``, ``ise``, ``iae``, ``rmse``, ...); ``None`` if
+        the run diverged (or the index was not computed)."""
+        value = None if self.diverged else getattr(self.aggregate, key)
+        return None if value is None else float(value)
+
+    def with_divergence(self, diverged_at: float | None, reason: str | None) -> Metrics:
+        """These indices marked as those of a run that diverged at ``diverged_at`` [s]."""
+        return replace(self, diverged=True, diverged_at=diverged_at, reason=reason)
 
     def to_dict(self) -> dict[str, Any]:
+        aggregate = asdict(self.aggregate)
+        joints = [asdict(joint) for joint in self.joints]
+        if self.diverged:
+            for entry in (aggregate, *joints):
+                for key in entry:
+                    if key != "aggregation":
+                        entry[key] = None
         return {
-            "aggregate": asdict(self.aggregate),
-            "joints": [asdict(joint) for joint in self.joints],
+            "aggregate": aggregate,
+            "joints": joints,
             "duration": self.duration,
+            "diverged": self.diverged,
+            "diverged_at": self.diverged_at,
+            "reason": self.reason,
         }
+
+
+def mark_divergence(
+    metrics: Sequence[Metrics],
+    t: np.ndarray,
+    last: np.ndarray,
+    reasons: Sequence[str | None],
+) -> list[Metrics]:
+    """``metrics`` of B runs with each diverged run marked (``reasons[b]`` not ``None``; it
+    stopped at ``t[last[b]]``), as :class:`~pdrbf_pin.simulation.SimulationResult` holds them."""
+    return [
+        item
+        if reason is None or item.diverged
+        else item.with_divergence(float(t[int(stop)]), reason)
+        for item, stop, reason in zip(metrics, last, reasons, strict=True)
+    ]
 
 
 def integral_indices(t: np.ndarray, error: np.ndarray) -> dict[str, np.ndarray]:
@@ -187,7 +248,32 @@ def compute_metrics(
         else [(None, None)] * result.n
     )
     joints = _joints(per_joint, steps)
-    return Metrics(joints, aggregate_indices(t, error, aggregation), float(t[-1] - t[0]))
+    aggregate = aggregate_indices(t, error, aggregation)
+    if result.tau is not None:
+        effort, excess = torque_indices(t, result.tau, result.effort_limit)
+        aggregate = replace(aggregate, effort=effort, torque_excess=excess)
+    return Metrics(
+        joints,
+        aggregate,
+        float(t[-1] - t[0]),
+        diverged=bool(result.diverged),
+        diverged_at=result.diverged_at,
+        reason=result.reason,
+    )
+
+
+def torque_indices(
+    t: np.ndarray, tau: np.ndarray, limits: np.ndarray | None
+) -> tuple[float, float]:
+    """(∫ Σ τ_j² dt, ∫ Σ max(0, |τ_j| - τmax_j)² dt) of a torque ``(K, n)`` [N·m] sampled at
+    ``t``; ``limits`` ``(n,)`` [N·m] (+inf or ``None``: none). The second penalises what the
+    actuators cannot give (tuning's torque-aware objectives)."""
+    bound = np.full(tau.shape[1], np.inf) if limits is None else np.asarray(limits, float)
+    over = np.maximum(np.abs(tau) - bound, 0.0)
+    return (
+        float(_trapezoid(np.sum(tau * tau, axis=1), t)),
+        float(_trapezoid(np.sum(over * over, axis=1), t)),
+    )
 
 
 def _joints(
@@ -234,6 +320,8 @@ def _stream_sample(
     dt: float,
     q: np.ndarray,
     q_d: np.ndarray,
+    tau: np.ndarray,
+    limits: np.ndarray,
     rows: np.ndarray,
     previous: np.ndarray,
     previous_norm: np.ndarray,
@@ -251,11 +339,26 @@ def _stream_sample(
     last_outside: np.ndarray,
     last_is_outside: np.ndarray,
     peak: np.ndarray,
+    torque_previous: np.ndarray,
+    torque_totals: np.ndarray,
+    torque_compensations: np.ndarray,
 ) -> None:
     """Add sample k (time t_k, dt = t_k - t_(k-1)) of the rows listed in ``rows``."""
     n = q.shape[1]
     for r in range(rows.shape[0]):
         b = rows[r]
+        effort, excess = 0.0, 0.0
+        for j in range(n):
+            effort += tau[b, j] * tau[b, j]
+            over = abs(tau[b, j]) - limits[b, j]
+            if over > 0.0:
+                excess += over * over
+        torque_values = (effort, excess)
+        for i in range(2):
+            if k > 0:
+                term = dt * (torque_values[i] + torque_previous[b, i]) / 2.0
+                _add(torque_totals, torque_compensations, (b, i), term)
+            torque_previous[b, i] = torque_values[i]
         squared = 0.0
         for j in range(n):
             error = q_d[j] - q[b, j]
@@ -301,6 +404,7 @@ class MetricsStream:
         step_instants: Per joint, the step's start [s] (NaN: no step), as
             :meth:`~pdrbf_pin.references.Reference.step_instants`.
         aggregation: As :func:`aggregate_indices`.
+        limits: Each run's effort limits [N·m] ``(B, n)`` for the torque excess (+inf: none).
     """
 
     def __init__(
@@ -311,6 +415,7 @@ class MetricsStream:
         batch: int,
         step_instants: np.ndarray | None,
         aggregation: str = "sum",
+        limits: np.ndarray | None = None,
     ):
         check_aggregation(aggregation)
         self.t, self.aggregation, self.batch = t, aggregation, batch
@@ -358,9 +463,18 @@ class MetricsStream:
         self._last_is_outside = np.zeros((batch, n), dtype=bool)
         self._peak = np.full((batch, n), -np.inf)
         self._all_rows = np.arange(batch, dtype=np.int64)
+        self._limits = (
+            np.full((batch, n), np.inf) if limits is None else np.ascontiguousarray(limits, float)
+        )
+        self._torque_previous = np.zeros((batch, 2))
+        self._torque_totals, self._torque_compensations = (
+            np.zeros((batch, 2)),
+            np.zeros((batch, 2)),
+        )
 
-    def add(self, k: int, q: np.ndarray, rows: np.ndarray | None = None) -> None:
-        """Sample ``k`` of the runs ``rows`` (default all), positions ``q`` ``(B, n)`` [rad]."""
+    def add(self, k: int, q: np.ndarray, tau: np.ndarray, rows: np.ndarray | None = None) -> None:
+        """Sample ``k`` of the runs ``rows`` (default all): positions ``q`` [rad] and the
+        controller's torque ``tau`` [N·m] held from it, each ``(B, n)``."""
         dt = float(self.t[k] - self.t[k - 1]) if k > 0 else 0.0
         _stream_sample(
             k,
@@ -368,6 +482,8 @@ class MetricsStream:
             dt,
             q,
             self._q_d[k],
+            tau,
+            self._limits,
             self._all_rows if rows is None else rows,
             self._previous,
             self._previous_norm,
@@ -385,10 +501,16 @@ class MetricsStream:
             self._last_outside,
             self._last_is_outside,
             self._peak,
+            self._torque_previous,
+            self._torque_totals,
+            self._torque_compensations,
         )
 
-    def finish(self, last: np.ndarray) -> list[Metrics]:
-        """The indices of each run, whose last sample is ``last[b]`` (``(B,)``)."""
+    def finish(
+        self, last: np.ndarray, reasons: Sequence[str | None] | None = None
+    ) -> list[Metrics]:
+        """The indices of each run, whose last sample is ``last[b]`` (``(B,)``); runs with a
+        ``reasons[b]`` are marked diverged (see :func:`mark_divergence`)."""
         totals = self._totals + self._compensations
         norms = self._norm_totals + self._norm_compensations
         out = []
@@ -400,8 +522,10 @@ class MetricsStream:
             steps = [(self._settling(b, j), self._overshoot(b, j)) for j in range(self.n)]
             joints = _joints(per_joint, steps)
             aggregate = _aggregate(per_joint, norm, duration, self.aggregation)
+            torque = self._torque_totals[b] + self._torque_compensations[b]
+            aggregate = replace(aggregate, effort=float(torque[0]), torque_excess=float(torque[1]))
             out.append(Metrics(joints, aggregate, duration))
-        return out
+        return out if reasons is None else mark_divergence(out, self.t, last, reasons)
 
     def _settling(self, b: int, j: int) -> float | None:
         if not (self._steps[j] and self._seen[b, j]):

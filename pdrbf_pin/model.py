@@ -30,6 +30,9 @@ from .errors import ModelError, PerturbationError, UnknownRobotError, UrdfError
 FloatArray = np.ndarray
 
 SUPPORTED_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
+#: A link on a fixed joint with at most this mass [kg] is a frame marker (e.g. so101's
+#: 1e-9 kg ``gripper_frame_link``): accepted whatever its inertia, its dynamics negligible.
+NEGLIGIBLE_MASS = 1e-6
 #: Relative slack allowed when checking the triangle inequality of principal moments.
 TRIANGLE_TOLERANCE = 1e-9
 
@@ -44,6 +47,7 @@ class RobotEntry:
         locked_joints: Joints removed from the model (held at zero), e.g. gripper fingers.
         end_effector: Frame whose origin is the end-effector position.
         description: One line for listings.
+        urdf_filename: A file of the loader's folder to use instead of its own.
     """
 
     name: str
@@ -51,12 +55,34 @@ class RobotEntry:
     locked_joints: tuple[str, ...]
     end_effector: str
     description: str
+    urdf_filename: str | None = None  # overrides the loader's file (see "ur3")
 
 
+def _entry(
+    name: str, description: str, locked: tuple[str, ...] = (), loader: str | None = None
+) -> RobotEntry:
+    """An arm whose end effector is the model's last frame (``end_effector = ""``)."""
+    return RobotEntry(name, loader or name, locked, "", description)
+
+
+#: Every fixed-base serial arm of example-robot-data that the toolkit runs, by name.
+#: Locking rule: a gripper that is a mechanism of its own (fingers, a jaw on a separate
+#: joint) is locked at q = 0, so the arm's joints are the chain from the base to the flange;
+#: the SO-100/101 jaw stays as their 6th joint (their URDFs give the jaw's joint and link one
+#: name, which Pinocchio's model reduction cannot lock). Mimic joints are always locked.
+#: Continuous joints become unbounded revolute ones (kinova, bravo7).
 ROBOTS: dict[str, RobotEntry] = {
     entry.name: entry
     for entry in (
         RobotEntry("ur5", "ur5", (), "tool0", "Universal Robots UR5, 6 DOF"),
+        # example-robot-data's own "ur3" loader points at ur5_robot.urdf (4.x): use the UR3's.
+        RobotEntry("ur3", "ur3", (), "", "Universal Robots UR3, 6 DOF", "ur3_robot.urdf"),
+        _entry("ur10", "Universal Robots UR10, 6 DOF"),
+        _entry("ur3_limited", "UR3 with reduced joint ranges, 6 DOF"),
+        _entry("ur5_limited", "UR5 with reduced joint ranges, 6 DOF"),
+        _entry("ur10_limited", "UR10 with reduced joint ranges, 6 DOF"),
+        _entry("ur3_gripper", "UR3 with a gripper link, 6 DOF"),
+        _entry("ur5_gripper", "UR5 with a gripper link, 6 DOF"),
         RobotEntry(
             "panda",
             "panda",
@@ -64,9 +90,22 @@ ROBOTS: dict[str, RobotEntry] = {
             "panda_hand_tcp",
             "Franka Emika Panda, 7 DOF (fingers locked)",
         ),
+        _entry("kinova", "Kinova Jaco2 j2s6s200, 6 DOF"),
+        _entry("bravo7", "Blueprint Lab Bravo 7, no end effector, 6 DOF", (), "bravo7_no_ee"),
+        _entry(
+            "bravo7_gripper",
+            "Blueprint Lab Bravo 7, 6 DOF (fingers locked)",
+            ("bravo_finger1_joint", "bravo_finger2_joint"),
+        ),
+        _entry("so100", "SO-100 arm, 6 DOF (the jaw is joint 6)"),
+        _entry("so101", "SO-101 arm, 6 DOF (the jaw is joint 6)"),
+        _entry("z1", "Unitree Z1, 6 DOF (gripper locked)", ("jointGripper",)),
+        _entry("xarm7", "UFACTORY xArm 7, 7 DOF"),
         RobotEntry(
             "double_pendulum", "double_pendulum", (), "link2", "example-robot-data double pendulum"
         ),
+        _entry("double_pendulum_simple", "example-robot-data double pendulum, simple geometry"),
+        _entry("double_pendulum_continuous", "example-robot-data double pendulum, continuous"),
     )
 }
 
@@ -100,7 +139,8 @@ def robot_source(name: str) -> tuple[RobotSource, RobotEntry]:
     from example_robot_data.robots_loader import getModelPath
 
     loader = erd.ROBOTS[entry.loader]
-    subpath = str(Path(loader.path) / loader.urdf_subpath / loader.urdf_filename)
+    filename = entry.urdf_filename or loader.urdf_filename
+    subpath = str(Path(loader.path) / loader.urdf_subpath / filename)
     robots_dir = Path(getModelPath(subpath)).resolve()
     # Mesh paths read ``package://example-robot-data/robots/ur_description/...``: they resolve
     # against the folder above ``example-robot-data`` (older releases name the package alone).
@@ -223,7 +263,7 @@ def validate_urdf(root: ET.Element, path: Path, locked_joints: Sequence[str] = (
                 source=path,
                 field=where,
             )
-        if joint.find("mimic") is not None and name not in locked_joints:
+        if joint.find("mimic") is not None and kind != "fixed" and name not in locked_joints:
             raise UrdfError("mimic joints are not supported", source=path, field=where)
         child = joint.find("child")
         child_name = child.get("link") if child is not None else None
@@ -262,7 +302,7 @@ def validate_urdf(root: ET.Element, path: Path, locked_joints: Sequence[str] = (
         if mass_element is None:
             raise UrdfError("missing <mass>", source=path, field=where)
         mass = _floats(mass_element.get("value"), 1, f"{where} <mass>", path, "")[0]
-        if mass < 0.0 or (mass == 0.0 and link_name in moved):
+        if mass < 0.0 or (mass <= NEGLIGIBLE_MASS and link_name in moved):
             raise UrdfError(f"mass must be > 0, got {mass}", source=path, field=f"{where} <mass>")
         origin = inertial.find("origin")
         if origin is not None:
@@ -271,7 +311,7 @@ def validate_urdf(root: ET.Element, path: Path, locked_joints: Sequence[str] = (
         inertia_element = inertial.find("inertia")
         if inertia_element is None:
             raise UrdfError("missing <inertia>", source=path, field=where)
-        if mass == 0.0:
+        if mass <= NEGLIGIBLE_MASS:  # a massless frame link (fixed joint): nothing to check
             continue
         check_inertia(
             inertia_matrix(inertia_element, f"{where} <inertia>", path), f"{where} <inertia>", path
@@ -853,23 +893,33 @@ class ArmModel:
         return arm
 
     @classmethod
-    def from_robot(cls, name: str) -> ArmModel:
-        """Load an example-robot-data robot by name (see :data:`ROBOTS`)."""
+    def from_robot(cls, name: str, *, locked_joints: Sequence[str] = ()) -> ArmModel:
+        """Load an example-robot-data robot by name (see :data:`ROBOTS`); ``locked_joints``
+        are locked at zero besides the registry's own (its grippers)."""
         source, entry = robot_source(name)
         return cls.from_urdf(
             source.urdf,
-            locked_joints=source.locked_joints,
+            locked_joints=(*source.locked_joints, *locked_joints),
             package_dirs=source.package_dirs,
-            end_effector=entry.end_effector,
+            end_effector=entry.end_effector or None,
             robot=name,
         )
 
     @classmethod
-    def load(cls, *, urdf: str | Path | None = None, robot: str | None = None) -> ArmModel:
-        """Load from exactly one of a URDF path or an example-robot-data name."""
+    def load(
+        cls,
+        *,
+        urdf: str | Path | None = None,
+        robot: str | None = None,
+        locked_joints: Sequence[str] = (),
+    ) -> ArmModel:
+        """Load from exactly one of a URDF path or an example-robot-data name, with
+        ``locked_joints`` held at zero (e.g. a gripper's mimic joints)."""
         if (urdf is None) == (robot is None):
             raise ModelError("give exactly one of a URDF path or a robot name")
-        return cls.from_urdf(urdf) if urdf is not None else cls.from_robot(str(robot))
+        if urdf is not None:
+            return cls.from_urdf(urdf, locked_joints=locked_joints)
+        return cls.from_robot(str(robot), locked_joints=locked_joints)
 
     # -- description ------------------------------------------------------------------------
 

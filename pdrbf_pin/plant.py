@@ -99,6 +99,9 @@ def _use_native(native: bool | None) -> bool:
     return bool(native)
 
 
+#: Default velocity scale v_s [rad/s] of the regularised Coulomb friction f·tanh(v / v_s).
+DEFAULT_FRICTION_VELOCITY = 1e-2
+
 # ------------------------------------------------------------------------ the integrators
 
 
@@ -155,14 +158,40 @@ _STEPPERS: dict[str, Callable[[Slopes, State, float], State]] = {
 }
 
 
-def _plant_slopes(model: pin.Model, data: pin.Data, damping: np.ndarray, u: np.ndarray) -> Slopes:
-    """(q, v) ↦ (v, ABA(q, v, u - damping ⊙ v))."""
+def _plant_slopes(
+    model: pin.Model,
+    data: pin.Data,
+    joint_torque: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    u: np.ndarray,
+) -> Slopes:
+    """(q, v) ↦ (v, ABA(q, v, joint_torque(u, v)))."""
 
     def slopes(state: State) -> State:
         q, v = state
-        return v, pin.aba(model, data, q, v, u - damping * v)
+        return v, pin.aba(model, data, q, v, joint_torque(u, v))
 
     return slopes
+
+
+def _joint_rows(
+    values: np.ndarray | None, shape: tuple[int, int], name: str, default: float
+) -> np.ndarray:
+    """Per-run, per-joint values ``shape`` (``default`` everywhere when None), read-only."""
+    if values is None:
+        rows = np.full(shape, default)
+    else:
+        try:
+            rows = np.array(values, dtype=np.float64, order="C")
+        except (TypeError, ValueError) as exc:
+            raise SimulationError(f"expected numbers ({exc})", field=name) from None
+        if rows.shape != shape:
+            raise SimulationError(
+                f"expected shape {_shape_text(shape)}, got {_shape_text(rows.shape)}", field=name
+            )
+        if np.isnan(rows).any() or np.any(rows < 0.0):
+            raise SimulationError("expected values >= 0", field=name)
+    rows.setflags(write=False)
+    return rows
 
 
 def _row_speed(q: np.ndarray, v: np.ndarray) -> float:
@@ -281,6 +310,9 @@ class PlantBatch:
         threads: int = 1,
         native: bool | None = None,
         min_rows_per_thread: int | None = None,
+        friction: np.ndarray | None = None,
+        effort_limit: np.ndarray | None = None,
+        friction_velocity: float = DEFAULT_FRICTION_VELOCITY,
     ):
         models = [_check_model(model, f"model {i}", "models") for i, model in enumerate(models)]
         if not models:
@@ -320,12 +352,29 @@ class PlantBatch:
         self._shape, self._rows = (self.batch, n), (self.batch,)
         self._damping = damping_rows
         self._damping.setflags(write=False)
+        self._friction = _joint_rows(friction, (self.batch, n), "friction", 0.0)
+        self._limit = _joint_rows(effort_limit, (self.batch, n), "effort_limit", math.inf)
+        if np.any(self._limit <= 0.0):
+            raise SimulationError("expected limits > 0 (inf: none)", field="effort_limit")
+        if not (math.isfinite(friction_velocity) and friction_velocity > 0.0):
+            raise SimulationError(
+                f"expected a finite value > 0, got {friction_velocity!r}",
+                field="friction_velocity",
+            )
+        self.friction_velocity = float(friction_velocity)
+        self.saturates = bool(np.isfinite(self._limit).any())
         if self.native:
             from . import _native
 
             try:
                 self._compiled: _native.PlantBatch | None = _native.PlantBatch(
-                    models, damping_rows, self.threads, min_rows_per_thread or 0
+                    models,
+                    damping_rows,
+                    self.threads,
+                    min_rows_per_thread or 0,
+                    self._friction,
+                    self._limit,
+                    self.friction_velocity,
                 )
             except (TypeError, ValueError) as exc:
                 raise SimulationError(str(exc), field="models") from None
@@ -353,6 +402,7 @@ class PlantBatch:
         alive: np.ndarray,
         speed: np.ndarray,
         max_speed: float = math.inf,
+        applied: np.ndarray | None = None,
     ) -> int:
         """Advance the alive rows of q, v (B, n) in place by `substeps` plant steps of h [s],
         with the torque tau (B, n) [N·m] held (zero-order hold). disturbance: None or
@@ -361,6 +411,10 @@ class PlantBatch:
         max|v| after the last sub-step, or +inf when q or v holds a non-finite value. Rows with
         alive[b] False are untouched.
 
+        The plant receives tau clipped to the effort limits (if any); ``applied`` (B, n), if
+        given, receives that clipped torque for the alive rows. Joint torque in the dynamics:
+        u - b ⊙ v - f ⊙ tanh(v / v_s) (viscous damping and regularised Coulomb friction).
+
         Returns the number of alive rows whose speed exceeds ``max_speed`` [rad/s] (a
         non-finite state counts, for any finite ``max_speed``)."""
         if self._compiled is not None:
@@ -368,7 +422,17 @@ class PlantBatch:
             # only when it refuses one do the checks below run, to name it as the fallback does.
             try:
                 return self._compiled.step(
-                    q, v, tau, disturbance, h, substeps, integrator, alive, speed, max_speed
+                    q,
+                    v,
+                    tau,
+                    disturbance,
+                    h,
+                    substeps,
+                    integrator,
+                    alive,
+                    speed,
+                    max_speed,
+                    applied,
                 )
             except (ValueError, TypeError) as exc:
                 self._check_step_arguments(
@@ -381,11 +445,15 @@ class PlantBatch:
         stepper = _STEPPERS[integrator]
         h = float(h)
         for b in np.flatnonzero(alive):
-            model, data, damping, tau_b = self._models[b], self._datas[b], self._damping[b], tau[b]
+            model, data, tau_b = self._models[b], self._datas[b], tau[b]
+            if self.saturates or applied is not None:
+                tau_b = np.minimum(np.maximum(tau_b, -self._limit[b]), self._limit[b])
+                if applied is not None:
+                    applied[b] = tau_b
             state: State = (q[b], v[b])
             for s in range(substeps):
                 u = tau_b if disturbance is None else tau_b + disturbance[s]
-                state = stepper(_plant_slopes(model, data, damping, u), state, h)
+                state = stepper(_plant_slopes(model, data, self._joint_torque(b), u), state, h)
             q[b], v[b] = state
             speed[b] = _row_speed(q[b], v[b])
         return int(np.count_nonzero(alive & (speed > max_speed)))
@@ -436,8 +504,25 @@ class PlantBatch:
         _check(out, "out", shape, writable=True)
         _check_separate((("out", out),), {"q": q, "v": v, "tau": tau, "alive": alive})
         for b in np.flatnonzero(alive):
-            damping = self._damping[b]
-            out[b] = pin.aba(self._models[b], self._datas[b], q[b], v[b], tau[b] - damping * v[b])
+            effort = self._joint_torque(b)(tau[b], v[b])
+            out[b] = pin.aba(self._models[b], self._datas[b], q[b], v[b], effort)
+
+    def _joint_torque(
+        self, row: int | np.integer
+    ) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """(u, v) ↦ u - b ⊙ v - f ⊙ tanh(v / v_s) of run ``row`` (the compiled path's order;
+        the friction term only on joints with f ≠ 0)."""
+        damping, friction = self._damping[row], self._friction[row]
+        rubbing = np.flatnonzero(friction)
+        scale = self.friction_velocity
+
+        def joint_torque(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+            effort = u - damping * v
+            if rubbing.size:
+                effort[rubbing] -= friction[rubbing] * np.tanh(v[rubbing] / scale)
+            return effort
+
+        return joint_torque
 
     def __repr__(self) -> str:
         path = "native" if self.native else "numpy"

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import io
+import textwrap
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -15,6 +17,8 @@ if TYPE_CHECKING:
     from .experiments import ExperimentRun
     from .simulation import RunResult
 
+#: Characters per line of the divergence notes in figure titles.
+TITLE_WIDTH = 84
 #: Line colours per controller position (matplotlib's tab10 order).
 COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
 LABELS = {"pd": "PD", "pdg": "PD+G", "pdg_rbfnn": "PD+G+RBFNN (proposed)"}
@@ -29,14 +33,135 @@ def _figure(rows: int, width: float = 8.0, height: float = 2.6) -> Any:
 
 
 def save_figure(figure: Any, path: str | Path, dpi: int = 110) -> Path:
-    """PNG, written atomically."""
+    """The figure in the format of ``path``'s suffix (PNG unless ``.svg`` or ``.pdf``),
+    written atomically."""
+    suffix = Path(path).suffix.lower().lstrip(".")
     buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=dpi)
+    figure.savefig(buffer, format=suffix if suffix in ("svg", "pdf") else "png", dpi=dpi)
     return atomic_write_bytes(path, buffer.getvalue())
 
 
 def label(name: str) -> str:
     return LABELS.get(name, name)
+
+
+def _run_label(name: str, result: RunResult) -> str:
+    """The legend entry of a run: its label, marked when it diverged."""
+    return f"{label(name)} (diverged)" if result.diverged else label(name)
+
+
+def diverged_title(title: str, results: Mapping[str, RunResult]) -> str:
+    """``title`` with one line per diverged run: ``NAME diverged at t = … s (reason)``."""
+    from .metrics import divergence_note
+
+    notes = [
+        line
+        for name, result in results.items()
+        if result.diverged
+        for line in textwrap.wrap(
+            f"{name} {divergence_note(result.diverged_at, result.reason)}", TITLE_WIDTH
+        )
+    ]
+    return "\n".join([title, *notes] if title else notes)
+
+
+@dataclass(frozen=True)
+class Event:
+    """An instant marked on the time-series figures by a labelled vertical line.
+
+    Attributes:
+        time: The instant [s].
+        label: The text beside the line (``"step, joint 2"``, ``"disturbance"``).
+        joints: Per-joint text appended to ``label`` in joint j's panel (e.g. the
+            disturbance torque on that joint), or empty.
+    """
+
+    time: float
+    label: str
+    joints: tuple[str, ...] = ()
+
+
+#: Marked step instants per figure at most (a reference with more jumps gets none marked).
+MAX_STEP_EVENTS = 8
+
+
+def run_events(
+    results: Mapping[str, RunResult], step_instants: Sequence[float] | None = None
+) -> list[Event]:
+    """The step instants and the disturbance onset of a set of runs (of one experiment).
+
+    Steps are the instants, after the first sample, where a joint's q_d jumps (or
+    ``step_instants`` per joint, NaN: none, when given); the onset is the first sample at
+    which the disturbance torque, zero before it for at least two samples, becomes nonzero.
+    """
+    if not results:
+        return []
+    first = max(results.values(), key=lambda result: len(result.t))
+    t = first.t
+    if len(t) < 3:
+        return []
+    by_time: dict[float, list[int]] = {}
+    if step_instants is None:
+        jumps = np.abs(np.diff(first.q_d, axis=0))
+        for joint in range(first.n):
+            column = jumps[:, joint]
+            threshold = max(1e-9, 20.0 * float(np.median(column)))
+            for index in np.nonzero(column > threshold)[0]:
+                by_time.setdefault(float(t[index + 1]), []).append(joint)
+    else:
+        for joint, instant in enumerate(step_instants):
+            if np.isfinite(instant) and t[0] < instant <= t[-1]:
+                by_time.setdefault(float(instant), []).append(joint)
+    events = []
+    if len(by_time) <= MAX_STEP_EVENTS:
+        for instant, joints in sorted(by_time.items()):
+            names = ", ".join(str(joint + 1) for joint in joints)
+            events.append(Event(instant, f"step, joint{'s' if len(joints) > 1 else ''} {names}"))
+    disturbance = first.disturbance
+    if disturbance.size:
+        active = np.nonzero(np.any(disturbance != 0.0, axis=1))[0]
+        if active.size and active[0] >= 2:
+            onset = int(active[0])
+            torques = tuple(f"{value:+.3g} N·m" for value in disturbance[onset])
+            events.append(Event(float(t[onset]), "disturbance", torques))
+    return sorted(events, key=lambda event: event.time)
+
+
+def _mark_events(axis: Any, joint: int, events: Sequence[Event], span: float) -> None:
+    """Each event as a dotted vertical line, labelled just above the panel (outside the
+    data); the label of an event followed closely (within a quarter of the time ``span``
+    [s]) by another ends at its line, the next one starts at its own."""
+    if not events:
+        return
+    from matplotlib.transforms import blended_transform_factory
+
+    transform = blended_transform_factory(axis.transData, axis.transAxes)
+    times = [event.time for event in events]
+    near = 0.25 * span
+    level = 0
+    for index, event in enumerate(events):
+        close_before = index > 0 and event.time - times[index - 1] < near
+        close_after = index + 1 < len(events) and times[index + 1] - event.time < near
+        level = level + 1 if close_before and close_after else 0
+        align = "right" if close_after and not close_before else "left"
+        if not close_before and not close_after and event.time > times[0] + span - near:
+            align = "right"
+        text = event.label
+        if joint < len(event.joints):
+            text = f"{text} {event.joints[joint]}"
+        axis.axvline(event.time, color="0.35", lw=0.9, ls=":", zorder=1)
+        axis.text(
+            event.time,
+            1.01 + 0.09 * level,
+            f" t = {event.time:g} s: {text} "
+            if align == "left"
+            else f"{text} (t = {event.time:g} s) ",
+            transform=transform,
+            fontsize=7,
+            color="0.2",
+            ha=align,
+            va="bottom",
+        )
 
 
 def _per_joint_figure(
@@ -46,59 +171,109 @@ def _per_joint_figure(
     title: str,
     joints: Sequence[int] | None = None,
     before: Callable[[Any, int], None] | None = None,
+    events: Sequence[Event] | None = None,
 ) -> Any:
-    """One panel per joint; ``draw(axis, joint, colour, result, name)`` for each run."""
+    """One panel per joint; ``draw(axis, joint, colour, result, name)`` for each run, and
+    ``events`` (default: :func:`run_events`) as labelled vertical lines."""
     first = next(iter(results.values()))
     joints = list(range(first.n)) if joints is None else list(joints)
+    events = run_events(results) if events is None else events
+    span = float(first.t[-1] - first.t[0]) if first.t.size else 0.0
     figure, axes = _figure(len(joints))
     for axis, joint in zip(axes, joints, strict=True):
         if before is not None:
             before(axis, joint)
+        _mark_events(axis, joint, events, span)
         for colour, (name, result) in zip(COLOURS, results.items(), strict=False):
             draw(axis, joint, colour, result, name)
         axis.set_ylabel(ylabel.format(joint + 1))
         axis.grid(alpha=0.3)
     axes[0].legend(loc="best", fontsize=7)
     axes[-1].set_xlabel("t [s]")
+    title = diverged_title(title, results)
     if title:
         figure.suptitle(title)
     return figure
 
 
 def tracking_figure(
-    results: Mapping[str, RunResult], title: str = "", joints: Sequence[int] | None = None
+    results: Mapping[str, RunResult],
+    title: str = "",
+    joints: Sequence[int] | None = None,
+    events: Sequence[Event] | None = None,
 ) -> Any:
-    """Desired vs each controller's angle, one panel per joint (the paper's Figures 5-8)."""
+    """Desired vs each controller's angle, one panel per joint (the paper's Figures 5-8).
+
+    ``events`` (default: the step instants and disturbance onset found in the runs, see
+    :func:`run_events`) are drawn as labelled vertical lines; ``()`` draws none.
+    """
     first = next(iter(results.values()))
 
     def desired(axis: Any, joint: int) -> None:
         axis.plot(first.t, first.q_d[:, joint], "k--", lw=1.2, label="desired")
 
     def angle(axis: Any, joint: int, colour: str, result: RunResult, name: str) -> None:
-        axis.plot(result.t, result.q[:, joint], color=colour, lw=1.1, label=label(name))
+        axis.plot(
+            result.t, result.q[:, joint], color=colour, lw=1.1, label=_run_label(name, result)
+        )
 
-    return _per_joint_figure(results, angle, "θ{} [rad]", title, joints, before=desired)
+    return _per_joint_figure(
+        results, angle, "θ{} [rad]", title, joints, before=desired, events=events
+    )
 
 
-def error_figure(results: Mapping[str, RunResult], title: str = "") -> Any:
-    """Tracking error e = q_d - q per joint and controller."""
+def error_figure(
+    results: Mapping[str, RunResult], title: str = "", events: Sequence[Event] | None = None
+) -> Any:
+    """Tracking error e = q_d - q per joint and controller (``events``: as
+    :func:`tracking_figure`)."""
 
     def error(axis: Any, joint: int, colour: str, result: RunResult, name: str) -> None:
-        axis.plot(result.t, result.error[:, joint], color=colour, lw=1.0, label=label(name))
+        axis.plot(
+            result.t, result.error[:, joint], color=colour, lw=1.0, label=_run_label(name, result)
+        )
 
-    return _per_joint_figure(results, error, "e{} [rad]", title)
+    return _per_joint_figure(results, error, "e{} [rad]", title, events=events)
 
 
-def torque_figure(results: Mapping[str, RunResult], title: str = "") -> Any:
-    """Total torque per controller (solid) and the network's share τ_NN (dotted)."""
+def torque_figure(
+    results: Mapping[str, RunResult], title: str = "", events: Sequence[Event] | None = None
+) -> Any:
+    """Total torque per controller (solid) and the network's share τ_NN (dotted)
+    (``events``: as :func:`tracking_figure`)."""
 
     def torque(axis: Any, joint: int, colour: str, result: RunResult, name: str) -> None:
-        axis.plot(result.t, result.tau[:, joint], color=colour, lw=1.0, label=f"τ {label(name)}")
+        axis.plot(
+            result.t,
+            result.tau[:, joint],
+            color=colour,
+            lw=1.0,
+            label=f"τ {_run_label(name, result)}",
+        )
         if "tau_nn" in result.signals:
             network = result.signals["tau_nn"][:, joint]
             axis.plot(result.t, network, color=colour, lw=0.9, ls=":", label=f"τ_NN {label(name)}")
+        if result.tau_applied is not None:  # saturated actuators: what the plant received
+            axis.plot(
+                result.t,
+                result.tau_applied[:, joint],
+                color=colour,
+                lw=1.4,
+                ls="--",
+                label=f"τ applied {label(name)}",
+            )
+        limits = result.effort_limit
+        if limits is not None and np.isfinite(limits[joint]):
+            bound = float(limits[joint])
+            peak = float(np.nanmax(np.abs(result.tau[:, joint]))) if result.tau.size else 0.0
+            if peak > 0.5 * bound:  # draw the limit where the torque comes near it
+                for sign in (1.0, -1.0):
+                    axis.axhline(sign * bound, color="0.35", lw=0.8, ls="-.")
+                axis.text(
+                    result.t[0], bound, f" effort limit ±{bound:g} N·m", va="bottom", fontsize=7
+                )
 
-    return _per_joint_figure(results, torque, "τ{} [N·m]", title)
+    return _per_joint_figure(results, torque, "τ{} [N·m]", title, events=events)
 
 
 def weights_figure(results: Mapping[str, RunResult], title: str = "") -> Any:
@@ -108,11 +283,13 @@ def weights_figure(results: Mapping[str, RunResult], title: str = "") -> Any:
     for colour, (name, result) in zip(COLOURS, results.items(), strict=False):
         if "weights" in result.signals:
             weights = result.signals["weights"].reshape(len(result.t), -1)
-            axis.plot(result.t, np.linalg.norm(weights, axis=1), color=colour, label=label(name))
+            norm = np.linalg.norm(weights, axis=1)
+            axis.plot(result.t, norm, color=colour, label=_run_label(name, result))
     axis.set_xlabel("t [s]")
     axis.set_ylabel("‖W‖ [N·m]")
     axis.grid(alpha=0.3)
     axis.legend(fontsize=8)
+    title = diverged_title(title, results)
     if title:
         figure.suptitle(title)
     return figure
@@ -135,39 +312,99 @@ def plot_result(result: RunResult, joints: list[int] | None = None) -> Any:
     axes[-1].set_xlabel("t [s]")
     for axis in axes:
         axis.grid(alpha=0.3)
+    title = diverged_title("", {result.controller: result})
+    if title:
+        figure.suptitle(title)
     return figure
 
 
 def save_experiment_figures(run: ExperimentRun, directory: str | Path) -> list[Path]:
-    """tracking.png, error.png and torque.png of an experiment's runs."""
-    directory = Path(directory)
+    """tracking.png, error.png and torque.png of an experiment's runs (and weights.png,
+    parameters.png for learning runs): :func:`save_result_figures`."""
     results = {name: controller_run.result for name, controller_run in run.runs.items()}
     title = run.experiment.config.title or run.experiment.name
-    paths = [
-        save_figure(tracking_figure(results, title), directory / "tracking.png"),
-        save_figure(error_figure(results, title), directory / "error.png"),
-        save_figure(torque_figure(results, title), directory / "torque.png"),
+    return save_result_figures(results, directory, title)
+
+
+def save_result_figures(
+    results: Mapping[str, RunResult],
+    directory: str | Path,
+    title: str = "",
+    *,
+    events: Sequence[Event] | None = None,
+    suffix: str = ".png",
+) -> list[Path]:
+    """The figures of a results directory, from its runs, each written atomically:
+    tracking, error and torque, plus weights (runs with an RBF network) and parameters
+    (runs that adapt model parameters). ``events``: as :func:`tracking_figure`; ``suffix``:
+    ``.png``, ``.svg`` or ``.pdf``."""
+    directory = Path(directory)
+    events = run_events(results) if events is None else events
+    figures = [
+        ("tracking", tracking_figure(results, title, events=events)),
+        ("error", error_figure(results, title, events=events)),
+        ("torque", torque_figure(results, title, events=events)),
     ]
     if any("weights" in result.signals for result in results.values()):
-        paths.append(save_figure(weights_figure(results, title), directory / "weights.png"))
-    return paths
+        figures.append(("weights", weights_figure(results, title)))
+    if any("theta_error" in result.signals for result in results.values()):
+        figures.append(("parameters", parameters_figure(results, title)))
+    return [save_figure(figure, directory / f"{name}{suffix}") for name, figure in figures]
+
+
+def parameters_figure(results: Mapping[str, RunResult], title: str = "") -> Any:
+    """‖θ̂(t) − θ‖ / ‖θ‖ of each run that adapts model parameters (θ: the true plant's)."""
+    figure, axes = _figure(1, height=3.2)
+    axis = axes[0]
+    for colour, (name, result) in zip(COLOURS, results.items(), strict=False):
+        if "theta_error" in result.signals:
+            error = result.signals["theta_error"]
+            truth = np.linalg.norm(result.signals["theta_hat"][0] - error[0])
+            relative = np.linalg.norm(error, axis=1) / max(float(truth), 1e-300)
+            axis.plot(result.t, relative, color=colour, label=_run_label(name, result))
+    axis.set_xlabel("t [s]")
+    axis.set_ylabel("‖θ̂ − θ‖ / ‖θ‖")
+    axis.grid(alpha=0.3)
+    axis.legend(fontsize=8)
+    title = diverged_title(title, results)
+    if title:
+        figure.suptitle(title)
+    return figure
 
 
 def histogram_figure(
     series: Mapping[str, np.ndarray], *, xlabel: str, title: str = "", bins: int = 40
 ) -> Any:
-    """Overlaid histograms of named samples (NaN values are left out)."""
-    figure, axes = _figure(1, height=3.2)
+    """Overlaid histograms of named samples on shared bins, one count per bin (integer
+    ticks), each with its median as a labelled dashed line; NaN values (diverged runs) are
+    left out and counted in the legend. Where the samples straddle zero, a labelled line
+    marks 0."""
+    from matplotlib.ticker import MaxNLocator
+
+    figure, axes = _figure(1, height=3.6)
     axis = axes[0]
-    for colour, (name, values) in zip(COLOURS[1:], series.items(), strict=False):
-        finite = values[np.isfinite(values)]
-        axis.hist(finite, bins=bins, color=colour, alpha=0.7, label=label(name))
+    finite_all = [values[np.isfinite(values)] for values in series.values()]
+    pooled = np.concatenate(finite_all) if finite_all else np.zeros(0)
+    edges = np.histogram_bin_edges(pooled, bins=bins) if pooled.size else bins
+    colours = COLOURS[1:] if len(series) < len(COLOURS) else COLOURS
+    for colour, (name, values), finite in zip(colours, series.items(), finite_all, strict=False):
+        left_out = int(values.size - finite.size)
+        entry = f"{label(name)}: {finite.size} plants"
+        if left_out:
+            entry += f" ({left_out} diverged, left out)"
+        axis.hist(finite, bins=edges, color=colour, alpha=0.6, label=entry)
         if finite.size:
-            axis.axvline(float(np.median(finite)), color=colour, ls="--", lw=1)
+            median = float(np.median(finite))
+            axis.axvline(median, color=colour, ls="--", lw=1.2, label=f"median {median:.3g}")
+    if pooled.size and pooled.min() < 0.0 < pooled.max():
+        axis.axvline(0.0, color="k", lw=0.9, label="0 (no difference)")
+    axis.yaxis.set_major_locator(MaxNLocator(integer=True))
     axis.set_xlabel(xlabel)
-    axis.set_ylabel("plants")
+    axis.set_ylabel("plants per bin")
     axis.grid(alpha=0.3)
-    axis.legend(fontsize=8)
+    entries = len(axis.get_legend_handles_labels()[0])
+    # Column-major: each sample's histogram above its median, side by side.
+    figure.legend(fontsize=8, loc="outside lower center", ncols=max(1, (entries + 1) // 2))
     if title:
         figure.suptitle(title)
     return figure
@@ -181,14 +418,58 @@ def line_figure(
     ylabel: str,
     title: str = "",
     logy: bool = False,
+    missing: str = "diverged",
 ) -> Any:
-    """A single-panel line plot of several named series against ``x``."""
-    figure, axes = _figure(1, height=3.2)
+    """A single-panel line plot of several named series against ``x``.
+
+    The x axis spans all of ``x``, also where a series has no value: NaN values are gaps,
+    marked ``missing`` (the toolkit's convention: a diverged run) by a cross at the foot of
+    the panel, labelled in the legend.
+    """
+    from matplotlib.transforms import blended_transform_factory
+
+    figure, axes = _figure(1, height=3.2 + 0.22 * title.count("\n"))
     axis = axes[0]
-    for colour, (name, values) in zip(COLOURS, series.items(), strict=False):
-        axis.plot(x, values, color=colour, marker="o", ms=3, lw=1.2, label=label(name))
+    x = np.asarray(x, dtype=float)
+    marker = "o" if x.size <= 200 else None
+    foot = blended_transform_factory(axis.transData, axis.transAxes)
+    for offset, (colour, (name, values)) in enumerate(zip(COLOURS, series.items(), strict=False)):
+        values = np.asarray(values, dtype=float)
+        axis.plot(x, values, color=colour, marker=marker, ms=3, lw=1.2, label=label(name))
+        gaps = ~np.isfinite(values)
+        if gaps.any():
+            axis.plot(
+                x[gaps],
+                np.full(int(gaps.sum()), 0.03 + 0.04 * offset),
+                "x",
+                color=colour,
+                ms=6,
+                mew=1.5,
+                transform=foot,
+                clip_on=False,
+                label=f"{label(name)}: {missing}",
+            )
     if logy:
+        from matplotlib.ticker import FuncFormatter
+
         axis.set_yscale("log")
+        axis.yaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+        positive = [
+            value
+            for values in series.values()
+            for value in np.asarray(values, dtype=float).ravel()
+            if np.isfinite(value) and value > 0
+        ]
+        if positive and max(positive) / min(positive) < 100.0:  # under two decades
+
+            def minor(value: float, _: object) -> str:
+                mantissa = value / 10.0 ** np.floor(np.log10(value))
+                return f"{value:g}" if round(mantissa) in (2, 3, 5) else ""
+
+            axis.yaxis.set_minor_formatter(FuncFormatter(minor))
+    if x.size > 1 and np.all(np.isfinite(x)):
+        pad = 0.02 * float(x.max() - x.min())
+        axis.set_xlim(float(x.min()) - pad, float(x.max()) + pad)
     axis.set_xlabel(xlabel)
     axis.set_ylabel(ylabel)
     axis.grid(alpha=0.3)

@@ -46,13 +46,19 @@ CONTROLLER_LABELS = {"pdg": "PD+G", "pdg_rbfnn": "Proposed"}
 
 
 def default_experiments_dir() -> Path:
-    """``experiments/paper`` of the source tree."""
-    return Path(__file__).resolve().parent.parent / "experiments" / "paper"
+    """``experiments/paper``, shipped in the package (:mod:`pdrbf_pin.data`)."""
+    from .data import paper_experiments_dir
+
+    return paper_experiments_dir()
 
 
 @dataclass(frozen=True)
 class Comparison:
-    """One published value next to the computed one."""
+    """One published value next to the computed one.
+
+    ``ours`` is ``None`` where the run diverged (``note`` then says when and why) or the
+    value is undefined; such a value is flagged.
+    """
 
     table: int
     test: str
@@ -60,6 +66,12 @@ class Comparison:
     quantity: str
     paper: float
     ours: float | None
+    note: str | None = None
+
+    @property
+    def shown(self) -> str:
+        """The reproduced value as a table cell (the divergence note for a diverged run)."""
+        return self.note if self.note is not None else _fmt(self.ours)
 
     @property
     def relative_difference(self) -> float | None:
@@ -82,12 +94,9 @@ def compare_table(run: ExperimentRun, table: PaperTable) -> list[Comparison]:
     rows: list[Comparison] = []
     for controller, published in table.aggregate.items():
         controller_run = run.runs.get(controller)
+        note = None if controller_run is None else controller_run.note
         for index in INDICES:
-            ours = (
-                None
-                if controller_run is None
-                else getattr(controller_run.metrics.aggregate, index)
-            )
+            ours = None if controller_run is None else controller_run.metrics.index(index)
             rows.append(
                 Comparison(
                     table.number,
@@ -96,12 +105,18 @@ def compare_table(run: ExperimentRun, table: PaperTable) -> list[Comparison]:
                     INDEX_LABELS[index],
                     published[index],
                     ours,
+                    note,
                 )
             )
     for controller, joints in table.joints.items():
         controller_run = run.runs.get(controller)
+        note = None if controller_run is None else controller_run.note
         for joint, (settling, overshoot) in enumerate(joints):
-            metrics = None if controller_run is None else controller_run.metrics.joints[joint]
+            metrics = (
+                None
+                if controller_run is None or note is not None
+                else controller_run.metrics.joints[joint]
+            )
             rows.append(
                 Comparison(
                     table.number,
@@ -110,6 +125,7 @@ def compare_table(run: ExperimentRun, table: PaperTable) -> list[Comparison]:
                     f"θ{joint + 1} settling time [s]",
                     settling,
                     None if metrics is None else metrics.settling_time_s,
+                    note,
                 )
             )
             rows.append(
@@ -120,6 +136,7 @@ def compare_table(run: ExperimentRun, table: PaperTable) -> list[Comparison]:
                     f"θ{joint + 1} overshoot [%]",
                     overshoot,
                     None if metrics is None else metrics.overshoot_pct,
+                    note,
                 )
             )
     return rows
@@ -130,6 +147,8 @@ def compare_improvements(runs: dict[str, ExperimentRun]) -> list[Comparison]:
     rows = []
     for test, published in TABLE9.items():
         computed = improvement(runs[test]).get("pdg_rbfnn", {}) if test in runs else {}
+        notes = runs[test].diverged if test in runs else {}
+        note = "; ".join(f"{name} {text}" for name, text in notes.items()) or None
         for index in INDICES:
             rows.append(
                 Comparison(
@@ -139,6 +158,7 @@ def compare_improvements(runs: dict[str, ExperimentRun]) -> list[Comparison]:
                     INDEX_LABELS[index],
                     published[index],
                     computed.get(index),
+                    note,
                 )
             )
     return rows
@@ -167,6 +187,8 @@ class StepFit:
 
 
 FIT_INDICES = ("itae", "ise", "iae")
+#: Log-residual of a trial run that diverged (a factor e^10 from the table).
+DIVERGED_RESIDUAL = 10.0
 
 
 def _fit_residuals(
@@ -179,9 +201,13 @@ def _fit_residuals(
     trial = setup.with_overrides(
         [f"reference.amplitude=[{values}]", f'aggregation="{aggregation}"']
     )
-    aggregate = run_controller(trial, controller).metrics.aggregate
+    metrics = run_controller(trial, controller).metrics
+    if metrics.diverged:  # not a result: as far from the table as the fit can see
+        return np.full(len(FIT_INDICES), DIVERGED_RESIDUAL)
     published = TABLE4.aggregate[controller]
-    return np.array([math.log(getattr(aggregate, key) / published[key]) for key in FIT_INDICES])
+    return np.array(
+        [math.log(getattr(metrics.aggregate, key) / published[key]) for key in FIT_INDICES]
+    )
 
 
 def fit_step_amplitudes(
@@ -234,7 +260,10 @@ def fit_step_amplitudes(
 
 
 def fit_residual(run: ExperimentRun, controller: str = "pdg") -> dict[str, float]:
-    """Relative difference of a step run's ``controller`` row from Table 4, per fitted index."""
+    """Relative difference of a step run's ``controller`` row from Table 4, per fitted index
+    (``inf`` when the run diverged)."""
+    if run.runs[controller].diverged:
+        return {**dict.fromkeys(FIT_INDICES, math.inf), "rms_log": math.inf}
     aggregate = run.runs[controller].metrics.aggregate
     published = TABLE4.aggregate[controller]
     relative = {key: getattr(aggregate, key) / published[key] - 1.0 for key in FIT_INDICES}
@@ -369,6 +398,8 @@ class SensitivityRow:
     variant: Variant
     comparisons: tuple[Comparison, ...]
     diverged: tuple[str, ...] = ()
+    #: Per diverged controller: ``"NAME diverged at t = … s (reason)"``.
+    notes: tuple[str, ...] = ()
 
     @property
     def within(self) -> int:
@@ -376,12 +407,10 @@ class SensitivityRow:
 
     @property
     def worst(self) -> float:
-        values = [
-            abs(row.relative_difference)
-            for row in self.comparisons
-            if row.relative_difference is not None
-        ]
-        return max(values) if values else math.inf
+        """Largest relative difference; ``inf`` when a run diverged (not a result)."""
+        if self.diverged:
+            return math.inf
+        return _worst(self.comparisons)
 
     @property
     def reproduces(self) -> bool:
@@ -429,6 +458,9 @@ class Reproduction:
         lines.append(
             f"Table 9 (improvement %): {within}/{len(self.improvements)} values within 5 %"
         )
+        for test, run in self.runs.items():
+            for name, note in run.diverged.items():
+                lines.append(f"{test}: {name} {note}; its values are not a result")
         for test, variant_rows in self.sensitivity.items():
             fixes = [row.variant.label for row in variant_rows if row.reproduces]
             lines.append(
@@ -441,9 +473,10 @@ class Reproduction:
 
 def _variant_urdfs(out_dir: Path) -> dict[str, Path]:
     """URDFs emulating the printed eq. (2) (D11 without I2), written under ``out_dir``."""
+    from .data import data_path
     from .urdf_tools import Perturbation, perturb_urdf, read_parameters
 
-    root = Path(__file__).resolve().parent.parent / "urdf"
+    root = data_path("urdf")
     made = {}
     for key, source in (
         ("printed_eq2", root / "arm2dof.urdf"),
@@ -554,11 +587,15 @@ def reproduce(
             else _with_aggregation(base_runs[test], str(variant.aggregation))
         )
         rows = tuple(compare_table(run, tables[test]))
-        diverged = tuple(
-            name for name, controller_run in run.runs.items() if controller_run.result.diverged
-        )
+        notes = run.diverged
         result.sensitivity.setdefault(test, []).append(
-            SensitivityRow(test, variant, rows, diverged)
+            SensitivityRow(
+                test,
+                variant,
+                rows,
+                tuple(notes),
+                tuple(f"{name} {note}" for name, note in notes.items()),
+            )
         )
     _write(result, experiments)
     return result
@@ -583,7 +620,7 @@ def _comparison_table(rows: Sequence[Comparison]) -> list[str]:
         flag = "**≠**" if row.flagged else "ok"
         lines.append(
             f"| {CONTROLLER_LABELS.get(row.controller, row.controller)} | {row.quantity} | "
-            f"{_fmt(row.paper)} | {_fmt(row.ours)} | {diff} | {flag} |"
+            f"{_fmt(row.paper)} | {_cell(row.shown)} | {diff} | {flag} |"
         )
     return lines
 
@@ -613,6 +650,9 @@ def assumptions(experiments: dict[str, Experiment], fit: dict[str, float]) -> li
         "(Table 7); the controllers keep the nominal model (Ĝ of Table 1).",
         f"Controller: discrete, sampled every {period_ms:g} ms, torque held between samples; "
         "RK4 plant integration at the same step.",
+        "Actuators: no torque saturation (`[actuators] saturation = false`: the paper does "
+        "not saturate; the arm's URDF effort limit is 200 N·m) and no Coulomb friction (the "
+        "URDF's friction is 0); ideal sensors (the controller sees the true q, q̇).",
         f"RBFNN: layout `{layout}` (one 5-neuron network per joint on [e_j, ė_j]), Table 3's "
         "centres (columns = neurons), σ = 1, initial weights 0 (Table 3 lists none), "
         f"α = {alpha:g} per control sample, W updated after each sample's torque.",
@@ -628,10 +668,8 @@ def _table_section(result: Reproduction, table: PaperTable) -> list[str]:
     rows = [row for row in result.comparisons if row.table == table.number]
     figure = f"figure{FIGURES[table.experiment]}_{table.experiment}.png"
     lines = [f"## Table {table.number}: {table.caption}", "", *_comparison_table(rows), ""]
-    for name, controller_run in result.runs[table.experiment].runs.items():
-        run = controller_run.result
-        if run.diverged:
-            lines.append(f"- {name} diverged at t = {run.diverged_at:g} s: {run.reason}")
+    for name, note in result.runs[table.experiment].diverged.items():
+        lines.append(f"- **{name} {note}**: its values are not a result.")
     return [
         *lines,
         f"![Figure {FIGURES[table.experiment]}]({figure})",
@@ -644,6 +682,14 @@ def _table_section(result: Reproduction, table: PaperTable) -> list[str]:
 def _fit_section(result: Reproduction, experiments: dict[str, Experiment]) -> list[str]:
     fit = result.fit
     deviations = ", ".join(f"{key.upper()} {100 * fit[key]:+.2f} %" for key in FIT_INDICES)
+    if not math.isfinite(fit["rms_log"]):
+        return [
+            "## Step amplitudes (fit to Table 4, PD+G row only)",
+            "",
+            f"The PD+G run of the step test {result.runs['step'].diverged.get('pdg', 'diverged')}"
+            ": no residual.",
+            "",
+        ]
     return [
         "## Step amplitudes (fit to Table 4, PD+G row only)",
         "",
@@ -655,6 +701,9 @@ def _fit_section(result: Reproduction, experiments: dict[str, Experiment]) -> li
 
 
 def _worst(rows: Sequence[Comparison]) -> float:
+    """Largest relative difference; ``inf`` when a value is missing or a run diverged."""
+    if any(r.note is not None for r in rows):
+        return math.inf
     values = [abs(r.relative_difference) for r in rows if r.relative_difference is not None]
     return max(values, default=math.inf)
 
@@ -685,27 +734,43 @@ def _sensitivity_section(result: Reproduction) -> list[str]:
             label = f"{row.variant.label}{note}"
             lines.append(_sensitivity_row(row.variant.choice, label, row.comparisons))
         fixes = [row.variant.label for row in rows if row.reproduces]
-        best = min(rows, key=lambda row: (-row.within, row.worst))
         verdict = (
             f"within 5 % under {'; '.join(fixes)}"
             if fixes
             else "no single variant reproduces the table"
         )
-        lines += [
-            "",
-            f"Diagnosis: {verdict}; closest: {best.variant.label} "
-            f"({best.within}/{len(best.comparisons)} within 5 %).",
-            "",
-        ]
+        best = _closest(rows)
+        closest = (
+            "none (every variant diverged)"
+            if best is None
+            else f"{best.variant.label} ({best.within}/{len(best.comparisons)} within 5 %)"
+        )
+        skipped = sum(bool(row.diverged) for row in rows)
+        plural = "variant" if skipped == 1 else "variants"
+        left_out = f"; {skipped} diverged {plural} left out" if skipped and best else ""
+        lines += ["", f"Diagnosis: {verdict}; closest: {closest}{left_out}.", ""]
     return lines
+
+
+def _closest(rows: Sequence[SensitivityRow]) -> SensitivityRow | None:
+    """The variant closest to the table among those that did not diverge (None: all did)."""
+    candidates = [row for row in rows if not row.diverged]
+    return min(candidates, key=lambda row: (-row.within, row.worst), default=None)
 
 
 def _sensitivity_row(choice: str, label: str, rows: Sequence[Comparison]) -> str:
     within = sum(not row.flagged for row in rows)
+    worst = _worst(rows)
     return (
-        f"| {choice} | {label} | {within}/{len(rows)} | {_fmt(_worst(rows), 3)} | "
-        f"{_fmt(_itae(rows, 'pdg'))} | {_fmt(_itae(rows, 'pdg_rbfnn'))} |"
+        f"| {choice} | {label} | {within}/{len(rows)} | "
+        f"{_fmt(worst, 3) if math.isfinite(worst) else '–'} | "
+        f"{_cell(_itae(rows, 'pdg'))} | {_cell(_itae(rows, 'pdg_rbfnn'))} |"
     )
+
+
+def _cell(text: str) -> str:
+    """``text`` safe in a Markdown table cell (a reason such as ``|q̇| = …`` has bars)."""
+    return text.replace("|", "\\|")
 
 
 def _comparison_json(row: Comparison) -> dict[str, Any]:
@@ -717,6 +782,7 @@ def _comparison_json(row: Comparison) -> dict[str, Any]:
         "reproduced": row.ours,
         "relative_difference": row.relative_difference,
         "flagged": row.flagged,
+        "diverged": row.note,
     }
 
 
@@ -768,7 +834,9 @@ def _write(result: Reproduction, experiments: dict[str, Experiment]) -> None:
             ]
             for number in (4, 5, 6, 8, 9)
         },
-        "fit": result.fit,
+        "fit": {
+            key: (value if math.isfinite(value) else None) for key, value in result.fit.items()
+        },
         "sensitivity": {
             test: [
                 {
@@ -780,6 +848,7 @@ def _write(result: Reproduction, experiments: dict[str, Experiment]) -> None:
                     "total": len(row.comparisons),
                     "worst": row.worst if math.isfinite(row.worst) else None,
                     "diverged": list(row.diverged),
+                    "divergence": list(row.notes),
                     "values": [_comparison_json(item) for item in row.comparisons],
                 }
                 for row in rows
@@ -790,8 +859,9 @@ def _write(result: Reproduction, experiments: dict[str, Experiment]) -> None:
     atomic_write_text(out / "reproduction.json", json.dumps(summary, indent=2) + "\n")
 
 
-def _itae(rows: Sequence[Comparison], controller: str) -> float | None:
-    return next(
-        (row.ours for row in rows if row.controller == controller and row.quantity == "ITAE"),
-        None,
+def _itae(rows: Sequence[Comparison], controller: str) -> str:
+    """The ITAE cell of ``controller``: its value, or its divergence note."""
+    row = next(
+        (row for row in rows if row.controller == controller and row.quantity == "ITAE"), None
     )
+    return "–" if row is None else row.shown

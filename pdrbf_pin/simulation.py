@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -40,8 +40,9 @@ from .controllers.base import ContinuousController, Controller
 from .errors import ResultsError, SimulationError
 from .metrics import Metrics, MetricsStream, compute_metrics
 from .model import ArmModel
-from .plant import PlantBatch, rk4, semi_implicit_euler
+from .plant import DEFAULT_FRICTION_VELOCITY, PlantBatch, rk4, semi_implicit_euler
 from .references import Reference
+from .sensing import Sensing, Sensors
 
 INTEGRATORS = ("rk4", "semi_implicit_euler")
 #: Relative slack when checking that the control period is a multiple of the plant step.
@@ -118,6 +119,43 @@ class SimulationSettings:
     def samples(self) -> int:
         """Control periods in the run, N (the log holds N + 1 samples)."""
         return round(self.duration / self.control_period)
+
+
+@dataclass(frozen=True)
+class Actuators:
+    """The joints' actuators and friction, beyond the rigid-body dynamics.
+
+    Attributes:
+        saturation: Clip the torque the plant receives to the effort limits (the controller's
+            demanded torque and the applied one are both logged).
+        effort_limit: Per-joint limits [N·m]; ``None``: each plant's URDF ``<limit effort>``
+            (a missing or non-positive limit means none).
+        friction: Simulate each plant's URDF ``<dynamics friction>`` f [N·m] as Coulomb
+            friction, regularised: τ_f = f·tanh(q̇ / v_s). A joint held by |τ| < f creeps at
+            |q̇| ≤ v_s·atanh(|τ| / f) (the model's tolerance: 0.55 v_s at |τ| = f/2); for
+            |q̇| ≫ v_s the friction is f·sign(q̇). Off by default: near rest it acts as a
+            damping f/v_s, stiff on light links (xarm7's wrist with its URDF's 1 N·m would need
+            a 2 µs step at v_s = 0.01 rad/s); the automatic plant step accounts for it.
+        friction_velocity: v_s [rad/s].
+    """
+
+    saturation: bool = False
+    effort_limit: tuple[float, ...] | None = None
+    friction: bool = False
+    friction_velocity: float = DEFAULT_FRICTION_VELOCITY
+
+    def limits(self, plant: ArmModel) -> np.ndarray:
+        """The effort limits [N·m] of ``plant``, ``(n,)`` (+inf: none)."""
+        if self.effort_limit is not None:
+            limits = np.asarray(self.effort_limit, dtype=float)
+            if limits.shape != (plant.n,) or not np.all(limits > 0.0):
+                raise SimulationError(
+                    f"expected {plant.n} limits > 0 (one per joint), got {limits.tolist()}",
+                    field="plant.effort_limit",
+                )
+            return limits
+        urdf = np.array(plant.model.effortLimit, dtype=float)
+        return np.where(np.isfinite(urdf) & (urdf > 0.0), urdf, np.inf)
 
 
 class Disturbance(ABC):
@@ -200,6 +238,9 @@ class RunResult:
         q_d, v_d, a_d: Reference at the samples, ``(K, n)``.
         tau: Controller torque [N·m] held from each sample, ``(K, n)``.
         disturbance: τ_dist at the samples [N·m], ``(K, n)``.
+        tau_applied: The torque the plant received, clipped to ``effort_limit`` [N·m],
+            ``(K, n)``; ``None`` without saturation (it is then ``tau``).
+        effort_limit: The plant's effort limits [N·m] ``(n,)`` (+inf: none), when known.
         signals: Controller internals (``tau_pd``, ``tau_g``, ``tau_nn``, ``weights``), each
             ``(K, ...)``.
         controller: Controller name; ``plant``: plant description.
@@ -216,6 +257,8 @@ class RunResult:
     tau: np.ndarray
     disturbance: np.ndarray
     signals: dict[str, np.ndarray] = field(default_factory=dict)
+    tau_applied: np.ndarray | None = None
+    effort_limit: np.ndarray | None = None
     controller: str = ""
     plant: str = ""
     duration: float = 0.0
@@ -245,6 +288,10 @@ class RunResult:
 
         arrays = {name: getattr(self, name) for name in self._SERIES}
         arrays.update({f"signal_{name}": value for name, value in self.signals.items()})
+        for name in ("tau_applied", "effort_limit"):
+            value = getattr(self, name)
+            if value is not None:
+                arrays[name] = value
         meta = {
             "controller": self.controller,
             "plant": self.plant,
@@ -283,12 +330,20 @@ class RunResult:
             for name in list(arrays)
             if name.startswith("signal_")
         }
-        return cls(**{name: arrays[name] for name in cls._SERIES}, signals=signals, **meta)
+        return cls(
+            **{name: arrays[name] for name in cls._SERIES},
+            signals=signals,
+            tau_applied=arrays.get("tau_applied"),
+            effort_limit=arrays.get("effort_limit"),
+            **meta,
+        )
 
     def columns(self) -> dict[str, np.ndarray]:
         """Flat named columns (``q_1``, ``tau_nn_2``, ``weights_1_3``, ...), each ``(K,)``."""
         columns: dict[str, np.ndarray] = {"t": self.t}
         named = {name: getattr(self, name) for name in self._SERIES if name != "t"}
+        if self.tau_applied is not None:
+            named["tau_applied"] = self.tau_applied
         named["error"] = self.error
         named.update(self.signals)
         for name, series in named.items():
@@ -366,6 +421,8 @@ class SimulationResult:
     streamed_metrics: list[Metrics] | None = None
     native: bool = False
     threads: int = 1
+    tau_applied: np.ndarray | None = None
+    effort_limit: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.last.shape[0])
@@ -403,6 +460,8 @@ class SimulationResult:
             tau=self.tau[index, :count],
             disturbance=self.disturbance[:count],
             signals={name: log[index, :count] for name, log in self.signals.items()},
+            tau_applied=None if self.tau_applied is None else self.tau_applied[index, :count],
+            effort_limit=None if self.effort_limit is None else self.effort_limit[index],
             controller=self.controller,
             plant=self.plants[index],
             duration=self.duration,
@@ -479,8 +538,10 @@ class _ContinuousPlant:
         reference: Reference,
         h: float,
         integrator: str,
+        limits: np.ndarray | None = None,
     ):
         self.plant, self.controller, self.reference = plant, controller, reference
+        self.limits = limits  # effort limits [N·m] (B, n) when the actuators saturate
         self.h, self.integrator = h, integrator
         self._acceleration = np.zeros((plant.batch, plant.n))
 
@@ -490,6 +551,8 @@ class _ContinuousPlant:
         q, v, z = (np.ascontiguousarray(part) for part in x[:3])
         q_d, v_d, a_d = self.reference.at(float(x[3]))
         tau, z_dot = self.controller.evaluate_batch(q, v, q_d, v_d, a_d, z)
+        if self.limits is not None:
+            tau = np.clip(tau, -self.limits, self.limits)
         acceleration = np.zeros_like(v)
         effort = np.ascontiguousarray(tau + disturbance)
         self.plant.accelerations(q, v, effort, alive, acceleration)
@@ -535,6 +598,9 @@ def simulate(
     step_instants: np.ndarray | None = None,
     threads: int = 1,
     native: bool | None = None,
+    actuators: Actuators | None = None,
+    sensing: Sensing | None = None,
+    sensing_seeds: Sequence[int | np.random.SeedSequence] | None = None,
 ) -> SimulationResult:
     """Run ``controller`` on one plant or on B plants in lock-step, tracking ``reference``.
 
@@ -557,6 +623,10 @@ def simulate(
         threads: Threads of the compiled plant step (results do not depend on it).
         native: ``False`` forces the numpy fallback of the plant step; default: compiled
             when available (see :mod:`pdrbf_pin.plant`).
+        actuators: Saturation and friction (default: :class:`Actuators`: no saturation, the
+            URDFs' friction).
+        sensing: What the controller measures (:mod:`pdrbf_pin.sensing`); default ideal.
+        sensing_seeds: One noise seed per run (default: from ``sensing.seed``).
     """
     plants = [plant] if isinstance(plant, ArmModel) else list(plant)
     if not plants:
@@ -579,6 +649,15 @@ def simulate(
         raise SimulationError(
             "a continuous-time controller cannot run with a delay", field="delay_samples"
         )
+    actuators = actuators or Actuators()
+    sensors = None
+    if sensing is not None and not sensing.ideal:
+        if continuous:
+            raise SimulationError(
+                "a continuous-time controller sees the true state: sensing does not apply",
+                field="sensing",
+            )
+        sensors = Sensors(sensing, batch, n, settings.control_period, sensing_seeds)
     start_q = _initial_state(q0, n, "initial.q")
     start_v = _initial_state(v0, n, "initial.v")
     samples, substeps, h = settings.samples, settings.substeps, settings.step
@@ -592,12 +671,18 @@ def simulate(
         torque_disturbance = np.zeros((plant_times.shape[0], n))
     has_disturbance = bool(np.any(torque_disturbance))
 
+    limits = np.array([actuators.limits(arm) for arm in plants])  # (B, n) [N·m]
+    saturation = actuators.saturation and bool(np.isfinite(limits).any())
     dynamics = PlantBatch(
         [arm.model for arm in plants],
         np.array([arm.damping for arm in plants]),
         threads=threads,
         native=native,
+        friction=np.array([arm.model.friction for arm in plants]) if actuators.friction else None,
+        effort_limit=limits if saturation else None,
+        friction_velocity=actuators.friction_velocity,
     )
+    applied = np.zeros((batch, n))
     controller.start(batch, threads)
     q = np.tile(start_q, (batch, 1))
     v = np.tile(start_v, (batch, 1))
@@ -610,6 +695,7 @@ def simulate(
             batch,
             reference.step_instants() if step_instants is None else step_instants,
             aggregation,
+            limits,
         )
         if not full
         else None
@@ -617,6 +703,7 @@ def simulate(
     if full:
         q_log = np.full((batch, count, n), np.nan)
         v_log, tau_log = np.full_like(q_log, np.nan), np.full_like(q_log, np.nan)
+        applied_log = np.full_like(q_log, np.nan) if saturation else None
         signal_logs = {
             key: np.full((batch, count, *value.shape[1:]), np.nan)
             for key, value in controller.batch_signals.items()
@@ -633,8 +720,10 @@ def simulate(
     speed = np.zeros(batch)
     max_speed, integrator = settings.max_speed, settings.integrator
     stepper = (
-        _ContinuousPlant(dynamics, controller, reference, h, integrator)  # type: ignore[arg-type]
-        if continuous
+        _ContinuousPlant(
+            dynamics, controller, reference, h, integrator, limits if saturation else None
+        )
+        if isinstance(controller, ContinuousController)
         else None
     )
     compute, commit = controller._torque_batch, controller.commit
@@ -649,10 +738,12 @@ def simulate(
     # The log as 3-d views (B, K, m), written by one kernel call a sample: the signals'
     # current values as 2-d views (B, m) of the controller's arrays.
     if full:
-        series = tuple(
-            _flat_log(log) for log in (tau_log, *(signal_logs[key] for key, _ in signal_items))
-        )
+        logged = [tau_log, *(signal_logs[key] for key, _ in signal_items)]
         sources = tuple(value.reshape(batch, -1) for _, value in signal_items)
+        if applied_log is not None:
+            logged.append(applied_log)
+            sources = (*sources, applied)
+        series = tuple(_flat_log(log) for log in logged)
         state_series = (_flat_log(q_log), _flat_log(v_log))
         uniform = all(value.dtype == np.float64 and value.flags.c_contiguous for value in sources)
         log_signals = _log_sample if uniform else _log_sample_numpy
@@ -660,17 +751,21 @@ def simulate(
     for k in range(count):
         if full:
             _log_sample(k, (q, v), state_series)
-        else:
-            stream.add(k, q, alive_rows)  # type: ignore[union-attr]
+        measured_q, measured_v = (q, v) if sensors is None else sensors.measure(k, q, v)
         if delay:
             slot = k % (delay + 1)
-            history_q[slot], history_v[slot] = q, v
+            history_q[slot], history_v[slot] = measured_q, measured_v
             seen = (k - delay) % (delay + 1) if k >= delay else 0
             tau = compute(history_q[seen], history_v[seen], *references[k])
         else:
-            tau = compute(q, v, *references[k])
+            tau = compute(measured_q, measured_v, *references[k])
+        received = tau
+        if saturation:  # the actuators: what the plant receives
+            received = np.clip(tau, -limits, limits, out=applied)
         if full:
             log_signals(k, (tau, *sources), series)
+        else:
+            stream.add(k, q, tau, alive_rows)  # type: ignore[union-attr]
         commit()
         if k == samples:
             break
@@ -682,7 +777,7 @@ def simulate(
                 stepper.advance(float(times[k]) + sub * h, q, v, pushed, alive, speed)
             fast = int(np.count_nonzero(alive & (speed > max_speed)))
         else:
-            fast = step(q, v, tau, window, h, substeps, integrator, alive, speed, max_speed)
+            fast = step(q, v, received, window, h, substeps, integrator, alive, speed, max_speed)
         if fast:  # +inf when the state is not finite
             for b in np.flatnonzero(alive & (speed > max_speed)).tolist():
                 reasons[b] = (
@@ -696,10 +791,11 @@ def simulate(
                     q[b].copy(),
                     v[b].copy(),
                     np.array(tau[b]),
+                    np.array(received[b]),
                     *(np.array(value[b]) for _, value in signal_items),
                 )
                 if stream is not None:
-                    stream.add(k + 1, q, np.array([b], dtype=np.int64))
+                    stream.add(k + 1, q, tau, np.array([b], dtype=np.int64))
                 # No more dynamics for a diverged run: held at rest so its law stays finite.
                 q[b], v[b], speed[b] = 0.0, 0.0, 0.0
             alive_rows = np.flatnonzero(alive).astype(np.int64)
@@ -710,9 +806,12 @@ def simulate(
         for b, values in frozen.items():
             row = int(last[b])
             q_log[b, row], v_log[b, row], tau_log[b, row] = values[:3]
-            for (key, _), value in zip(signal_items, values[3:], strict=True):
+            if applied_log is not None:
+                applied_log[b, row] = values[3]
+            for (key, _), value in zip(signal_items, values[4:], strict=True):
                 signal_logs[key][b, row] = value
-            for array in (q_log, v_log, tau_log, *signal_logs.values()):
+            extra = () if applied_log is None else (applied_log,)
+            for array in (q_log, v_log, tau_log, *extra, *signal_logs.values()):
                 array[b, row + 1 :] = np.nan
     return SimulationResult(
         t=times,
@@ -730,7 +829,113 @@ def simulate(
         controller=name or controller.kind,
         plants=tuple(arm.name for arm in plants),
         duration=settings.duration,
-        streamed_metrics=stream.finish(last) if stream is not None else None,
+        streamed_metrics=stream.finish(last, reasons) if stream is not None else None,
         native=dynamics.native,
         threads=threads,
+        tau_applied=applied_log if full else None,
+        effort_limit=limits,
     )
+
+
+# ------------------------------------------------------------------- stiff joints: the step
+
+#: h·λ bound of each integrator on a real pole -λ (a damped joint): RK4's stability interval
+#: on the negative real axis is [-2.785, 0]; semi-implicit Euler's velocity update needs hλ ≤ 2.
+STABILITY_LIMIT = {"rk4": 2.785, "semi_implicit_euler": 2.0}
+#: Fraction of that bound an automatic plant step keeps to: the poles move with the
+#: configuration (16 sampled ones are checked) and with perturbed plants (±20 % inertia).
+AUTO_MARGIN = 0.5
+#: Configurations sampled (seeded) to find the stiffest damping pole, besides q0.
+POLE_CONFIGURATIONS = 16
+#: Most plant steps per control period the automatic step takes; a stiffer plant is refused
+#: with a line naming the joint (raise friction_velocity, or give plant_step).
+AUTO_MAX_SUBSTEPS = 100
+
+
+@dataclass(frozen=True)
+class DampingPole:
+    """The fastest decay of a plant's joint damping and friction: q̈ ≈ -D(q)⁻¹ B_eff q̇.
+
+    Attributes:
+        rate: λ [1/s], the largest eigenvalue of D(q)⁻¹ B_eff over the checked configurations,
+            with B_eff = diag(b + f / v_s) (friction linearised at rest).
+        joint: Name of the joint that dominates it (largest (D⁻¹)_jj (B_eff)_jj).
+    """
+
+    rate: float
+    joint: str
+
+
+def damping_pole(
+    plant: ArmModel, actuators: Actuators | None = None, q0: np.ndarray | None = None
+) -> DampingPole:
+    """The stiffest damping pole of ``plant`` (see :class:`DampingPole`)."""
+    actuators = actuators or Actuators()
+    coefficients = np.array(plant.damping, dtype=float)
+    if actuators.friction:
+        coefficients = coefficients + np.array(plant.model.friction) / actuators.friction_velocity
+    if not np.any(coefficients):
+        return DampingPole(0.0, plant.joint_names[0])
+    rng = np.random.default_rng(0)
+    configurations = [np.zeros(plant.n) if q0 is None else np.asarray(q0, float)]
+    configurations += [plant.sample_configuration(rng) for _ in range(POLE_CONFIGURATIONS)]
+    rate, joint = 0.0, 0
+    for q in configurations:
+        inverse = np.linalg.inv(plant.mass_matrix(q))
+        # D⁻¹B is similar to B^½ D⁻¹ B^½ (symmetric, PSD): real, non-negative eigenvalues.
+        root = np.sqrt(coefficients)
+        value = float(np.linalg.eigvalsh(root[:, None] * inverse * root[None, :]).max())
+        if value > rate:
+            rate, joint = value, int(np.argmax(np.diag(inverse) * coefficients))
+    return DampingPole(rate, plant.joint_names[joint])
+
+
+def resolve_plant_step(
+    plant: ArmModel,
+    settings: SimulationSettings,
+    plant_step: float | str | None,
+    actuators: Actuators | None = None,
+    q0: np.ndarray | None = None,
+) -> tuple[SimulationSettings, str]:
+    """``settings`` with its plant step resolved, and a line saying which and why.
+
+    ``plant_step = "auto"``: the largest h = T_c / m (m whole) with h·λ ≤ AUTO_MARGIN × the
+    integrator's bound, λ the plant's stiffest damping pole. A given step (or ``None``: T_c)
+    is kept if h·λ is within the bound, else a :class:`SimulationError` names the joint and
+    a step that works, before anything runs.
+    """
+    pole = damping_pole(plant, actuators, q0)
+    bound = STABILITY_LIMIT[settings.integrator]
+    period = settings.control_period
+    why = (
+        f"the damping pole of joint {pole.joint!r}, λ = {pole.rate:.3g} 1/s,"
+        if pole.rate > 0.0
+        else "no joint damping or friction"
+    )
+    if plant_step == "auto":
+        substeps = max(1, math.ceil(period * pole.rate / (AUTO_MARGIN * bound)))
+        if substeps > AUTO_MAX_SUBSTEPS:
+            raise SimulationError(
+                f"{why} would need {substeps} plant steps per control period (at most "
+                f"{AUTO_MAX_SUBSTEPS} are taken automatically): raise "
+                f"actuators.friction_velocity, turn actuators.friction off, or give plant_step",
+                field="plant_step",
+            )
+        resolved = replace(settings, plant_step=None if substeps == 1 else period / substeps)
+        note = (
+            f"plant step {resolved.step * 1e3:.4g} ms ({substeps} per control period; auto: "
+            f"{why}, {settings.integrator} keeps h·λ ≤ {AUTO_MARGIN * bound:.3g})"
+        )
+        return resolved, note
+    resolved = replace(settings, plant_step=plant_step if isinstance(plant_step, float) else None)
+    if resolved.step * pole.rate > bound:
+        substeps = math.ceil(period * pole.rate / (AUTO_MARGIN * bound))
+        raise SimulationError(
+            f"plant step {resolved.step * 1e3:.4g} ms is unstable: {why} needs h ≤ "
+            f"{bound / pole.rate * 1e3:.3g} ms with {settings.integrator}; set plant_step = "
+            f'{period / substeps:.6g} or "auto"',
+            field="plant_step",
+        )
+    product = resolved.step * pole.rate
+    note = f"plant step {resolved.step * 1e3:.4g} ms (as given; {why}, h·λ = {product:.3g})"
+    return resolved, note

@@ -8,14 +8,27 @@ delay-free ITAE; its margin is the largest delay below the first one it does not
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ._io import (
+    OutputError,
+    OutputExistsError,
+    atomic_write_text,
+    check_output,
+    results_directory,
+    toolkit_version,
+    write_marker,
+    writing,
+)
 from .controllers import ContinuousController
 from .errors import ConfigError
 from .executors import Executor
@@ -24,7 +37,11 @@ from .experiments import Experiment, Setup, as_setup, run_experiments
 
 @dataclass
 class DelaySweep:
-    """ITAE against delay per controller (NaN where a run diverged)."""
+    """ITAE against delay per controller (NaN where a run diverged: not a result).
+
+    ``notes[name][i]`` is ``"diverged at t = … s (reason)"`` where the run at delay i
+    diverged, else ``None``.
+    """
 
     experiment: str
     delays_ms: np.ndarray
@@ -32,6 +49,17 @@ class DelaySweep:
     diverged: dict[str, np.ndarray] = field(default_factory=dict)
     threshold: float = 2.0
     skipped: dict[str, str] = field(default_factory=dict)
+    notes: dict[str, list[str | None]] = field(default_factory=dict)
+    diverged_at: dict[str, list[float | None]] = field(default_factory=dict)
+    reasons: dict[str, list[str | None]] = field(default_factory=dict)
+
+    def first_divergence(self, name: str) -> tuple[float, str] | None:
+        """(delay [ms], note) of the smallest delay at which ``name`` diverged, or ``None``."""
+        hits = np.nonzero(self.diverged[name])[0]
+        if not hits.size:
+            return None
+        index = int(hits[0])
+        return float(self.delays_ms[index]), str(self.notes[name][index])
 
     def margin_ms(self, name: str) -> float | None:
         """Largest tolerated delay before the first untolerated one (None: even 0 fails)."""
@@ -52,6 +80,8 @@ class DelaySweep:
                 name: {
                     "itae": [None if math.isnan(v) else v for v in self.itae[name].tolist()],
                     "diverged": self.diverged[name].tolist(),
+                    "diverged_at": self.diverged_at.get(name, []),
+                    "reason": self.reasons.get(name, []),
                     "margin_ms": self.margin_ms(name),
                 }
                 for name in self.itae
@@ -78,18 +108,23 @@ def delay_sweep(
     setup = as_setup(experiment)
     period_ms = setup.config.control_period * 1e3
     step_ms = period_ms if step_ms is None else step_ms
-    for name, value in (("--max-ms", max_ms), ("--step-ms", step_ms)):
+    for name, value in (("max_ms", max_ms), ("step_ms", step_ms)):
         if not (math.isfinite(value) and value >= 0):
-            raise ConfigError(f"expected a delay >= 0 ms, got {value:g}", field=name)
+            raise ConfigError(f"expected a delay >= 0 ms, got {value:g}", field=name, value=value)
     if step_ms <= 0:
-        raise ConfigError(f"expected a step > 0 ms, got {step_ms:g}", field="--step-ms")
+        raise ConfigError(
+            f"expected a step > 0 ms, got {step_ms:g}", field="step_ms", value=step_ms
+        )
     if not (math.isfinite(threshold) and threshold >= 1.0):
-        raise ConfigError(f"expected a threshold >= 1, got {threshold:g}", field="--threshold")
+        raise ConfigError(
+            f"expected a threshold >= 1, got {threshold:g}", field="threshold", value=threshold
+        )
     ratio = step_ms / period_ms
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
         raise ConfigError(
             f"the step {step_ms:g} ms is not a whole number of control periods ({period_ms:g} ms)",
-            field="--step-ms",
+            field="step_ms",
+            value=step_ms,
         )
     steps = math.floor(max_ms / step_ms + 1e-9)
     samples = [k * round(ratio) for k in range(steps + 1)]
@@ -107,20 +142,30 @@ def delay_sweep(
         setup.name, np.array(samples) * period_ms, threshold=threshold, skipped=skipped
     )
     for name in kept:
-        sweep.itae[name] = np.array(
-            [
-                math.nan
-                if run.runs[name].result.diverged
-                else run.runs[name].metrics.aggregate.itae
-                for run in runs
-            ]
-        )
-        sweep.diverged[name] = np.array([run.runs[name].result.diverged for run in runs])
+        metrics = [run.runs[name].metrics for run in runs]
+        itae = [item.index("itae") for item in metrics]
+        sweep.itae[name] = np.array([math.nan if v is None else v for v in itae])
+        sweep.diverged[name] = np.array([item.diverged for item in metrics], dtype=bool)
+        sweep.notes[name] = [item.note for item in metrics]
+        sweep.diverged_at[name] = [item.diverged_at for item in metrics]
+        sweep.reasons[name] = [item.reason for item in metrics]
     return sweep
 
 
-def save_delay_sweep(sweep: DelaySweep, out_dir: str | Path) -> Path:
-    """``delay_sweep.json`` and ``delay_sweep.png`` (ITAE against delay) in ``out_dir``."""
+def save_delay_sweep(sweep: DelaySweep, out_dir: str | Path, *, force: bool = False) -> Path:
+    """``delay_sweep.json`` and ``delay_sweep.png`` (ITAE against delay) in the results
+    directory ``out_dir``, written atomically (``force``: see
+    :func:`pdrbf_pin._io.check_output`). Returns the figure's path."""
+    from ._io import results_directory
+
+    out_dir = Path(out_dir)
+    with results_directory(out_dir, "sweep delay", force=force) as staging:
+        figure = _write_delay_sweep(sweep, staging)
+    return out_dir / figure.name
+
+
+def _write_delay_sweep(sweep: DelaySweep, out_dir: str | Path) -> Path:
+    """The files of :func:`save_delay_sweep`, in the folder ``out_dir``."""
     import json
 
     from ._io import atomic_write_text
@@ -128,12 +173,22 @@ def save_delay_sweep(sweep: DelaySweep, out_dir: str | Path) -> Path:
 
     out_dir = Path(out_dir)
     atomic_write_text(out_dir / "delay_sweep.json", json.dumps(sweep.to_dict(), indent=2) + "\n")
+    import textwrap
+
+    from .plots import TITLE_WIDTH
+
+    title = f"{sweep.experiment}: ITAE against delay (gaps: diverged)"
+    for name in sweep.itae:
+        first = sweep.first_divergence(name)
+        if first is not None:
+            note = f"{name} from {first[0]:g} ms: {first[1]}"
+            title += "\n" + "\n".join(textwrap.wrap(note, TITLE_WIDTH))
     figure = line_figure(
         sweep.delays_ms,
         sweep.itae,
         xlabel="sensor-to-actuator delay [ms]",
         ylabel="ITAE (aggregate)",
-        title=f"{sweep.experiment}: ITAE against delay (gaps: diverged)",
+        title=title,
         logy=True,
     )
     return save_figure(figure, out_dir / "delay_sweep.png")
@@ -146,6 +201,8 @@ def save_delay_sweep(sweep: DelaySweep, out_dir: str | Path) -> Path:
 #: reductions may round the last bit differently for different batch sizes).
 TABLE_DIGITS = 12
 METRIC_KEYS = ("itae", "ise", "iae", "rmse")
+#: Diverged samples listed (sample, time, reason) in a Monte Carlo summary, per controller.
+DIVERGED_EXAMPLES = 5
 
 
 @dataclass(frozen=True)
@@ -159,7 +216,7 @@ class MonteCarloTask:
 
 
 def _run_montecarlo_batch(task: MonteCarloTask) -> list[dict[str, Any]]:
-    from .experiments import run_on_plants
+    from .experiments import batch_metrics, run_on_plants
 
     setup = Experiment.from_dict(
         task.experiment, source=Path(task.source) if task.source else None
@@ -172,17 +229,21 @@ def _run_montecarlo_batch(task: MonteCarloTask) -> list[dict[str, Any]]:
     ]
     aggregation = setup.config.aggregation
     for name in setup.controller_names:
-        batch = run_on_plants(setup, name, plants)
-        for row, metrics, diverged in zip(
-            rows, batch.metrics(aggregation=aggregation), batch.diverged, strict=True
-        ):
+        batch = run_on_plants(setup, name, plants, samples=task.samples)
+        for row, metrics in zip(rows, batch_metrics(batch, aggregation), strict=True):
+            # A diverged run's indices are not a result: empty cells (null).
             for key in METRIC_KEYS:
-                row[f"{name}.{key}"] = _digits(getattr(metrics.aggregate, key))
+                row[f"{name}.{key}"] = _digits(metrics.index(key))
             for joint, values in enumerate(metrics.joints, start=1):
                 if steps is not None:
-                    row[f"{name}.q{joint}.settling_time_s"] = _digits(values.settling_time_s)
-                    row[f"{name}.q{joint}.overshoot_pct"] = _digits(values.overshoot_pct)
-            row[f"{name}.diverged"] = bool(diverged)
+                    settling, overshoot = values.settling_time_s, values.overshoot_pct
+                    if metrics.diverged:
+                        settling = overshoot = None
+                    row[f"{name}.q{joint}.settling_time_s"] = _digits(settling)
+                    row[f"{name}.q{joint}.overshoot_pct"] = _digits(overshoot)
+            row[f"{name}.diverged"] = metrics.diverged
+            row[f"{name}.diverged_at"] = _digits(metrics.diverged_at)
+            row[f"{name}.reason"] = metrics.reason
     return rows
 
 
@@ -216,7 +277,19 @@ class MonteCarlo:
         }
         for name in self.controllers:
             diverged = self.column(f"{name}.diverged").astype(bool)
-            entry: dict[str, Any] = {"diverged": int(diverged.sum())}
+            entry: dict[str, Any] = {
+                "runs": len(self.rows),
+                "diverged": int(diverged.sum()),
+                "diverged_samples": [
+                    {
+                        "sample": row["sample"],
+                        "diverged_at": row.get(f"{name}.diverged_at"),
+                        "reason": row.get(f"{name}.reason"),
+                    }
+                    for row in self.rows
+                    if row[f"{name}.diverged"]
+                ][:DIVERGED_EXAMPLES],
+            }
             for key in METRIC_KEYS:
                 entry[key] = _percentiles(self.column(f"{name}.{key}")[~diverged])
             out["controllers"][name] = entry
@@ -226,13 +299,13 @@ class MonteCarlo:
                 self.column(f"{base}.diverged").astype(bool)
                 | self.column(f"{name}.diverged").astype(bool)
             )
-            entry = {}
+            entry = {"plants": int(ok.sum())}
             for key in METRIC_KEYS:
                 before, after = self.column(f"{base}.{key}")[ok], self.column(f"{name}.{key}")[ok]
                 gain = 100.0 * (before - after) / before
                 entry[key] = {
                     **_percentiles(gain),
-                    "fraction_better": float(np.mean(after < before)),
+                    "fraction_better": float(np.mean(after < before)) if after.size else None,
                 }
             out["improvement_pct"][name] = entry
         return out
@@ -255,6 +328,7 @@ def montecarlo(
     executor: Any = None,
     batch_size: int = 64,
     resume: bool = False,
+    force: bool = False,
     progress: Callable[[int], None] | None = None,
 ) -> MonteCarlo:
     """Run every controller on ``count`` randomly perturbed plants; write the table.
@@ -267,25 +341,54 @@ def montecarlo(
     ``out_dir/samples.csv`` grows as batches finish (an interrupted sweep keeps them; pass
     ``resume=True`` to run only the missing samples); at the end it is rewritten in sample
     order, with ``summary.json``, ``summary.md`` and ``improvement.png`` beside it.
+
+    ``out_dir/sweep.json``, written when the sweep starts, records what the table is made of
+    (the resolved experiment and the plant's parameters, by content hash; the perturbation,
+    seed, count and controllers): a resume with other settings is refused, naming what
+    differs (a larger ``count`` extends the sweep). A new sweep goes into a new or empty
+    folder; one that would replace an earlier output is built aside and put in place when it
+    is complete (see :func:`pdrbf_pin._io.results_directory`; ``force`` as there).
+
+    Raises:
+        OutputExistsError: ``out_dir`` holds a table (without ``resume``) or other data.
+        OutputError: a resume with other settings, or an unwritable ``out_dir``.
+        ExecutorError: the executor failed (the samples finished so far are kept).
     """
+    if count < 1:
+        raise ConfigError(f"expected at least 1 sample, got {count}", field="count", value=count)
+    if not 0.0 < fraction < 1.0:
+        raise ConfigError(
+            f"expected a fraction in (0, 1), got {fraction:g}", field="fraction", value=fraction
+        )
+    if batch_size < 1:
+        raise ConfigError(
+            f"expected a batch size >= 1, got {batch_size}", field="batch_size", value=batch_size
+        )
+    setup = as_setup(experiment)
+    final_dir = Path(out_dir)
+    record = _sweep_record(setup, count=count, fraction=fraction, seed=seed)
+    with _sweep_directory(final_dir, record, resume=resume, force=force) as out_dir:
+        return _montecarlo(setup, record, out_dir, final_dir, executor, batch_size, progress)
+
+
+def _montecarlo(
+    setup: Setup,
+    record: dict[str, Any],
+    out_dir: Path,
+    final_dir: Path,
+    executor: Any,
+    batch_size: int,
+    progress: Callable[[int], None] | None,
+) -> MonteCarlo:
+    """The sweep of :func:`montecarlo`, in the folder ``out_dir`` (``final_dir`` or a new
+    folder beside it)."""
     import csv
 
-    from .executors import SerialExecutor
+    from .executors import ExecutorError, SerialExecutor
     from .urdf_tools import RandomPerturbation
 
-    if count < 1:
-        raise ConfigError(f"expected at least 1 sample, got {count}", field="--count")
-    if not 0.0 < fraction < 1.0:
-        raise ConfigError(f"expected a fraction in (0, 1), got {fraction:g}", field="--perturb")
-    if batch_size < 1:
-        raise ConfigError(f"expected a batch size >= 1, got {batch_size}", field="--batch-size")
-    setup = as_setup(experiment)
-    out_dir = Path(out_dir)
+    count, fraction, seed = record["count"], record["perturbation"], record["seed"]
     table = out_dir / "samples.csv"
-    if table.exists() and not resume:
-        raise ConfigError(
-            "already holds samples.csv; pass --resume or another --out", source=out_dir
-        )
     original = setup.plant.parameters()
     sampler = RandomPerturbation(fraction, include_lengths=True)
     seeds = np.random.SeedSequence(seed).spawn(count)
@@ -301,27 +404,199 @@ def montecarlo(
         MonteCarloTask(raw, source, tuple(ids), tuple(values[i] for i in ids))
         for ids in (todo[i : i + batch_size] for i in range(0, len(todo), batch_size))
     ]
-    out_dir.mkdir(parents=True, exist_ok=True)
     executor = executor or SerialExecutor()
     rows: dict[int, dict[str, Any]] = {}
     writer: Any = None
-    with table.open("a", newline="") as stream:
-        for _, batch_rows in executor.map_unordered(_run_montecarlo_batch, tasks):
-            if writer is None:
-                writer = csv.DictWriter(
-                    stream, fieldnames=list(batch_rows[0]), lineterminator="\n"
-                )
-                if not done:
-                    writer.writeheader()
-            writer.writerows(batch_rows)
-            stream.flush()
-            rows.update({row["sample"]: row for row in batch_rows})
-            if progress is not None:
-                progress(len(batch_rows))
+    with writing(table):
+        stream = table.open("a", newline="")
+    try:
+        with stream:
+            for _, batch_rows in executor.map_unordered(_run_montecarlo_batch, tasks):
+                with writing(table):
+                    if writer is None:
+                        writer = csv.DictWriter(
+                            stream, fieldnames=list(batch_rows[0]), lineterminator="\n"
+                        )
+                        if not done:
+                            writer.writeheader()
+                    writer.writerows(batch_rows)
+                    stream.flush()
+                rows.update({row["sample"]: row for row in batch_rows})
+                if progress is not None:
+                    progress(len(batch_rows))
+    except ExecutorError as exc:
+        if out_dir != final_dir:  # a replacement built aside: nothing to resume
+            raise
+        kept = len(done) + len(rows)
+        raise ExecutorError(
+            f"{exc.message}; the {kept} finished samples of {count} are kept in samples.csv: "
+            "resume the sweep to complete it",
+            source=final_dir,
+            field=exc.field,
+        ) from exc
     all_rows = [_parsed(done[i]) if i in done else rows[i] for i in range(count)]
     result = MonteCarlo(setup.name, count, fraction, seed, list(setup.controller_names), all_rows)
     _write_montecarlo(result, out_dir)
     return result
+
+
+#: What a Monte Carlo results directory holds (its marker lists them from the start).
+MONTECARLO_FILES = ("samples.csv", "sweep.json", "summary.json", "summary.md", "improvement.png")
+
+
+def _digest(data: Any) -> str:
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode("utf-8")).hexdigest()
+
+
+def _sweep_record(setup: Setup, *, count: int, fraction: float, seed: int) -> dict[str, Any]:
+    """What a Monte Carlo table is made of (``sweep.json``)."""
+    experiment = setup.experiment.to_dict()
+    plants = {"plant": setup.plant.parameters(), "nominal": setup.nominal.parameters()}
+    return {
+        "command": "sweep montecarlo",
+        "version": toolkit_version(),
+        "experiment": setup.name,
+        "experiment_sha256": _digest(experiment),
+        "plant_sha256": _digest(plants),
+        "perturbation": fraction,
+        "seed": seed,
+        "count": count,
+        "controllers": list(setup.controller_names),
+        "resolved_experiment": experiment,
+    }
+
+
+def _start_sweep(directory: Path, record: dict[str, Any]) -> None:
+    with writing(directory):
+        directory.mkdir(parents=True, exist_ok=True)
+    write_marker(directory, "sweep montecarlo", MONTECARLO_FILES)
+    atomic_write_text(directory / "sweep.json", json.dumps(record, indent=2) + "\n")
+
+
+@contextlib.contextmanager
+def _sweep_directory(
+    out_dir: Path, record: dict[str, Any], *, resume: bool, force: bool
+) -> Iterator[Path]:
+    """The folder a sweep writes: ``out_dir`` itself (new, empty, or resumed), else a new
+    folder beside it that replaces it when the sweep is complete."""
+    where = _sweep_target(out_dir, record, resume=resume, force=force)
+    if where == "in place":
+        _start_sweep(out_dir, record)
+        yield out_dir
+        return
+    with results_directory(out_dir, "sweep montecarlo", force=force) as staging:
+        _start_sweep(staging, record)
+        yield staging
+
+
+def _sweep_target(out_dir: Path, record: dict[str, Any], *, resume: bool, force: bool) -> str:
+    """Where a sweep writes: ``"in place"`` (a new or empty folder, or a resumed sweep) or
+    ``"aside"`` (a replacement, built beside); refuses what :func:`montecarlo` refuses."""
+    table = out_dir / "samples.csv"
+    if resume and table.exists():
+        _check_resume(out_dir, record)
+        return "in place"
+    if table.exists() and not force:
+        raise OutputExistsError(
+            "already holds samples.csv; pass --resume to complete that sweep (or --force to "
+            "replace it), or choose another --out",
+            source=out_dir,
+        )
+    if check_output(out_dir, force=force).state in ("absent", "empty"):
+        return "in place"
+    return "aside"
+
+
+def check_montecarlo_target(
+    experiment: Setup | Experiment,
+    *,
+    count: int,
+    fraction: float,
+    seed: int,
+    out_dir: str | Path,
+    resume: bool = False,
+    force: bool = False,
+) -> None:
+    """Raise what :func:`montecarlo` would raise about ``out_dir`` (an existing table, other
+    settings on resume, data the toolkit did not write), before anything runs."""
+    setup = as_setup(experiment)
+    record = _sweep_record(setup, count=count, fraction=fraction, seed=seed)
+    _sweep_target(Path(out_dir), record, resume=resume, force=force)
+
+
+def _check_resume(out_dir: Path, record: dict[str, Any]) -> None:
+    """Refuse to resume a table made with other settings than ``record``'s."""
+    try:
+        previous = json.loads((out_dir / "sweep.json").read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise OutputError(
+            "cannot resume: no sweep.json says how its samples.csv was made; start the sweep "
+            "in another folder",
+            source=out_dir,
+        ) from None
+    except (OSError, ValueError) as exc:
+        raise OutputError(f"cannot resume: unreadable sweep.json ({exc})", source=out_dir) from exc
+    if not isinstance(previous, dict):
+        raise OutputError("cannot resume: unreadable sweep.json", source=out_dir)
+    differences = []
+    before, now = list(previous.get("controllers", [])), record["controllers"]
+    if before != now:
+        differences.append(f"controllers {', '.join(before)} in the sweep, {', '.join(now)} now")
+    if previous.get("experiment_sha256") != record["experiment_sha256"]:
+        keys = _differing_keys(
+            previous.get("resolved_experiment", {}), record["resolved_experiment"]
+        )
+        keys = [key for key in keys if not key.startswith("controllers.") or before == now]
+        if keys or before == now:
+            differences.append(
+                "experiment differs"
+                + (f" at {_listing_changes(keys, previous, record)}" if keys else "")
+            )
+    if previous.get("plant_sha256") != record["plant_sha256"]:
+        differences.append("the plant's parameters differ (its URDF changed)")
+    if previous.get("perturbation") != record["perturbation"]:
+        differences.append(
+            f"perturbation ±{100 * float(previous.get('perturbation', 0)):g} % in the sweep, "
+            f"±{100 * record['perturbation']:g} % now"
+        )
+    if previous.get("seed") != record["seed"]:
+        differences.append(f"seed {previous.get('seed')} in the sweep, {record['seed']} now")
+    if int(previous.get("count", 0)) > record["count"]:
+        differences.append(
+            f"count {previous.get('count')} in the sweep, {record['count']} now (a count may "
+            "only grow)"
+        )
+    if differences:
+        raise OutputError("cannot resume: " + "; ".join(differences), source=out_dir)
+
+
+def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(data, dict) and data:
+        out: dict[str, Any] = {}
+        for key, value in data.items():
+            out.update(_flat(value, f"{prefix}{key}."))
+        return out
+    return {prefix.rstrip("."): data}
+
+
+def _differing_keys(before: Any, now: Any) -> list[str]:
+    old, new = _flat(before), _flat(now)
+    return sorted(key for key in old.keys() | new.keys() if old.get(key) != new.get(key))
+
+
+def _listing_changes(keys: list[str], previous: dict[str, Any], record: dict[str, Any]) -> str:
+    old, new = _flat(previous.get("resolved_experiment", {})), _flat(record["resolved_experiment"])
+
+    def shown(value: Any) -> str:
+        text = "(none)" if value is None else json.dumps(value)
+        return text if len(text) <= 40 else text[:37] + "..."
+
+    items = [
+        f"{key} ({shown(old.get(key))} in the sweep, {shown(new.get(key))} now)"
+        for key in keys[:3]
+    ]
+    more = f" and {len(keys) - 3} more" if len(keys) > 3 else ""
+    return ", ".join(items) + more
 
 
 def _parsed(row: dict[str, str]) -> dict[str, Any]:
@@ -332,6 +607,8 @@ def _parsed(row: dict[str, str]) -> dict[str, Any]:
             out[key] = int(text)
         elif key.endswith(".diverged"):
             out[key] = text == "True"
+        elif key.endswith(".reason"):
+            out[key] = text or None
         else:
             out[key] = None if text == "" else float(text)
     return out
@@ -359,11 +636,15 @@ def _write_montecarlo(result: MonteCarlo, out_dir: Path) -> None:
         for name in result.controllers[1:]:
             before, after = result.column(f"{base}.itae"), result.column(f"{name}.itae")
             series[name] = 100.0 * (before - after) / before
-        figure = histogram_figure(
-            series,
-            xlabel=f"ITAE improvement over {base} [%]",
-            title=f"{result.experiment}: {result.count} plants, ±{100 * result.fraction:g} %",
-        )
+        title = f"{result.experiment}: {result.count} plants, ±{100 * result.fraction:g} %"
+        counts = {
+            name: int(result.column(f"{name}.diverged").astype(bool).sum())
+            for name in result.controllers
+        }
+        if any(counts.values()):
+            diverged = ", ".join(f"{name} {count}" for name, count in counts.items() if count)
+            title += f"\ndiverged (left out): {diverged} of {result.count}"
+        figure = histogram_figure(series, xlabel=f"ITAE improvement over {base} [%]", title=title)
         save_figure(figure, out_dir / "improvement.png")
 
 
@@ -375,28 +656,45 @@ def montecarlo_markdown(summary: dict[str, Any]) -> str:
             return "–"
         return f"{stats['median']:.4g} [{stats['p5']:.4g}, {stats['p95']:.4g}]"
 
+    from .metrics import divergence_note
+
+    count = summary["count"]
     lines = [
         f"# Monte Carlo: {summary['experiment']}",
         "",
-        f"{summary['count']} plants, every inertial parameter, link length and damping drawn "
+        f"{count} plants, every inertial parameter, link length and damping drawn "
         f"uniformly within ±{100 * summary['perturbation']:g} % (seed {summary['seed']}). "
-        "Values: median [5th, 95th percentile] over the runs that did not diverge.",
+        "Values: median [5th, 95th percentile] over the runs that did not diverge (a "
+        "diverged run has no indices).",
         "",
         "| controller | diverged | ITAE | ISE | IAE | RMSE |",
         "|---|---:|---|---|---|---|",
     ]
     for name, entry in summary["controllers"].items():
         cells = " | ".join(fmt(entry[key]) for key in METRIC_KEYS)
-        lines.append(f"| {name} | {entry['diverged']} | {cells} |")
+        lines.append(f"| {name} | {entry['diverged']} of {count} | {cells} |")
+    for name, entry in summary["controllers"].items():
+        examples = entry.get("diverged_samples", [])
+        if not entry["diverged"]:
+            continue
+        shown = "; ".join(
+            f"sample {item['sample']} {divergence_note(item['diverged_at'], item['reason'])}"
+            for item in examples
+        )
+        more = f" (first {len(examples)})" if entry["diverged"] > len(examples) else ""
+        lines += ["", f"{name} diverged on {entry['diverged']} of {count} plants{more}: {shown}."]
     for name, entry in summary["improvement_pct"].items():
+        plants = entry.get("plants", count)
         lines += [
             "",
-            f"Improvement of {name} over {next(iter(summary['controllers']))} [%]:",
+            f"Improvement of {name} over {next(iter(summary['controllers']))} [%], on the "
+            f"{plants} plants where neither diverged:",
             "",
             "| index | median [p5, p95] | share of plants where better |",
             "|---|---|---:|",
         ]
         for key in METRIC_KEYS:
-            better = 100 * entry[key]["fraction_better"]
-            lines.append(f"| {key.upper()} | {fmt(entry[key])} | {better:.1f} % |")
+            fraction = entry[key]["fraction_better"]
+            better = "–" if fraction is None else f"{100 * fraction:.1f} %"
+            lines.append(f"| {key.upper()} | {fmt(entry[key])} | {better} |")
     return "\n".join(lines) + "\n"

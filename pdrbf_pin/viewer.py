@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ._io import atomic_write_text
+from ._io import SIGNATURE, check_output, toolkit_version, write_file
 from .errors import ModelError, PdrbfError, ResultsError
 from .model import ArmModel
 from .simulation import RunResult
@@ -47,6 +47,9 @@ GHOST_COLOUR = (0.55, 0.55, 0.55, 0.35)
 DEFAULT_PORT = 7000
 #: Ports tried after a busy default port.
 PORT_ATTEMPTS = 100
+#: Seconds a closing viewer waits for its server thread (it is a daemon: the process never
+#: waits for it to end).
+SHUTDOWN_TIMEOUT = 2.0
 #: Frames per second of the live playback and of the saved page's animation.
 LIVE_FPS = 30.0
 HTML_FPS = 25.0
@@ -174,12 +177,28 @@ class ViewerServer:
         bridge.ioloop.close(all_fds=True)
 
     def close(self) -> None:
+        """Stop serving: the web port closes first, then the loop stops; waits at most
+        :data:`SHUTDOWN_TIMEOUT` for the server thread."""
         bridge, thread = self._bridge, self._thread
         if bridge is None or thread is None:
             return
-        bridge.ioloop.add_callback(bridge.ioloop.stop)
-        thread.join(timeout=10)
         self._bridge = None
+
+        def shutdown() -> None:
+            try:
+                bridge.app.http_server.stop()  # no new connections from here on
+            finally:
+                bridge.ioloop.stop()
+
+        bridge.ioloop.add_callback(shutdown)
+        thread.join(timeout=SHUTDOWN_TIMEOUT)
+        if thread.is_alive():
+            # The loop did not get to it in time (a busy machine): close the listening
+            # sockets from here. The thread is a daemon; it ends with the process.
+            server = bridge.app.http_server
+            for listening in list(getattr(server, "_sockets", {}).values()):
+                with contextlib.suppress(OSError):
+                    listening.close()
 
     def __enter__(self) -> ViewerServer:
         return self.start()
@@ -250,6 +269,19 @@ def _mesh_bytes(geometry: pin.GeometryModel) -> int:
     return sum(Path(path).stat().st_size for path in paths if Path(path).is_file())
 
 
+def _kinematic_model(urdf: Path) -> pin.Model:
+    """The full model of ``urdf`` as :meth:`ArmModel.from_urdf` builds it (continuous joints
+    as unbounded revolute ones, so that a configuration is the joint angles, nq == nv)."""
+    import xml.etree.ElementTree as ET
+
+    from .model import _continuous_as_revolute, parse_urdf
+
+    root = parse_urdf(urdf)
+    if _continuous_as_revolute(root):
+        return pin.buildModelFromXML(ET.tostring(root, encoding="unicode"))
+    return pin.buildModelFromUrdf(str(urdf))
+
+
 def _visual_models(arm: ArmModel, geometry: str = "auto") -> tuple[pin.Model, pin.GeometryModel]:
     """Pinocchio model and the geometry to draw (the same joints as the arm's model)."""
     if geometry not in GEOMETRIES:
@@ -261,7 +293,7 @@ def _visual_models(arm: ArmModel, geometry: str = "auto") -> tuple[pin.Model, pi
     dirs = [str(path) for path in source.package_dirs]
     kinds = {"visual": pin.GeometryType.VISUAL, "collision": pin.GeometryType.COLLISION}
     try:
-        model = pin.buildModelFromUrdf(str(source.urdf))
+        model = _kinematic_model(source.urdf)
         chosen = "visual" if geometry == "auto" else geometry
         shapes = pin.buildGeomFromUrdf(model, str(source.urdf), kinds[chosen], package_dirs=dirs)
         if geometry == "auto" and _mesh_bytes(shapes) > AUTO_MESH_BYTES:
@@ -433,6 +465,16 @@ class ArmScene:
         return animation
 
 
+def _signed(page: str) -> str:
+    """``page`` with the toolkit's generated-file comment at the start of its head."""
+    comment = f"<!-- {SIGNATURE} view` (pdrbf-pin {toolkit_version()}) -->"
+    head = page.find("<head>")
+    if head < 0:
+        return comment + "\n" + page
+    end = head + len("<head>")
+    return page[:end] + comment + page[end:]
+
+
 def _translation(offset: np.ndarray) -> np.ndarray:
     transform = np.eye(4)
     transform[:3, 3] = offset
@@ -576,11 +618,16 @@ class Viewer:
         """A self-contained page of the scene with the whole run as an animation."""
         scene = self._scene()
         self._visualizer.set_animation(scene.animation(fps), play=True, repetitions=0)
-        return str(self._visualizer.static_html())
+        return _signed(str(self._visualizer.static_html()))
 
-    def save_html(self, path: str | Path, fps: float = HTML_FPS) -> Path:
-        """Write :meth:`html` to ``path`` atomically."""
-        return atomic_write_text(path, self.html(fps))
+    def save_html(self, path: str | Path, fps: float = HTML_FPS, *, force: bool = False) -> Path:
+        """Write :meth:`html` to ``path`` atomically.
+
+        An existing file is replaced only if it is a page the toolkit wrote (its
+        generated-file comment), unless ``force``.
+        """
+        check_output(path, force=force, single_file=True)  # before the page is built
+        return write_file(path, self.html(fps), force=force)
 
     def _scene(self) -> ArmScene:
         if self.scene is None:

@@ -109,6 +109,7 @@ def test_perturb_random_writes_manifest(tmp_path):
     )
     assert result.exit_code == 0, result.output
     assert sorted(p.name for p in out.iterdir()) == [
+        ".pdrbf-results.json",
         "arm2dof_0000.urdf",
         "arm2dof_0001.urdf",
         "arm2dof_0002.urdf",

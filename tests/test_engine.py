@@ -164,7 +164,7 @@ def test_streamed_metrics_equal_logged_ones(
     steps = reference.step_instants()
     for run, metrics in zip(full, streamed.metrics(aggregation=aggregation), strict=True):
         logged = compute_metrics(run, aggregation=aggregation, step_instants=steps)
-        for key in ("itae", "ise", "iae", "rmse"):
+        for key in ("itae", "ise", "iae", "rmse", "effort", "torque_excess"):
             assert getattr(metrics.aggregate, key) == pytest.approx(
                 getattr(logged.aggregate, key), rel=1e-12, abs=0
             )

@@ -49,10 +49,11 @@ def test_overrides_parse_toml_and_bare_words():
     [
         (
             ["reference.amplitud=[1, 2]"],
-            r"reference.amplitud: unknown key; valid keys here: kind, amplitude, step_time, initial",
+            r"reference.amplitud: unknown key 'amplitud' \(did you mean 'amplitude'\?\); "
+            r"valid keys here: kind, amplitude, step_time, initial",
         ),
         (["colour=1"], r"colour: unknown key; valid keys here: name, title"),
-        (['duration="long"'], r"duration: Input should be a valid number"),
+        (['duration="long"'], r"duration: expected a number, got 'long'"),
         (
             ["controllers.pdg.kq=1"],
             r"controllers.pdg.kq: unknown key; valid keys here: type, kp, kd",
@@ -77,7 +78,7 @@ def test_overrides_parse_toml_and_bare_words():
             ["reference.amplitude=[0.1, 0.2, 0.3]", "reference.step_time=[0, 1, 2]"],
             r"reference.amplitude: the reference has 3 joints, the arm 2",
         ),
-        (["duration"], r"--set: expected KEY=VALUE, got 'duration'"),
+        (["duration"], r"overrides: expected KEY=VALUE, got 'duration'"),
     ],
 )
 def test_bad_input_names_the_key(overrides, message):
@@ -99,6 +100,7 @@ def test_results_directory(tmp_path):
     out = save_run(run, tmp_path / "step")
     names = sorted(path.relative_to(out).as_posix() for path in out.rglob("*") if path.is_file())
     assert names == [
+        ".pdrbf-results.json",
         "README.md",
         "experiment.toml",
         "figures/error.png",
@@ -155,9 +157,9 @@ def test_run_reports_divergence(tmp_path):
         "--set",
         "plant_step=0.001",
     )
-    assert result.returncode == 0
-    assert "DIVERGED at t = " in result.stdout
-    assert "warning: pdg diverged" in result.stderr
+    assert result.returncode == 3
+    assert "diverged at t = " in result.stdout
+    assert "pdrbf: pdg diverged at t = " in result.stderr
 
 
 def test_run_bad_input_writes_nothing(tmp_path):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from conftest import PAPER_URDF, REPO, TABLE7_URDF
 
+from pdrbf_pin._io import OutputExistsError
 from pdrbf_pin.errors import PerturbationError, UrdfError
 from pdrbf_pin.model import ArmModel, robot_source
 from pdrbf_pin.urdf_tools import (
@@ -157,6 +158,13 @@ def test_random_fraction_range(fraction):
         RandomPerturbation(fraction)
 
 
-def test_random_refuses_existing_directory(tmp_path):
-    with pytest.raises(PerturbationError, match="already exists"):
+def test_random_refuses_a_directory_it_did_not_write(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(OutputExistsError, match=r"is a directory pdrbf did not write"):
         perturb_random(PAPER_URDF, tmp_path, RandomPerturbation(0.1), count=1, seed=0)
+    assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
+    rows = perturb_random(
+        PAPER_URDF, tmp_path, RandomPerturbation(0.1), count=1, seed=0, force=True
+    )
+    assert (tmp_path / rows[0]["file"]).is_file()
+    assert (tmp_path / "notes.txt").read_text() == "mine"

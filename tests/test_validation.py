@@ -132,7 +132,7 @@ def test_continuous_joints_become_unbounded_revolute(tmp_path):
 def test_unknown_robot():
     with pytest.raises(
         UnknownRobotError,
-        match="unknown robot 'r2d2'; expected one of double_pendulum, panda, ur5",
+        match=r"unknown robot 'r2d2'; expected one of bravo7, bravo7_gripper, double_pendulum, ",
     ):
         ArmModel.from_robot("r2d2")
 

@@ -1,10 +1,13 @@
 """Controllers, one law per module, sharing :class:`~pdrbf_pin.controllers.base.Controller`."""
 
 from .adaptive import FilteredRBFController
+from .adaptive_gravity import AdaptiveGravityController
 from .base import ContinuousController, Controller, default_joint_gains
 from .computed_torque import ComputedTorqueController
 from .pd import PAPER_KD, PAPER_KP, PDController, PDGravityController
+from .pid import PIDController, PIDGravityController
 from .rbf import RBFNNController
+from .slotine_li import SlotineLiController
 
 #: Controller kinds by the name used in experiment files and output.
 CONTROLLER_KINDS: dict[str, type[Controller]] = {
@@ -15,6 +18,10 @@ CONTROLLER_KINDS: dict[str, type[Controller]] = {
         ComputedTorqueController,
         RBFNNController,
         FilteredRBFController,
+        PIDController,
+        PIDGravityController,
+        AdaptiveGravityController,
+        SlotineLiController,
     )
 }
 
@@ -22,12 +29,16 @@ __all__ = [
     "CONTROLLER_KINDS",
     "PAPER_KD",
     "PAPER_KP",
+    "AdaptiveGravityController",
     "ComputedTorqueController",
     "ContinuousController",
     "Controller",
     "FilteredRBFController",
     "PDController",
     "PDGravityController",
+    "PIDController",
+    "PIDGravityController",
     "RBFNNController",
+    "SlotineLiController",
     "default_joint_gains",
 ]

@@ -17,7 +17,7 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from ..errors import ConfigError
 from ..model import ArmModel
@@ -33,7 +33,7 @@ from .rbf import (
     per_joint_centres,
     resolve_error_scale,
 )
-from .registry import BuildContext, ControllerSettings, ControllerType, Gains
+from .registry import BuildContext, ControllerSettings, ControllerType, Gains, rectangular
 
 
 class FilteredRBFController(ContinuousController):
@@ -170,6 +170,11 @@ class FilteredRBFConfig(ControllerSettings):
     widths: list[float] | float | list[list[float]] = 1.0  # [-] (scaled units)
     error_scale: ErrorScale = "auto"  # [rad, rad/s] per joint; "auto": expected error range
     initial_weights: float | list[list[float]] = 0.0  # W(0) [N·m]
+
+    @field_validator("centres", "widths", "initial_weights")
+    @classmethod
+    def _rectangular(cls, value: object) -> object:
+        return rectangular(value)
 
 
 def build_filtered_rbf(

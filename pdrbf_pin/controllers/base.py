@@ -209,7 +209,7 @@ class Controller:
             tau = np.asarray(row._torque(q[index], v[index], q_d, v_d, a_d), dtype=float)
             if tau.shape != (self.n,):
                 raise SimulationError(
-                    f"{type(self).__name__}._torque returned shape {tau.shape}, "
+                    f"{_origin(type(self))}._torque returned shape {tau.shape}, "
                     f"expected ({self.n},)"
                 )
             out[index] = tau
@@ -253,6 +253,15 @@ class Controller:
         for name, log in self.batch_signals.items():
             for index, row in enumerate(self._rows):
                 log[index] = row._signals[name]
+
+
+def _origin(cls: type) -> str:
+    """``file.py:Class`` of a controller class (its module's name when it has no file)."""
+    import sys
+
+    module = sys.modules.get(cls.__module__)
+    where = getattr(module, "__file__", None) or cls.__module__
+    return f"{where}:{cls.__name__}"
 
 
 def _is_model(value: object) -> bool:

@@ -30,14 +30,14 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numba import njit
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from ..errors import ConfigError
 from ..model import ArmModel
 from ..references import Reference
 from .base import Controller
 from .pd import PDGravityController
-from .registry import BuildContext, ControllerSettings, ControllerType, Gains
+from .registry import BuildContext, ControllerSettings, ControllerType, Gains, rectangular
 
 #: Table 3: Gaussian centres, rows (e, ė), columns neurons.
 PAPER_CENTRES = ((1.0, 0.0, 1.0, 0.0, -1.0), (0.0, 1.0, 0.0, -1.0, 1.0))
@@ -384,6 +384,11 @@ class RBFNNConfig(ControllerSettings):
     initial_weights: float | list[list[float]] = 0.0  # W(0) [N·m]
     leakage: float = 0.0  # σ-modification [-]; 0 = the paper's law
     error_scale: ErrorScale = "auto"  # [rad, rad/s] per joint; "auto": expected error range
+
+    @field_validator("centres", "widths", "initial_weights")
+    @classmethod
+    def _rectangular(cls, value: object) -> object:
+        return rectangular(value)
 
 
 def build_rbfnn(config: RBFNNConfig, nominal: ArmModel, context: BuildContext) -> Controller:

@@ -41,7 +41,16 @@ Vector = list[float]
 Gains = Vector | float | None
 
 #: Modules whose ``CONTROLLER_TYPES`` are registered before any user type, in this order.
-BUILTIN_MODULES = ("pd", "computed_torque", "rbf", "adaptive")
+BUILTIN_MODULES = (
+    "pd",
+    "computed_torque",
+    "rbf",
+    "adaptive",
+    "pid",
+    "adaptive_gravity",
+    "slotine_li",
+    "custom",
+)
 
 
 class ControllerSettings(BaseModel):
@@ -56,6 +65,26 @@ class ControllerSettings(BaseModel):
     type: str
 
 
+def rectangular(value: Any) -> Any:
+    """``value`` if it is a number or a rectangular nest of lists; else ``ValueError`` saying
+    it is ragged (for matrix fields of controller tables: centres, widths, weights)."""
+    level = [value]
+    depth = 0
+    while any(isinstance(item, list) for item in level):
+        if not all(isinstance(item, list) for item in level):
+            raise ValueError(f"ragged: mixes numbers and lists at depth {depth}, got {value!r}")
+        lengths = list(dict.fromkeys(len(item) for item in level))
+        if len(lengths) > 1:
+            what = "rows" if depth == 1 else "matrices" if depth == 0 else "inner rows"
+            sizes = " and ".join(map(str, lengths))
+            raise ValueError(
+                f"ragged: its {what} have {sizes} entries, expected equal lengths; got {value!r}"
+            )
+        level = [entry for item in level for entry in item]
+        depth += 1
+    return value
+
+
 @dataclass(frozen=True)
 class BuildContext:
     """What builders may need besides the table and the nominal model, for defaults.
@@ -65,11 +94,14 @@ class BuildContext:
             configuration of :func:`~pdrbf_pin.controllers.base.default_joint_gains`.
         reference: The experiment's reference (for ``error_scale = "auto"``).
         times: Instants [s] over which defaults sample the reference, ``(T,)``.
+        control_period: T_c [s], for laws written in continuous time and applied once per
+            sample (an adaptation rate per second becomes T_c times it per sample).
     """
 
     q0: np.ndarray
     reference: Reference
     times: np.ndarray
+    control_period: float = 1e-3
 
     def gains(self, nominal: ArmModel, kp: object, kd: object) -> tuple[object, object]:
         """(K_p, K_d) with an unset (``None``) one defaulted from the nominal inertia at q0
@@ -84,6 +116,8 @@ class BuildContext:
 
 #: ``build(config, nominal, context)``: a fresh controller from its validated table.
 Builder = Callable[[Any, "ArmModel", BuildContext], "Controller"]
+#: ``tunable(config, controller)``: parameter name → current value, for ``pdrbf tune``.
+Tunable = Callable[[Any, "Controller"], Mapping[str, object]]
 
 
 @dataclass(frozen=True)
@@ -95,12 +129,15 @@ class ControllerType:
         config: The table's pydantic model (a :class:`ControllerSettings`).
         build: Makes the controller (see :data:`Builder`).
         description: One line for listings.
+        tunable: The parameters ``pdrbf tune --params`` may search besides the common ones
+            (kp, kd, alpha), with their current values; ``None``: the common ones only.
     """
 
     name: str
     config: type[ControllerSettings]
     build: Builder
     description: str = ""
+    tunable: Tunable | None = None
 
 
 _REGISTRY: dict[str, ControllerType] = {}
@@ -123,6 +160,7 @@ def register(
     *,
     description: str = "",
     replace: bool = False,
+    tunable: Tunable | None = None,
 ) -> ControllerType:
     """Add controller type ``name``: its table model ``config`` and its ``build`` function.
 
@@ -139,7 +177,7 @@ def register(
         raise ValueError(
             f"{config.__name__}.type must be a Literal accepting {name!r} (the discriminator)"
         )
-    entry = ControllerType(name, config, build, description)
+    entry = ControllerType(name, config, build, description, tunable)
     _REGISTRY[name] = entry
     _controllers_adapter.cache_clear()
     return entry
@@ -210,3 +248,10 @@ def build(config: ControllerSettings, nominal: ArmModel, context: BuildContext) 
     """A fresh controller from its validated table, by its registered builder."""
     entry = get(config.type)
     return entry.build(config, nominal, context)
+
+
+def tunable_parameters(config: ControllerSettings, controller: Controller) -> dict[str, object]:
+    """The parameters of ``controller`` (built from ``config``) that its type declares
+    tunable, name → current value (empty when it declares none: the common kp, kd, alpha)."""
+    entry = get(config.type)
+    return {} if entry.tunable is None else dict(entry.tunable(config, controller))

@@ -59,17 +59,22 @@ from pydantic import (
 )
 
 from ..controllers import Controller, registry
+from ..controllers.custom import resolve_class_path, resolve_table_paths
 from ..controllers.registry import BuildContext, ControllerSettings
-from ..errors import ConfigError, PdrbfError
+from ..errors import ConfigError, MissingFileError, PdrbfError
 from ..model import ArmModel
 from ..references import Reference, SinusoidReference, StepReference
+from ..sensing import Sensing
 from ..simulation import (
+    Actuators,
     Disturbance,
     SimulationSettings,
     SinusoidDisturbance,
     StepDisturbance,
+    resolve_plant_step,
 )
 from ..urdf_tools import Perturbation
+from ._messages import did_you_mean, explain
 
 Number = float | int
 Vector = list[float]
@@ -88,6 +93,7 @@ class ModelSourceConfig(_Strict):
     robot: str | None = None
     set: dict[str, dict[str, float]] | None = None
     scale: dict[str, dict[str, float]] | None = None
+    lock: list[str] | None = None  # joints held at q = 0 (besides a named robot's grippers)
 
     @model_validator(mode="after")
     def _exactly_one(self) -> ModelSourceConfig:
@@ -96,7 +102,7 @@ class ModelSourceConfig(_Strict):
         return self
 
     def load(self) -> ArmModel:
-        arm = ArmModel.load(urdf=self.urdf, robot=self.robot)
+        arm = ArmModel.load(urdf=self.urdf, robot=self.robot, locked_joints=self.lock or ())
         if not (self.set or self.scale):
             return arm
         return perturbed_arm(arm, Perturbation.from_tables(self.set, self.scale))
@@ -157,6 +163,26 @@ class SinusoidDisturbanceConfig(_Strict):
     phase: float = 0.0  # [rad]
 
 
+class ActuatorsConfig(_Strict):
+    """``[actuators]``: what the plant's joints do beyond the rigid-body dynamics."""
+
+    saturation: bool = True  # clip the applied torque to the effort limits
+    effort_limit: Vector | float | None = None  # [N·m]; default: the URDF's <limit effort>
+    friction: bool = False  # the URDF's <dynamics friction> f [N·m] as f·tanh(q̇ / v_s)
+    friction_velocity: float = 1e-2  # v_s [rad/s]
+
+
+class SensingConfig(_Strict):
+    """``[sensing]``: what the controller measures (default: the true state)."""
+
+    position_noise: Vector | float = 0.0  # σ_q [rad], Gaussian, per sample
+    velocity_noise: Vector | float = 0.0  # σ_q̇ [rad/s] of a measured velocity
+    counts_per_revolution: int | None = None  # encoder resolution [counts/rev]
+    velocity: Literal["measured", "difference"] = "measured"  # or the position's difference
+    cutoff_hz: float | None = None  # [Hz] first-order low-pass of the differenced velocity
+    seed: int = 0  # noise seed (run b of a sweep: child b of SeedSequence(seed))
+
+
 class ExperimentConfig(_Strict):
     """A validated experiment (see the module docstring for the file format)."""
 
@@ -165,7 +191,7 @@ class ExperimentConfig(_Strict):
     description: str = ""
     duration: float  # [s]
     control_period: float = 1e-3  # [s]
-    plant_step: float | None = None  # [s]
+    plant_step: float | Literal["auto"] | None = "auto"  # [s]; None: = control_period
     integrator: Literal["rk4", "semi_implicit_euler"] = "rk4"
     max_speed: float = 100.0  # [rad/s]
     delay_samples: int = 0
@@ -173,6 +199,8 @@ class ExperimentConfig(_Strict):
     plant: ModelSourceConfig
     nominal: ModelSourceConfig
     initial: InitialConfig = InitialConfig()
+    actuators: ActuatorsConfig = ActuatorsConfig()
+    sensing: SensingConfig = SensingConfig()
     reference: Annotated[
         StepReferenceConfig | SinusoidReferenceConfig, Field(discriminator="kind")
     ]
@@ -199,54 +227,12 @@ class ExperimentConfig(_Strict):
         return self
 
 
-def _format_validation_error(exc: ValidationError, source: str | Path | None) -> ConfigError:
-    """The first pydantic error as one line naming the key, with valid keys where useful."""
-    error = exc.errors()[0]
-    location = [str(part) for part in error["loc"]]
-    # Drop pydantic's union-branch tags ("step", "pdg_rbfnn", ...) from the dotted key.
-    tags = {"step", "sinusoid", "none", "function-after", *registry.names()}
-    cleaned: list[str] = []
-    for index, part in enumerate(location):
-        if part in tags and index > 0 and location[index - 1] in {"reference", "disturbance"}:
-            continue
-        if part in tags and len(cleaned) >= 2 and cleaned[-2] == "controllers":
-            continue
-        cleaned.append(part)
-    key = ".".join(cleaned)
-    message = str(error["msg"])
-    if error["type"] == "extra_forbidden":
-        valid = _valid_keys(cleaned[:-1], location)
-        message = f"unknown key; valid keys here: {', '.join(valid)}" if valid else "unknown key"
-    elif error["type"] == "missing":
-        message = "required key is missing"
-    elif "input" in error and error["type"] not in ("value_error",):
-        message = f"{message}, got {error['input']!r}"
-    message = message.removeprefix("Value error, ")
-    return ConfigError(message, source=source, field=key or None)
-
-
-def _valid_keys(parent: Sequence[str], location: Sequence[str]) -> list[str]:
-    model: type[BaseModel] = ExperimentConfig
-    if not parent:
-        return list(ExperimentConfig.model_fields)
-    head = parent[0]
-    if head == "controllers" and len(parent) >= 2:
-        types = registry.names()
-        kind = next((part for part in location[2:3] if part in types), "pdg")
-        return list(registry.get(kind).config.model_fields)
-    nested: dict[str, type[BaseModel]] = {
-        "plant": ModelSourceConfig,
-        "nominal": ModelSourceConfig,
-        "initial": InitialConfig,
-        "disturbance": StepDisturbanceConfig,
-    }
-    if head == "reference":
-        model = SinusoidReferenceConfig if "sinusoid" in location else StepReferenceConfig
-    elif head in nested:
-        model = nested[head]
-    else:
-        return []
-    return list(model.model_fields)
+def _format_validation_error(
+    exc: ValidationError, source: str | Path | None, raw: Mapping[str, Any] | None = None
+) -> ConfigError:
+    """One pydantic error as one plain line naming the key, what was expected, and the
+    closest valid key or choice for a typo (see :mod:`._messages`)."""
+    return explain(exc, ExperimentConfig, raw, source)
 
 
 def parse_value(text: str) -> Any:
@@ -262,19 +248,25 @@ def apply_override(raw: dict[str, Any], assignment: str) -> None:
     key, sep, text = assignment.partition("=")
     key = key.strip()
     if not sep or not key:
-        raise ConfigError(f"expected KEY=VALUE, got {assignment!r}", field="--set")
+        raise ConfigError(
+            f"expected KEY=VALUE, got {assignment!r}", field="overrides", value=assignment
+        )
     parts = key.split(".")
     node = raw
     for depth, part in enumerate(parts[:-1]):
         child = node.setdefault(part, {})
         if not isinstance(child, dict):
             raise ConfigError(
-                f"{'.'.join(parts[: depth + 1])} is a value, not a table", field=f"--set {key}"
+                f"{'.'.join(parts[: depth + 1])} is a value, not a table",
+                field=key,
+                value=assignment,
             )
         node = child
     value = parse_value(text.strip())
     if parts[-1] == "urdf" and isinstance(value, str):
         value = str(Path(value).resolve())
+    if parts[0] == "controllers" and parts[-1] == "class":  # a custom class's file
+        value = resolve_class_path(value, Path.cwd())
     node[parts[-1]] = value
     if parts[:1] in (["plant"], ["nominal"]) and parts[-1] in ("urdf", "robot"):
         # Choosing one source replaces the other.
@@ -286,6 +278,7 @@ def _resolve_paths(raw: dict[str, Any], base: Path) -> None:
         table = raw.get(section)
         if isinstance(table, dict) and isinstance(table.get("urdf"), str):
             table["urdf"] = str((base / table["urdf"]).resolve())
+    resolve_table_paths(raw.get("controllers"), base)  # custom classes' files
 
 
 def _tag_controllers(raw: dict[str, Any]) -> None:
@@ -296,10 +289,12 @@ def _tag_controllers(raw: dict[str, Any]) -> None:
                 table.setdefault("type", name)
                 types = registry.names()
                 if table["type"] not in types:
+                    kind = table["type"]
                     raise ConfigError(
-                        f"unknown controller type {table['type']!r}; expected one of "
-                        f"{', '.join(types)}",
+                        f"unknown controller type {kind!r}{did_you_mean(kind, types)}; "
+                        f"expected one of {', '.join(types)}",
                         field=f"controllers.{name}.type",
+                        value=kind,
                     )
 
 
@@ -335,9 +330,11 @@ class Experiment:
             _tag_controllers(table)
             config = ExperimentConfig.model_validate(table)
         except ValidationError as exc:
-            raise _format_validation_error(exc, source) from None
+            raise _format_validation_error(exc, source, table) from exc
         except ConfigError as exc:
-            raise ConfigError(exc.message, source=source, field=exc.field) from None
+            raise ConfigError(
+                exc.message, source=source, field=exc.field, value=exc.value
+            ) from exc
         return cls(config, source, tuple(overrides))
 
     @classmethod
@@ -346,12 +343,12 @@ class Experiment:
         path = Path(path)
         try:
             raw = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ConfigError("file not found", source=path) from None
-        except IsADirectoryError:
-            raise ConfigError("is a directory, expected a TOML file", source=path) from None
+        except FileNotFoundError as exc:
+            raise MissingFileError("file not found", source=path) from exc
+        except IsADirectoryError as exc:
+            raise ConfigError("is a directory, expected a TOML file", source=path) from exc
         except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"malformed TOML ({exc})", source=path) from None
+            raise ConfigError(f"malformed TOML ({exc})", source=path) from exc
         return cls.from_dict(raw, source=path, overrides=overrides, base=path.parent)
 
     def with_overrides(self, overrides: Sequence[str]) -> Experiment:
@@ -385,7 +382,7 @@ class Experiment:
             lambda: SimulationSettings(
                 duration=c.duration,
                 control_period=c.control_period,
-                plant_step=c.plant_step,
+                plant_step=None if c.plant_step == "auto" else c.plant_step,
                 integrator=c.integrator,
                 max_speed=c.max_speed,
                 delay_samples=c.delay_samples,
@@ -475,6 +472,7 @@ class Experiment:
             q0=np.zeros(n) if q0 is None else q0,
             reference=self.reference(n),
             times=np.linspace(0.0, self.config.duration, DEFAULT_SAMPLES),
+            control_period=self.config.control_period,
         )
 
     def _controller_config(self, name: str) -> ControllerSettings:
@@ -536,10 +534,19 @@ class Experiment:
             q0=np.zeros(plant.n) if q0 is None else q0,
             reference=reference,
             times=np.linspace(0.0, self.config.duration, DEFAULT_SAMPLES),
+            control_period=self.config.control_period,
         )
         for name in self.config.controllers:
             self._controller(name, nominal, context)
         steps = reference.step_instants() if isinstance(reference, StepReference) else None
+        actuators, sensing = self.actuators(plant.n), self.sensing()
+        settings, step_note = _wrap(
+            self.source,
+            "",
+            lambda: resolve_plant_step(
+                plant, settings, self.config.plant_step, actuators, context.q0
+            ),
+        )
         return Setup(
             experiment=self,
             plant=plant,
@@ -551,12 +558,53 @@ class Experiment:
             v0=v0,
             step_instants=steps,
             context=context,
+            actuators=actuators,
+            sensing=sensing,
+            step_note=step_note,
             model_cache=cache,
         )
+
+    def actuators(self, n: int) -> Actuators:
+        """The ``[actuators]`` table for an ``n``-joint arm."""
+        a = self.config.actuators
+        limit = a.effort_limit
+        if isinstance(limit, int | float):
+            limit = [float(limit)] * n
+        return _wrap(
+            self.source,
+            "actuators",
+            lambda: Actuators(
+                saturation=a.saturation,
+                effort_limit=None if limit is None else tuple(limit),
+                friction=a.friction,
+                friction_velocity=a.friction_velocity,
+            ),
+        )
+
+    def sensing(self) -> Sensing | None:
+        """The ``[sensing]`` table, or ``None`` for ideal sensors."""
+        c = self.config.sensing
+        sensing = _wrap(
+            self.source,
+            "",
+            lambda: Sensing(
+                position_noise=_numbers(c.position_noise),
+                velocity_noise=_numbers(c.velocity_noise),
+                counts_per_revolution=c.counts_per_revolution,
+                velocity=c.velocity,
+                cutoff_hz=c.cutoff_hz,
+                seed=c.seed,
+            ),
+        )
+        return None if sensing.ideal else sensing
 
     def check(self) -> Setup:
         """Build everything once (see :meth:`build`), so bad input fails before any run."""
         return self.build()
+
+
+def _numbers(value: float | list[float]) -> float | tuple[float, ...]:
+    return float(value) if isinstance(value, int | float) else tuple(value)
 
 
 #: Reference samples over the run used by defaults that look at the reference.
@@ -581,6 +629,9 @@ class Setup:
         q0, v0: Initial state [rad], [rad/s], or ``None`` (at rest at q = 0) as the file says.
         step_instants: Per joint, the instant [s] of its step (step references), else None.
         context: The q0 / reference / times that controller defaults are computed from.
+        actuators: Saturation and friction (``[actuators]``).
+        sensing: What the controllers measure (``[sensing]``), ``None``: the true state.
+        step_note: Which plant step is used and why (``plant_step = "auto"`` or given).
         model_cache: Models loaded so far by source; derived setups reuse them.
     """
 
@@ -594,6 +645,9 @@ class Setup:
     v0: np.ndarray | None
     step_instants: np.ndarray | None
     context: BuildContext
+    actuators: Actuators = field(default_factory=Actuators)
+    sensing: Sensing | None = None
+    step_note: str = ""
     model_cache: dict[str, ArmModel] = field(default_factory=dict, repr=False)
 
     @property
@@ -636,8 +690,10 @@ def _wrap(source: Path | None, prefix: str, build: Any) -> Any:
     try:
         return build()
     except PdrbfError as exc:
+        # The original error stays the cause (``__cause__``); a missing file stays one.
+        error = MissingFileError if isinstance(exc, FileNotFoundError) else ConfigError
         if exc.source is not None and exc.source != str(source):
             # An error in another file (a URDF): keep its own one-line text, say where from.
-            raise ConfigError(str(exc), source=source, field=prefix or None) from None
+            raise error(str(exc), source=source, field=prefix or None, value=exc.value) from exc
         field = ".".join(part for part in (prefix, exc.field or "") if part) or None
-        raise ConfigError(exc.message, source=source, field=field) from None
+        raise error(exc.message, source=source, field=field, value=exc.value) from exc

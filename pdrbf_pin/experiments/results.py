@@ -3,23 +3,36 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from pathlib import Path
 
-from .._io import atomic_directory, atomic_write_text
-from ..errors import ResultsError
+from .._io import atomic_write_text, results_directory
+from ..errors import MissingResultsError, ResultsError
 from ..simulation import RunResult
 from .config import Experiment
 from .runner import ExperimentRun
 
 
-def save_run(run: ExperimentRun, out_dir: str | Path, *, figures: bool = True) -> Path:
+def save_run(
+    run: ExperimentRun,
+    out_dir: str | Path,
+    *,
+    figures: bool = True,
+    force: bool = False,
+    command: str = "run",
+    extra: Mapping[str, str] | None = None,
+) -> Path:
     """Write a results directory atomically (built aside, then moved into place).
 
     Contents: ``experiment.toml`` (resolved), ``metrics.json``, ``trajectories/NAME.npz``,
-    ``figures/*.png`` and ``README.md`` (a short report).
+    ``figures/*.png``, ``README.md`` (a short report), the files of ``extra`` (name → text)
+    and the results marker. ``out_dir`` may be new, empty or an earlier results directory;
+    anything else is refused unless ``force`` (see :func:`pdrbf_pin._io.check_output`).
     """
     out_dir = Path(out_dir)
-    with atomic_directory(out_dir) as staging:
+    with results_directory(out_dir, command, force=force) as staging:
+        for name, text in (extra or {}).items():
+            atomic_write_text(staging / name, text)
         atomic_write_text(staging / "experiment.toml", run.experiment.to_toml())
         payload = run.metrics_dict()
         atomic_write_text(staging / "metrics.json", json.dumps(payload, indent=2) + "\n")
@@ -36,7 +49,8 @@ def save_run(run: ExperimentRun, out_dir: str | Path, *, figures: bool = True) -
 def metrics_table(run: ExperimentRun) -> list[list[str]]:
     """Rows of the per-controller metrics table (header first), for printing.
 
-    A diverged run adds a one-cell row saying when and why.
+    A diverged run has no numbers (they are not a result): its row says
+    ``diverged at t = … s (reason)`` instead.
     """
     steps = any(
         joint.settling_time_s is not None or joint.overshoot_pct is not None
@@ -47,6 +61,9 @@ def metrics_table(run: ExperimentRun) -> list[list[str]]:
     if steps:
         rows[0] += ["joint", "settling [s]", "overshoot [%]"]
     for name, controller_run in run.runs.items():
+        if controller_run.note is not None:
+            rows.append([name, controller_run.note])
+            continue
         aggregate = controller_run.metrics.aggregate
         if not steps:
             values = (aggregate.itae, aggregate.ise, aggregate.iae, aggregate.rmse)
@@ -57,19 +74,20 @@ def metrics_table(run: ExperimentRun) -> list[list[str]]:
             settling = "-" if joint.settling_time_s is None else f"{joint.settling_time_s:.3f}"
             overshoot = "-" if joint.overshoot_pct is None else f"{joint.overshoot_pct:.2f}"
             rows.append([*head, f"q{index + 1}", settling, overshoot])
-        result = controller_run.result
-        if result.diverged:
-            rows.append([f"  {name} DIVERGED at t = {result.diverged_at:g} s: {result.reason}"])
     return rows
 
 
 def format_table(rows: list[list[str]]) -> str:
-    """Plain-text columns; one-cell rows are printed as they are."""
+    """Plain-text columns. A row shorter than the header has its cells but the last aligned
+    with the columns, and its last cell printed as it is (one-cell rows: as they are)."""
     full = [row for row in rows if len(row) == len(rows[0])]
     widths = [max(len(row[i]) for row in full) for i in range(len(rows[0]))]
     lines = []
     for row in rows:
-        cells = zip(row, widths, strict=False) if len(row) == len(widths) else [(row[0], 0)]
+        if len(row) == len(widths):
+            cells = list(zip(row, widths, strict=True))
+        else:
+            cells = [*zip(row[:-1], widths, strict=False), (row[-1], 0)]
         lines.append("  ".join(cell.ljust(width) for cell, width in cells).rstrip())
     return "\n".join(lines)
 
@@ -88,6 +106,11 @@ def run_summary_markdown(run: ExperimentRun) -> str:
         format_table(metrics_table(run)),
         "```",
         "",
+        *(
+            f"**{name} {note}: its indices are not a result.**\n"
+            for name, note in run.diverged.items()
+        ),
+        *_plant_lines(run),
         "Files: `experiment.toml` (resolved; rerun with `pdrbf run experiment.toml`), "
         "`metrics.json`, `trajectories/*.npz`, `figures/*.png`.",
         "",
@@ -95,21 +118,40 @@ def run_summary_markdown(run: ExperimentRun) -> str:
     return "\n".join(lines)
 
 
+def _plant_lines(run: ExperimentRun) -> list[str]:
+    """The plant step used and why, saturation, and each controller's limit violations."""
+    lines: list[str] = []
+    notes = {controller.plant_step for controller in run.runs.values() if controller.plant_step}
+    lines += [f"Plant: {note}." for note in sorted(notes)]
+    saturation = run.experiment.config.actuators.saturation
+    lines.append(
+        "Actuators: torque saturated at the effort limits."
+        if saturation
+        else "Actuators: no saturation (the torque the controller asks for is applied)."
+    )
+    for name, controller in run.runs.items():
+        if controller.limits is not None:
+            lines += [f"- {name}: {line}" for line in controller.limits.lines()]
+    return [*lines, ""]
+
+
 def load_results(directory: str | Path) -> tuple[Experiment, dict[str, RunResult]]:
     """A results directory written by :func:`save_run`: its experiment and trajectories.
 
     Raises:
-        ResultsError: missing directory, ``experiment.toml`` or trajectories.
+        MissingResultsError: no such directory or no ``experiment.toml`` (also a
+            :class:`FileNotFoundError`).
+        ResultsError: no trajectories.
     """
     directory = Path(directory)
     if not directory.is_dir():
-        raise ResultsError("no such results directory", source=directory)
+        raise MissingResultsError("no such results directory", source=directory)
     files = sorted((directory / "trajectories").glob("*.npz"))
     if not files:
         raise ResultsError("no trajectories/*.npz in this results directory", source=directory)
     experiment_file = directory / "experiment.toml"
     if not experiment_file.is_file():
-        raise ResultsError("no experiment.toml in this results directory", source=directory)
+        raise MissingResultsError("no experiment.toml in this results directory", source=directory)
     experiment = Experiment.load(experiment_file)
     runs = {path.stem: RunResult.from_npz(path) for path in files}
     order = [name for name in experiment.config.controllers if name in runs]

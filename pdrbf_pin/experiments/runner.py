@@ -12,8 +12,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from ..controllers.regressor import add_parameter_error
 from ..executors import Executor, SerialExecutor, make_executor
-from ..metrics import Metrics, compute_metrics
+from ..limits import LimitReport, limit_report
+from ..metrics import Metrics, compute_metrics, mark_divergence
 from ..model import ArmModel
 from ..simulation import RunResult, SimulationResult, simulate
 from .config import Experiment, Setup, as_setup
@@ -26,6 +30,18 @@ class ControllerRun:
     name: str
     result: RunResult
     metrics: Metrics
+    limits: LimitReport | None = None
+    plant_step: str = ""
+
+    @property
+    def diverged(self) -> bool:
+        """Whether the run diverged (its metrics are then not a result)."""
+        return self.metrics.diverged
+
+    @property
+    def note(self) -> str | None:
+        """``"diverged at t = … s (reason)"``, or ``None`` when the run did not diverge."""
+        return self.metrics.note
 
 
 @dataclass
@@ -35,15 +51,22 @@ class ExperimentRun:
     experiment: Experiment
     runs: dict[str, ControllerRun] = field(default_factory=dict)
 
+    @property
+    def diverged(self) -> dict[str, str]:
+        """The controllers whose run diverged, each with its note (``diverged at t = …``)."""
+        return {name: str(run.note) for name, run in self.runs.items() if run.diverged}
+
     def metrics_dict(self) -> dict[str, Any]:
-        """The ``--json`` contract: ``{"controllers": {NAME: {"aggregate", "joints"}}, ...}``."""
+        """The ``--json`` contract: ``{"controllers": {NAME: {"aggregate", "joints",
+        "diverged", "diverged_at", "reason"}}, ...}``; every index of a diverged run is
+        ``null``."""
         controllers = {}
         for name, run in self.runs.items():
             entry = run.metrics.to_dict()
-            entry["diverged"] = run.result.diverged
-            entry["diverged_at"] = run.result.diverged_at
-            entry["reason"] = run.result.reason
             entry["adaptation_steps"] = run.result.adaptation_steps
+            if run.limits is not None:
+                entry["limits"] = run.limits.to_dict()
+            entry["plant_step"] = run.plant_step
             controllers[name] = entry
         return {
             "experiment": self.experiment.name,
@@ -54,23 +77,26 @@ class ExperimentRun:
         }
 
 
-def improvement(run: ExperimentRun) -> dict[str, dict[str, float]]:
+def improvement(run: ExperimentRun) -> dict[str, dict[str, float | None]]:
     """Per controller after the first: 100·(baseline - controller)/baseline per aggregate index.
 
     The baseline is the first controller of the file (PD+G in the paper's files), as in
-    the paper's Table 9.
+    the paper's Table 9. ``None`` where either run diverged.
     """
     names = list(run.runs)
     if len(names) < 2:
         return {}
-    base = run.runs[names[0]].metrics.aggregate
-    out: dict[str, dict[str, float]] = {}
+    base = run.runs[names[0]].metrics
+    out: dict[str, dict[str, float | None]] = {}
     for name in names[1:]:
-        other = run.runs[name].metrics.aggregate
-        out[name] = {
-            key: 100.0 * (getattr(base, key) - getattr(other, key)) / getattr(base, key)
-            for key in ("itae", "ise", "iae", "rmse")
-        }
+        other = run.runs[name].metrics
+        entry: dict[str, float | None] = {}
+        for key in ("itae", "ise", "iae", "rmse"):
+            before, after = base.index(key), other.index(key)
+            entry[key] = (
+                None if before is None or after is None else 100.0 * (before - after) / before
+            )
+        out[name] = entry
     return out
 
 
@@ -89,18 +115,35 @@ def run_controller(setup: Setup | Experiment, name: str) -> ControllerRun:
         v0=v0,
         disturbance=setup.disturbance,
         name=name,
+        actuators=setup.actuators,
+        sensing=setup.sensing,
     )[0]
+    add_parameter_error(result, plant)  # θ̂ − θ of the true plant, after the run
     metrics = compute_metrics(
         result, aggregation=setup.config.aggregation, step_instants=setup.step_instants
     )
-    return ControllerRun(name, result, metrics)
+    return ControllerRun(name, result, metrics, limit_report(result, plant), setup.step_note)
 
 
 def run_on_plants(
-    setup: Setup, name: str, plants: Sequence[ArmModel], *, threads: int = 1
+    setup: Setup,
+    name: str,
+    plants: Sequence[ArmModel],
+    *,
+    threads: int = 1,
+    samples: Sequence[int] | None = None,
 ) -> SimulationResult:
     """Controller ``name`` of ``setup`` on every plant of ``plants`` in lock-step, with the
-    metrics streamed (no trajectories kept): the run of a Monte Carlo batch or a robust score."""
+    metrics streamed (no trajectories kept): the run of a Monte Carlo batch or a robust score.
+
+    ``samples``: each run's sample index, which seeds its sensor noise (child i of the
+    ``[sensing]`` seed), so a run's noise does not depend on the batch it ran in.
+    """
+    seeds = None
+    if setup.sensing is not None:
+        indices = range(len(plants)) if samples is None else samples
+        root = np.random.SeedSequence(setup.sensing.seed)
+        seeds = [np.random.SeedSequence(root.entropy, spawn_key=(i,)) for i in indices]
     return simulate(
         list(plants),
         setup.controller(name),
@@ -114,6 +157,17 @@ def run_on_plants(
         aggregation=setup.config.aggregation,
         step_instants=setup.step_instants,
         threads=threads,
+        actuators=setup.actuators,
+        sensing=setup.sensing,
+        sensing_seeds=seeds,
+    )
+
+
+def batch_metrics(batch: SimulationResult, aggregation: str = "sum") -> list[Metrics]:
+    """Each run's indices of a :func:`run_on_plants` batch, diverged runs marked as such
+    (their :meth:`~pdrbf_pin.metrics.Metrics.index` is ``None``)."""
+    return mark_divergence(
+        batch.metrics(aggregation=aggregation), batch.t, batch.last, batch.reasons
     )
 
 

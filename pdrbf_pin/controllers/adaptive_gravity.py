@@ -1,0 +1,261 @@
+"""PD with adaptive gravity compensation: Slotine–Li's adaptation restricted to gravity.
+
+Per control sample, with e = q_d − q, ė = q̇_d − q̇ and s = ė + Λe (Λ diagonal, default
+K_d⁻¹K_p):
+
+    τ = K_p e + K_d ė + Y_g(q) θ̂                                   (torque)
+    θ̂ ← θ̂ + T_c Γ Y_g(q)ᵀ s                                          (after the torque)
+
+Y_g(q) = Y(q, 0, 0) is Pinocchio's joint-torque regressor at zero velocity and acceleration,
+so Y_g θ = G(q) for the 10 dynamic parameters per body θ (see :mod:`.regressor`); θ̂(0) is the
+nominal model's θ, so the controller starts as PD+G. The update is the Slotine–Li gradient
+law θ̂̇ = Γ Y_gᵀ s with the full regressor replaced by the gravity one (the form used for
+set-point regulation with uncertain gravity), integrated once per sample by forward Euler —
+*not* Tomei's (1991) law, whose update is driven by a normalised position error instead of s.
+Only the masses and first moments enter Y_g: the inertias' θ̂ stay at their nominal values.
+
+Sign convention: e = q_d − q (the toolkit's), so s > 0 when the joint lags and θ̂ moves to
+push it forward (θ̂̇ = +Γ Yᵀ s; the textbook's −Γ Yᵀ s uses q̃ = q − q_d).
+
+Default Γ = g·diag(σ²), σ the nominal parameter scales (:func:`~.regressor.parameter_scales`),
+g set so that the adaptation's integral action Y_g Γ Y_gᵀ has, averaged over the reference's
+configurations, the trace of κ·K_d with κ = ``rate`` [1/s] (default: the mean of Λ): the
+adaptive term then acts like an integral gain of the PD loop's own time scale.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..model import ArmModel
+from .base import Controller, gain_vector
+from .pd import pd_law
+from .registry import BuildContext, ControllerSettings, ControllerType, Gains
+from .regressor import (
+    PARAMETERS_PER_BODY,
+    Regressor,
+    default_gamma,
+    inertial_parameters,
+    parameter_scales,
+    project_physical,
+    reference_states,
+)
+
+#: θ̂(0): the nominal model's parameters, zeros, or given values.
+Initial = Literal["nominal", "zero"] | list[float]
+
+
+def initial_theta(nominal: ArmModel, initial: object, width: int) -> np.ndarray:
+    """θ̂(0) ``(width,)`` from ``"nominal"`` (with the nominal damping after the inertial
+    parameters when ``width`` has them), ``"zero"`` or values."""
+    nominal_theta = inertial_parameters(nominal.model)
+    if width > nominal_theta.size:
+        nominal_theta = np.concatenate([nominal_theta, nominal.damping])
+    if isinstance(initial, str):
+        if initial == "nominal":
+            return nominal_theta
+        if initial == "zero":
+            return np.zeros(width)
+        raise ConfigError(
+            f"expected 'nominal', 'zero' or {width} numbers, got {initial!r}",
+            field="initial_parameters",
+        )
+    values = np.asarray(initial, dtype=float)
+    if values.shape != (width,) or not np.all(np.isfinite(values)):
+        raise ConfigError(
+            f"expected {width} finite numbers (10 per body), got shape {values.shape}",
+            field="initial_parameters",
+        )
+    return values.copy()
+
+
+def adaptation_gain(
+    gamma: object, rate: float | None, lam: np.ndarray, feedback: np.ndarray, regressors: Any
+) -> tuple[np.ndarray, float]:
+    """diag Γ ``(p,)`` and κ [1/s]: ``gamma`` as given (a number or p numbers, > 0), else the
+    default of the module docstring from ``rate`` κ (default mean Λ), the feedback gain
+    ``feedback`` (K_d) and ``regressors`` (a function returning Y at representative states
+    ``(S, n, p)`` and the parameter scales σ ``(p,)``)."""
+    kappa = float(np.mean(lam)) if rate is None else float(rate)
+    if not (np.isfinite(kappa) and kappa > 0):
+        raise ConfigError(f"expected a rate > 0 [1/s], got {rate}", field="rate")
+    if gamma is not None:
+        ys, scales = regressors()
+        values = np.asarray(gamma, dtype=float)
+        if values.ndim == 0:
+            values = np.full(scales.shape, float(values))
+        if values.shape != scales.shape or not np.all(np.isfinite(values)) or np.any(values < 0):
+            raise ConfigError(
+                f"expected one number or {scales.size} numbers >= 0, got shape {values.shape}",
+                field="gamma",
+            )
+        return values, kappa
+    ys, scales = regressors()
+    diagonal, _ = default_gamma(ys, scales**2, kappa * feedback)
+    return diagonal, kappa
+
+
+class AdaptiveGravityController(Controller):
+    """τ = K_p e + K_d ė + Y_g(q)θ̂, θ̂ ← θ̂ + T_c Γ Y_gᵀ s (see the module docstring).
+
+    Args:
+        nominal: The model whose kinematics make Y_g and whose θ is θ̂(0).
+        kp: [N·m/rad], kd: [N·m·s/rad]: ``(n,)`` or one number.
+        lam: Λ [1/s] of s = ė + Λe; default K_p/K_d per joint.
+        rate: κ [1/s] of the default Γ (default mean Λ); ignored when ``gamma`` is given.
+        gamma: diag Γ [θ_k²/J], one number or 10·n; default from ``rate``.
+        period: T_c [s].
+        initial_parameters: θ̂(0): ``"nominal"``, ``"zero"`` or 10·n numbers.
+        configurations: Joint positions ``(S, n)`` [rad] the default Γ averages over
+            (default: zeros).
+        physical: After each update, project every body's θ̂ onto physical values (see
+            :func:`keep_physical`).
+    """
+
+    kind = "adaptive_gravity"
+
+    def __init__(
+        self,
+        nominal: ArmModel,
+        kp: object,
+        kd: object,
+        *,
+        lam: object = None,
+        rate: float | None = None,
+        gamma: object = None,
+        period: float = 1e-3,
+        initial_parameters: object = "nominal",
+        configurations: object = None,
+        physical: bool = False,
+    ):
+        super().__init__(nominal.n)
+        self.physical = bool(physical)
+        n = self.n
+        self.nominal = nominal
+        self.kp = gain_vector(kp, n, "kp")
+        self.kd = gain_vector(kd, n, "kd")
+        self.lam = gain_vector(self.kp / self.kd if lam is None else lam, n, "lam")
+        if not (np.isfinite(period) and period > 0):
+            raise ConfigError(f"expected a period > 0 s, got {period}", field="control_period")
+        self.period = float(period)
+        self._regressor = Regressor(nominal.model)
+        self.p = self._regressor.p
+        self.initial_parameters = initial_theta(nominal, initial_parameters, self.p)
+        points = np.zeros((1, n)) if configurations is None else np.asarray(configurations)
+
+        def regressors() -> tuple[np.ndarray, np.ndarray]:
+            ys = np.array([self._regressor.gravity(np.asarray(q, float)) for q in points])
+            return ys, parameter_scales(nominal.model)
+
+        self.gamma, self.rate = adaptation_gain(gamma, rate, self.lam, self.kd, regressors)
+
+    def _allocate(self, batch: int) -> None:
+        shape = (batch, self.n)
+        self.error, self.error_rate = np.zeros(shape), np.zeros(shape)
+        self.tau_pd = np.zeros(shape)  # K_p e + K_d ė [N·m]
+        self.tau_g = np.zeros(shape)  # Y_g θ̂ [N·m]
+        self.s = np.zeros(shape)  # ė + Λe [rad/s]
+        self.theta_hat = np.repeat(self.initial_parameters[None], batch, axis=0)  # (B, p)
+        self._y = np.zeros((batch, self.n, self.p))
+        self.batch_signals = {
+            "tau_pd": self.tau_pd,
+            "tau_g": self.tau_g,
+            "s": self.s,
+            "theta_hat": self.theta_hat,
+        }
+
+    def _torque_batch(
+        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
+    ) -> np.ndarray:
+        pd_law(q, v, q_d, v_d, self.kp, self.kd, self.error, self.error_rate, self.tau_pd)
+        np.multiply(self.lam, self.error, out=self.s)
+        self.s += self.error_rate
+        gravity = self._regressor.gravity
+        for b in range(q.shape[0]):
+            gravity(q[b], self._y[b])
+        np.einsum("bnp,bp->bn", self._y, self.theta_hat, out=self.tau_g)
+        return self.tau_pd + self.tau_g
+
+    def _adapt_batch(self) -> None:
+        rate = np.einsum("bnp,bn->bp", self._y, self.s)
+        self.theta_hat += (self.period * self.gamma) * rate
+        if self.physical:
+            keep_physical(self.theta_hat, self.n)
+
+    def describe(self) -> dict[str, object]:
+        return {
+            "kind": self.kind,
+            "kp": self.kp.tolist(),
+            "kd": self.kd.tolist(),
+            "lam": self.lam.tolist(),
+            "rate": self.rate,
+            "physical": self.physical,
+            "law": "Slotine-Li gradient restricted to gravity: dθ̂/dt = Γ Y_g(q)ᵀ s",
+        }
+
+
+def keep_physical(theta_hat: np.ndarray, n: int) -> None:
+    """Project θ̂ ``(B, p)`` in place: each body's 10 parameters onto a positive-definite
+    pseudo-inertia (:func:`~.regressor.project_physical`), damping entries (after the 10·n
+    inertial ones) onto ≥ 0. A heuristic, optional: off by default."""
+    inertial = PARAMETERS_PER_BODY * n
+    bodies = theta_hat[:, :inertial].reshape(len(theta_hat), n, PARAMETERS_PER_BODY)
+    theta_hat[:, :inertial] = project_physical(bodies).reshape(len(theta_hat), inertial)
+    np.maximum(theta_hat[:, inertial:], 0.0, out=theta_hat[:, inertial:])
+
+
+# ---------------------------------------------------------------------------- configuration
+# The experiment-file table of this controller and its builder (see registry.py).
+
+
+class AdaptiveGravityConfig(ControllerSettings):
+    """``[controllers.NAME]`` of ``type = "adaptive_gravity"``."""
+
+    type: Literal["adaptive_gravity"]
+    kp: Gains = None  # K_p [N·m/rad]; default ω²·D_ii(q0)
+    kd: Gains = None  # K_d [N·m·s/rad]; default 2ζω·D_ii(q0)
+    lam: Gains = None  # Λ [1/s] of s = ė + Λe; default K_p/K_d
+    rate: float | None = None  # κ [1/s]: Y_g Γ Y_gᵀ ≈ κ·K_d on average; default mean Λ
+    gamma: float | list[float] | None = None  # diag Γ [θ_k²/J], 1 or 10·n; default from rate
+    initial_parameters: Initial = "nominal"  # θ̂(0): nominal θ, zeros, or 10·n numbers
+    physical: bool = False  # project θ̂ onto physical bodies after each update
+
+
+def build_adaptive_gravity(
+    config: AdaptiveGravityConfig, nominal: ArmModel, context: BuildContext
+) -> Controller:
+    """Adaptive gravity compensation on ``nominal``; Γ averaged over the reference."""
+    kp, kd = context.gains(nominal, config.kp, config.kd)
+    q_d, _, _ = reference_states(context.reference, context.times)
+    return AdaptiveGravityController(
+        nominal,
+        kp,
+        kd,
+        lam=config.lam,
+        rate=config.rate,
+        gamma=config.gamma,
+        period=context.control_period,
+        initial_parameters=config.initial_parameters,
+        configurations=np.vstack([context.q0[None], q_d]),
+        physical=config.physical,
+    )
+
+
+def adaptive_tunable(config: Any, controller: Any) -> dict[str, object]:
+    """``pdrbf tune --params`` of the adaptive baselines: lam and rate (besides kp, kd)."""
+    return {"lam": controller.lam, "rate": controller.rate}
+
+
+#: Registered by :mod:`~pdrbf_pin.controllers.registry`.
+CONTROLLER_TYPES = (
+    ControllerType(
+        "adaptive_gravity",
+        AdaptiveGravityConfig,
+        build_adaptive_gravity,
+        "PD + adaptive gravity Y_g(q)θ̂ (Slotine-Li law restricted to gravity)",
+        adaptive_tunable,
+    ),
+)
