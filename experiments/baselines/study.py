@@ -4,16 +4,19 @@ For each test of this folder (the paper's four, the UR5 and Panda payload tests)
 its six controllers (PD+G, PD+G+RBFNN, PID+G, adaptive gravity, Slotine–Li, computed torque):
 
 1. **tune**: ``pdrbf_pin.tuning.tune`` — what ``pdrbf tune FILE --controller C --params P
-   --budget B --seed S`` runs — on the test's own plant, objective ITAE, the same budget for
-   every controller, parameters :data:`PARAMS` searched within ×/÷5 of the file's values;
+   --budget B --seed S [--robust N]`` runs — on the test's own plant (or the mean over N
+   perturbed plants), objective ITAE, the same budget for every controller, parameters
+   :data:`PARAMS` searched within ×/÷5 of the file's values;
 2. **nominal**: one run on the test's plant with the file's values and with the tuned ones
    (ITAE, effort ∫Σ τ² dt);
 3. **mc**: the tuned controllers on ``count`` plants, every inertial parameter, link length
    and damping within ±``perturb`` — the sampler and seeds of ``pdrbf sweep montecarlo``
    (sample i from child i of ``SeedSequence(seed)``), so plant i is the same plant for every
    controller and the same as the CLI's sweep with that seed; ITAE and effort per plant;
-4. **table**: median and 95th-percentile ITAE, the share of plants where each controller's
-   ITAE is below the tuned PD+G's on the same plant, median effort — ``OUT/table.md``.
+4. **table**: median and 95th-percentile ITAE over all plants (a diverged run counts as
+   +∞), the share of plants where each controller's ITAE is below the tuned PD+G's on the
+   same plant (a diverged run beats nothing; every run beats a diverged PD+G), the median
+   effort of the runs that did not diverge, the divergences — ``OUT/table.md``.
 
 Every stage writes its results under ``OUT/TEST/`` and skips what is already there (rerun to
 resume; delete a file to redo it)::
@@ -81,9 +84,16 @@ def _setup(test: str) -> Any:
 
 
 def tune_stage(
-    test: str, controllers: Sequence[str], budget: int, seed: int, jobs: int, out: Path
+    test: str,
+    controllers: Sequence[str],
+    budget: int,
+    seed: int,
+    jobs: int,
+    out: Path,
+    robust: int = 0,
 ) -> None:
-    """Tune each controller (resumable: ``OUT/TEST/tuning.json``)."""
+    """Tune each controller (resumable: ``OUT/TEST/tuning.json``); with ``robust = N`` each
+    candidate is scored by its mean ITAE over N plants perturbed by ±20 % (``--robust N``)."""
     from pdrbf_pin.executors import make_executor
     from pdrbf_pin.tuning import tune
 
@@ -91,7 +101,12 @@ def tune_stage(
     done = _read_json(path)
     setup = _setup(test)
     for name in controllers:
-        if name in done and done[name]["budget"] == budget and done[name]["seed"] == seed:
+        entry = done.get(name, {})
+        if (entry.get("budget"), entry.get("seed"), entry.get("robust", 0)) == (
+            budget,
+            seed,
+            robust,
+        ):
             continue
         started = time.perf_counter()
         with make_executor(jobs) as executor:
@@ -101,6 +116,7 @@ def tune_stage(
                 params=PARAMS[name],
                 budget=budget,
                 seed=seed,
+                robust=robust,
                 executor=executor,
             )
         done[name] = {
@@ -108,6 +124,7 @@ def tune_stage(
             "params": list(PARAMS[name]),
             "budget": budget,
             "seed": seed,
+            "robust": robust,
             "overrides": result.overrides(),
             "seconds": time.perf_counter() - started,
         }
@@ -213,7 +230,7 @@ def table_stage(tests: Sequence[str], controllers: Sequence[str], out: Path) -> 
     """The Markdown table of the study (also written to ``OUT/table.md``)."""
     lines = [
         "| test | controller | ITAE file values | ITAE tuned | MC median ITAE | MC p95 ITAE "
-        "| beats PD+G | MC median effort ∫τ² [N²m²s] | diverged |",
+        "| beats PD+G | MC median effort ∫τ² [N²m²s] (runs that did not diverge) | diverged |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for test in tests:
@@ -224,17 +241,21 @@ def table_stage(tests: Sequence[str], controllers: Sequence[str], out: Path) -> 
             entry = nominal.get(name, {})
 
             def fmt(value: Any) -> str:
-                return "–" if value is None else f"{value:.4g}"
+                if value is None:
+                    return "–"
+                return "∞ (diverged)" if math.isinf(value) else f"{value:.4g}"
 
             file_itae = fmt(entry.get("file", {}).get("itae"))
             tuned_itae = fmt(entry.get("tuned", {}).get("itae"))
             path = out / test / f"mc_{name}.csv"
             if path.exists():
                 itae, effort = _column(path, "itae"), _column(path, "effort")
-                finite = itae[np.isfinite(itae)]
-                median = fmt(float(np.median(finite))) if finite.size else "–"
-                p95 = fmt(float(np.percentile(finite, 95))) if finite.size else "–"
-                effort_median = fmt(float(np.nanmedian(effort))) if finite.size else "–"
+                # A diverged run ranks last: ITAE +∞ (so the median and p95 are over all runs).
+                ranked = np.where(np.isfinite(itae), itae, np.inf)
+                median = fmt(float(np.median(ranked)))
+                p95 = fmt(float(np.percentile(ranked, 95, method="higher")))
+                finite = np.isfinite(effort)
+                effort_median = fmt(float(np.median(effort[finite]))) if finite.any() else "–"
                 diverged = int(np.sum(~np.isfinite(itae)))
                 share = "–"
                 if base is not None and name != "pdg" and base.size == itae.size:
@@ -263,7 +284,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--count", type=int, default=1000, help="Monte Carlo plants")
     parser.add_argument("--perturb", type=float, default=0.2)
     parser.add_argument("--budget", type=int, default=240, help="tuning runs per controller")
-    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=1, help="Monte Carlo plants' seed")
+    parser.add_argument("--tune-seed", type=int, default=None, help="[default: --seed]")
+    parser.add_argument("--robust", type=int, default=0, help="tune on the mean of N plants")
     parser.add_argument("--jobs", type=int, default=1, help="processes of the tuning")
     parser.add_argument("--out", default="results/baselines")
     args = parser.parse_args(argv)
@@ -272,7 +295,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     out = Path(args.out)
     for test in tests:
         if args.stage in ("tune", "all"):
-            tune_stage(test, controllers, args.budget, args.seed, args.jobs, out)
+            tune_seed = args.seed if args.tune_seed is None else args.tune_seed
+            tune_stage(test, controllers, args.budget, tune_seed, args.jobs, out, args.robust)
         if args.stage in ("nominal", "all"):
             nominal_stage(test, controllers, out)
         if args.stage in ("mc", "all"):
