@@ -180,10 +180,7 @@ class AdaptiveGravityController(Controller):
         return self.tau_pd + self.tau_g
 
     def _adapt_batch(self) -> None:
-        rate = np.einsum("bnp,bn->bp", self._y, self.s)
-        self.theta_hat += (self.period * self.gamma) * rate
-        if self.physical:
-            keep_physical(self.theta_hat, self.n)
+        gradient_step(self.theta_hat, self._y, self.s, self.period * self.gamma, self.physical)
 
     def describe(self) -> dict[str, object]:
         return {
@@ -195,6 +192,19 @@ class AdaptiveGravityController(Controller):
             "physical": self.physical,
             "law": "Slotine-Li gradient restricted to gravity: dθ̂/dt = Γ Y_g(q)ᵀ s",
         }
+
+
+def gradient_step(
+    theta_hat: np.ndarray, y: np.ndarray, s: np.ndarray, gain: np.ndarray | float, physical: bool
+) -> None:
+    """One sample of the gradient law θ̂ ← θ̂ + T_c·Γ·Yᵀs, in place, for every run (shared by
+    the adaptive-gravity and Slotine–Li laws); ``physical`` projects θ̂ afterwards.
+
+    Shapes: theta_hat (B, p), y (B, n, p), s (B, n); ``gain`` = T_c·Γ, ``(p,)`` or a number.
+    """
+    theta_hat += gain * np.einsum("bnp,bn->bp", y, s)
+    if physical:
+        keep_physical(theta_hat, y.shape[1])
 
 
 def keep_physical(theta_hat: np.ndarray, n: int) -> None:

@@ -42,8 +42,8 @@ from .adaptive_gravity import (
     Initial,
     adaptation_gain,
     adaptive_tunable,
+    gradient_step,
     initial_theta,
-    keep_physical,
 )
 from .base import Controller, default_joint_gains, gain_vector
 from .registry import BuildContext, ControllerSettings, ControllerType, Gains
@@ -168,10 +168,7 @@ class SlotineLiController(Controller):
         return self.tau_model + self.tau_fb
 
     def _adapt_batch(self) -> None:
-        rate = np.einsum("bnp,bn->bp", self._y, self.s)
-        self.theta_hat += (self.period * self.gamma) * rate
-        if self.physical:
-            keep_physical(self.theta_hat, self.n)
+        gradient_step(self.theta_hat, self._y, self.s, self.period * self.gamma, self.physical)
 
     def describe(self) -> dict[str, object]:
         return {
