@@ -27,8 +27,13 @@ run = run_experiment(experiment)
 plant, _ = experiment.models()
 results = {name: controller_run.result for name, controller_run in run.runs.items()}
 
+# %% [markdown]
+# `port=None` takes no fixed port: the viewer serves on 7000 if it is free, else on the next
+# free port (`viewer.url` says which), so a second kernel or a running `pdrbf view` is no
+# obstacle.
+
 # %%
-with Viewer.for_result(plant, results) as viewer:
+with Viewer.for_result(plant, results, port=None) as viewer:
     print("open", viewer.url, "then viewer.play(speed=1.0)")
     viewer.show(5.5)  # pose both arms (and the ghost) half a second after joint 2's step
     page = viewer.save_html(Path(tempfile.mkdtemp()) / "step.html", fps=20)

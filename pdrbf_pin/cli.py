@@ -18,7 +18,7 @@ from typing import Any, TypeVar
 
 import click
 
-from .errors import PdrbfError
+from .errors import ConfigError, PdrbfError
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -716,6 +716,13 @@ def perturb_command(
 @_force_option
 @click.option("--jobs", type=int, default=None, help="Worker processes [default: 1].")
 @click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
+@click.option(
+    "--roundoff",
+    type=click.IntRange(min=0),
+    default=0,
+    help="Also run each controller as a round-off ensemble of N runs (q(0) offset by up to "
+    "1e-12 rad) and say whether its indices are reproducible [default: 0, off].",
+)
 @handle_errors
 def run_command(
     file: str,
@@ -726,6 +733,7 @@ def run_command(
     force: bool,
     jobs: int | None,
     dask: str | None,
+    roundoff: int,
 ) -> None:
     """Run the experiment FILE with each of its controllers and write a results directory.
 
@@ -733,6 +741,7 @@ def run_command(
     """
     from .controllers.custom import imports
     from .experiments import Experiment, format_table, metrics_table, run_experiment, save_run
+    from .roundoff import ensemble_summary, ensemble_tasks, run_ensemble_task, verdict
 
     loaded = Experiment.load(file, overrides)
     for line in imports(loaded.config.controllers):  # a user's class: its code runs
@@ -740,16 +749,35 @@ def run_command(
     setup = loaded.build()
     experiment = setup.experiment
     target = _check_out(out or Path("results") / experiment.name, force)
+    if roundoff == 1:
+        raise ConfigError(
+            "a round-off ensemble needs at least 2 runs (0: off), got 1", field="roundoff"
+        )
+    tasks = ensemble_tasks(setup, members=roundoff) if roundoff else []
     with _executor(jobs, dask, default_jobs=1) as executor:
         run = run_experiment(setup, executor=executor)
+        ensembles = dict(
+            sorted(
+                (position, ensemble)
+                for position, ensemble in executor.map_unordered(run_ensemble_task, tasks)
+            )
+        )
     save_run(run, target, figures=not no_figures, force=force)
+    by_name = {ensemble.controller: ensemble for ensemble in ensembles.values()}
     if as_json:
         payload = run.metrics_dict()
         payload["results_dir"] = str(target)
+        if by_name:
+            payload["roundoff"] = {name: ensemble_summary(e) for name, e in by_name.items()}
         click.echo(json.dumps(payload, indent=2))
     else:
         click.echo(f"{experiment.config.title or experiment.name}")
         click.echo(format_table(metrics_table(run)))
+        if by_name:
+            offset = next(iter(by_name.values())).offset
+            click.echo(f"round-off ({roundoff} runs, q(0) offset by up to {offset:g} rad):")
+            for name, ensemble in by_name.items():
+                click.echo(f"  {name}: {verdict(ensemble)}")
         click.echo(f"results: {target}")
     _report_divergence(run.diverged)
 
@@ -765,6 +793,13 @@ def run_command(
 @click.option("--jobs", type=int, default=None, help="Worker processes [default: 2].")
 @click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
 @click.option("--no-sensitivity", is_flag=True, help="Skip the sensitivity study.")
+@click.option(
+    "--roundoff",
+    type=click.IntRange(min=0),
+    default=10,
+    show_default=True,
+    help="Runs per round-off ensemble (q(0) offset by up to 1e-12 rad); 0 skips them.",
+)
 @_force_option
 @handle_errors
 def reproduce_command(
@@ -773,6 +808,7 @@ def reproduce_command(
     jobs: int | None,
     dask: str | None,
     no_sensitivity: bool,
+    roundoff: int,
     force: bool,
 ) -> None:
     """Reproduce the paper's Tables 4, 5, 6, 8, 9 and Figures 5-8 into OUT/report.md.
@@ -794,6 +830,10 @@ def reproduce_command(
         if bar is not None:
             bar.update(count)
 
+    def more(count: int) -> None:
+        if bar is not None and getattr(bar, "length", None) is not None:
+            bar.length += count
+
     # Built beside OUT and put in place when complete: an interrupted run leaves OUT as it was.
     with results_directory(target, "reproduce", force=force) as staging:
         try:
@@ -803,16 +843,18 @@ def reproduce_command(
                     experiments_dir=experiments_dir,
                     executor=executor,
                     sensitivity=not no_sensitivity,
+                    roundoff=roundoff,
                     progress=advance,
                     on_total=start,
+                    on_more=more,
                 )
         finally:
             if bar is not None:
                 bar.__exit__(None, None, None)
-        _retarget(staging, target, ("report.md", "reproduction.json"))
+        _retarget(staging, target, ("report.md", "report.html", "reproduction.json"))
     for line in result.summary_lines():
         click.echo(line)
-    click.echo(f"report: {Path(out) / 'report.md'}")
+    click.echo(f"report: {Path(out) / 'report.md'} (one-file HTML: {Path(out) / 'report.html'})")
     _report_divergence(
         {
             f"{test}: {name}": note
@@ -906,7 +948,12 @@ def view_command(
     geometry: str,
     force: bool,
 ) -> None:
-    """Play the runs of RESULTS_DIR in meshcat: live in a browser, or as a saved page."""
+    """Play the runs of RESULTS_DIR in meshcat: live in a browser, or as a saved page.
+
+    The page names each arm's controller in its colour, shows the simulated time, and has
+    play/pause, speed and time-slider controls (on the live page they take over from this
+    command's playback until its "live" button is pressed).
+    """
     from .viewer import Recording, Viewer, ViewerError
 
     if not (speed > 0 and fps > 0):

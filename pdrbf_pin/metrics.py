@@ -372,13 +372,13 @@ def _stream_sample(
             squared += error * error
             if first[j] <= k < end[j]:
                 deviation = q[b, j] - target[j]
-                outside = abs(deviation) > band[j]
+                outside = abs(deviation) > band[b, j]
                 seen[b, j] = True
                 last_is_outside[b, j] = outside
                 if outside:
                     any_outside[b, j] = True
                     last_outside[b, j] = k
-                signed = deviation * sign[j]
+                signed = deviation * sign[b, j]
                 if signed > peak[b, j]:
                     peak[b, j] = signed
         norm = math.sqrt(squared)
@@ -399,7 +399,8 @@ class MetricsStream:
     Args:
         t: The sample times [s], ``(K,)``.
         q_d: The reference at the samples, ``(K, n)``.
-        q0: The runs' initial positions [rad], ``(n,)`` (the step "before" value at t = 0).
+        q0: The runs' initial positions [rad], ``(n,)`` or ``(B, n)`` (the "before" value of
+            a step at t = 0, hence each run's step amplitude).
         batch: Number of runs B.
         step_instants: Per joint, the step's start [s] (NaN: no step), as
             :meth:`~pdrbf_pin.references.Reference.step_instants`.
@@ -430,9 +431,12 @@ class MetricsStream:
         count = t.shape[0]
         self._first = np.full(n, count, dtype=np.int64)
         self._end = np.full(n, count, dtype=np.int64)
-        self._target, self._band, self._sign = np.zeros(n), np.zeros(n), np.zeros(n)
+        self._target = np.zeros(n)
+        # Per run: a step at t = 0 starts from each run's own q0.
+        self._band, self._sign = np.zeros((batch, n)), np.zeros((batch, n))
         self._steps = np.zeros(n, dtype=bool)
-        self._amplitude = np.zeros(n)
+        self._amplitude = np.zeros((batch, n))
+        starts = np.broadcast_to(np.asarray(q0, dtype=float), (batch, n))
         self._start = np.full(n, np.nan)
         instants = (
             np.full(n, np.nan) if step_instants is None else np.asarray(step_instants, float)
@@ -445,17 +449,17 @@ class MetricsStream:
             if not window.any():
                 continue
             first = int(np.argmax(window))
-            before = q_d[first - 1, joint] if first > 0 else q0[joint]
+            before = q_d[first - 1, joint] if first > 0 else starts[:, joint]
             amplitude = q_d[first, joint] - before
-            if amplitude == 0.0:
+            if not np.any(amplitude):
                 continue
             self._steps[joint] = True
             self._first[joint] = first
             self._end[joint] = first + int(window[first:].sum())
             self._target[joint] = q_d[first, joint]
-            self._band[joint] = SETTLING_BAND * abs(amplitude)
-            self._sign[joint] = np.sign(amplitude)
-            self._amplitude[joint] = amplitude
+            self._band[:, joint] = SETTLING_BAND * np.abs(amplitude)
+            self._sign[:, joint] = np.sign(amplitude)
+            self._amplitude[:, joint] = amplitude
             self._start[joint] = start
         self._seen = np.zeros((batch, n), dtype=bool)
         self._any_outside = np.zeros((batch, n), dtype=bool)
@@ -528,7 +532,8 @@ class MetricsStream:
         return out if reasons is None else mark_divergence(out, self.t, last, reasons)
 
     def _settling(self, b: int, j: int) -> float | None:
-        if not (self._steps[j] and self._seen[b, j]):
+        # A run that starts on the step's target has no step (as compute_metrics says).
+        if not (self._steps[j] and self._seen[b, j]) or self._amplitude[b, j] == 0.0:
             return None
         if not self._any_outside[b, j]:
             return 0.0
@@ -539,4 +544,7 @@ class MetricsStream:
     def _overshoot(self, b: int, j: int) -> float | None:
         if not (self._steps[j] and self._seen[b, j]):
             return None
-        return 100.0 * max(0.0, float(self._peak[b, j])) / abs(float(self._amplitude[j]))
+        amplitude = abs(float(self._amplitude[b, j]))
+        if amplitude == 0.0:
+            return None
+        return 100.0 * max(0.0, float(self._peak[b, j])) / amplitude

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,7 +20,7 @@ import numpy as np
 from ._io import atomic_write_text
 from .controllers.rbf import PAPER_ALPHA
 from .errors import ConfigError
-from .executors import Executor
+from .executors import Executor, SerialExecutor, make_executor
 from .experiments import (
     Experiment,
     ExperimentRun,
@@ -31,9 +31,17 @@ from .experiments import (
     run_experiments,
     save_run,
 )
-from .metrics import aggregate_indices
+from .metrics import Metrics, aggregate_indices
 from .model import ArmModel
 from .paper import FIGURES, INDICES, RESULT_TABLES, TABLE4, TABLE9, PaperTable
+from .roundoff import (
+    DEFAULT_MEMBERS,
+    EnsembleTask,
+    RoundoffEnsemble,
+    Spread,
+    ensemble_tasks,
+    run_ensemble_task,
+)
 
 #: Relative difference beyond which a value is flagged as not reproduced.
 FLAG_THRESHOLD = 0.05
@@ -67,89 +75,129 @@ class Comparison:
     paper: float
     ours: float | None
     note: str | None = None
+    #: The value over the run's round-off ensemble (``None``: not measured).
+    spread: Spread | None = None
+
+    @property
+    def chaotic(self) -> bool:
+        """Whether the value moves by more than 1 % under 1e-12 rad changes of q(0)."""
+        return self.note is None and self.spread is not None and self.spread.chaotic
+
+    @property
+    def value(self) -> float | None:
+        """What the comparison uses: the ensemble's mean for a chaotic value, else ``ours``."""
+        if self.chaotic and self.spread is not None and self.spread.defined:
+            return self.spread.mean
+        return self.ours
 
     @property
     def shown(self) -> str:
-        """The reproduced value as a table cell (the divergence note for a diverged run)."""
-        return self.note if self.note is not None else _fmt(self.ours)
+        """The reproduced value as a table cell: the divergence note for a diverged run,
+        mean ± half-range for a chaotic one."""
+        if self.note is not None:
+            return self.note
+        if self.chaotic and self.spread is not None:
+            if not self.spread.defined:
+                return f"{_fmt(self.ours)} (some round-off neighbours diverged)"
+            half = (self.spread.high - self.spread.low) / 2.0
+            return f"{_fmt(self.spread.mean)} ± {_fmt(half, 2)}"
+        return _fmt(self.ours)
 
     @property
     def relative_difference(self) -> float | None:
-        if self.ours is None or self.paper == 0.0:
+        value = self.value
+        if value is None or self.paper == 0.0:
             return None
-        return (self.ours - self.paper) / abs(self.paper)
+        return (value - self.paper) / abs(self.paper)
 
     @property
     def flagged(self) -> bool:
-        if self.ours is None or not math.isfinite(self.ours):
+        value = self.value
+        if value is None or not math.isfinite(value):
             return True
         if self.paper == 0.0:
-            return abs(self.ours) > ZERO_TOLERANCE
+            return abs(value) > ZERO_TOLERANCE
         relative = self.relative_difference
         return relative is None or abs(relative) > FLAG_THRESHOLD
 
 
-def compare_table(run: ExperimentRun, table: PaperTable) -> list[Comparison]:
-    """Every value of a results table against ``run`` (aggregates, then per-joint rows)."""
-    rows: list[Comparison] = []
+Quantity = Callable[[Metrics], float | None]
+
+
+def table_quantities(table: PaperTable) -> list[tuple[str, str, float, Quantity]]:
+    """Every published value of ``table`` as (controller, quantity label, paper value, how to
+    read it from a run's metrics): the aggregate indices, then the per-joint rows."""
+    out: list[tuple[str, str, float, Quantity]] = []
     for controller, published in table.aggregate.items():
-        controller_run = run.runs.get(controller)
-        note = None if controller_run is None else controller_run.note
         for index in INDICES:
-            ours = None if controller_run is None else controller_run.metrics.index(index)
-            rows.append(
-                Comparison(
-                    table.number,
-                    table.experiment,
-                    controller,
-                    INDEX_LABELS[index],
-                    published[index],
-                    ours,
-                    note,
-                )
-            )
+            out.append((controller, INDEX_LABELS[index], published[index], _index_reader(index)))
     for controller, joints in table.joints.items():
-        controller_run = run.runs.get(controller)
-        note = None if controller_run is None else controller_run.note
         for joint, (settling, overshoot) in enumerate(joints):
-            metrics = (
-                None
-                if controller_run is None or note is not None
-                else controller_run.metrics.joints[joint]
+            out.append(
+                (controller, f"θ{joint + 1} settling time [s]", settling, _settling_reader(joint))
             )
-            rows.append(
-                Comparison(
-                    table.number,
-                    table.experiment,
-                    controller,
-                    f"θ{joint + 1} settling time [s]",
-                    settling,
-                    None if metrics is None else metrics.settling_time_s,
-                    note,
-                )
+            out.append(
+                (controller, f"θ{joint + 1} overshoot [%]", overshoot, _overshoot_reader(joint))
             )
-            rows.append(
-                Comparison(
-                    table.number,
-                    table.experiment,
-                    controller,
-                    f"θ{joint + 1} overshoot [%]",
-                    overshoot,
-                    None if metrics is None else metrics.overshoot_pct,
-                    note,
-                )
+    return out
+
+
+def _index_reader(index: str) -> Quantity:
+    return lambda metrics: metrics.index(index)
+
+
+def _settling_reader(joint: int) -> Quantity:
+    return lambda metrics: None if metrics.diverged else metrics.joints[joint].settling_time_s
+
+
+def _overshoot_reader(joint: int) -> Quantity:
+    return lambda metrics: None if metrics.diverged else metrics.joints[joint].overshoot_pct
+
+
+def compare_table(
+    run: ExperimentRun,
+    table: PaperTable,
+    ensembles: Mapping[str, RoundoffEnsemble] | None = None,
+) -> list[Comparison]:
+    """Every value of a results table against ``run`` (aggregates, then per-joint rows);
+    with ``ensembles`` (controller → its round-off ensemble), each value's spread."""
+    rows: list[Comparison] = []
+    for controller, quantity, paper, read in table_quantities(table):
+        controller_run = run.runs.get(controller)
+        ensemble = None if ensembles is None else ensembles.get(controller)
+        rows.append(
+            Comparison(
+                table.number,
+                table.experiment,
+                controller,
+                quantity,
+                paper,
+                None if controller_run is None else read(controller_run.metrics),
+                None if controller_run is None else controller_run.note,
+                None if ensemble is None else ensemble.spread(read),
             )
+        )
     return rows
 
 
-def compare_improvements(runs: dict[str, ExperimentRun]) -> list[Comparison]:
-    """Table 9: % improvement of the proposed controller over PD+G, per test."""
+def compare_improvements(
+    runs: Mapping[str, ExperimentRun],
+    ensembles: Mapping[str, Mapping[str, RoundoffEnsemble]] | None = None,
+) -> list[Comparison]:
+    """Table 9: % improvement of the proposed controller over PD+G, per test; with
+    ``ensembles``, the improvement of each pair of round-off neighbours (same offsets)."""
     rows = []
     for test, published in TABLE9.items():
         computed = improvement(runs[test]).get("pdg_rbfnn", {}) if test in runs else {}
         notes = runs[test].diverged if test in runs else {}
         note = "; ".join(f"{name} {text}" for name, text in notes.items()) or None
+        pair = None if ensembles is None else ensembles.get(test)
         for index in INDICES:
+            spread = None
+            if pair is not None and {"pdg", "pdg_rbfnn"} <= set(pair):
+                base = pair["pdg"].index(index).values
+                proposed = pair["pdg_rbfnn"].index(index).values
+                spread = Spread(100.0 * (base - proposed) / base)
             rows.append(
                 Comparison(
                     9,
@@ -159,6 +207,7 @@ def compare_improvements(runs: dict[str, ExperimentRun]) -> list[Comparison]:
                     published[index],
                     computed.get(index),
                     note,
+                    spread,
                 )
             )
     return rows
@@ -416,6 +465,54 @@ class SensitivityRow:
     def reproduces(self) -> bool:
         return self.within == len(self.comparisons) and not self.diverged
 
+    @property
+    def roundoff(self) -> float | None:
+        """Largest relative half-range of the ITAEs over their round-off ensembles (``None``:
+        not measured)."""
+        spreads = [
+            row.spread.relative
+            for row in self.comparisons
+            if row.spread is not None and row.quantity == "ITAE"
+        ]
+        return max(spreads) if spreads else None
+
+
+def _variant_ensembles(
+    planned: Sequence[tuple[str, Variant]],
+    setups: Mapping[str, Setup],
+    ensembles: Mapping[str, Mapping[str, RoundoffEnsemble]],
+    members: int,
+    executor: Executor,
+    on_more: Callable[[int], None] | None,
+    progress: Callable[[int], None] | None,
+) -> dict[int, dict[str, RoundoffEnsemble]]:
+    """Round-off ensembles, by position in ``planned``, of the variants' runs of the
+    controllers whose own run is chaotic (such a variant is one draw too)."""
+    chaotic = {
+        test: [name for name, item in pair.items() if item.chaotic]
+        for test, pair in ensembles.items()
+    }
+    tasks: list[tuple[int, EnsembleTask, int]] = []
+    for position, (test, variant) in enumerate(planned):
+        names = chaotic.get(test)
+        if not names or not members:
+            continue
+        overrides = variant.overrides or (f'aggregation="{variant.aggregation}"',)
+        setup = setups[test].with_overrides(list(overrides))
+        cost = setup.settings.samples * setup.settings.substeps
+        for task in ensemble_tasks(setup, members=members, controllers=names):
+            tasks.append((position, task, cost))
+    tasks.sort(key=lambda item: -item[2])  # longest first: the workers finish together
+    if on_more is not None and tasks:
+        on_more(len(tasks))
+    out: dict[int, dict[str, RoundoffEnsemble]] = {}
+    jobs = [task for _, task, _ in tasks]
+    for index, ensemble in executor.map_unordered(run_ensemble_task, jobs):
+        out.setdefault(tasks[index][0], {})[ensemble.controller] = ensemble
+        if progress is not None:
+            progress(1)
+    return out
+
 
 def _with_aggregation(run: ExperimentRun, aggregation: str) -> ExperimentRun:
     """The same runs with indices recomputed under another joint aggregation."""
@@ -443,6 +540,10 @@ class Reproduction:
     fit: dict[str, float]
     sensitivity: dict[str, list[SensitivityRow]] = field(default_factory=dict)
     out_dir: Path = Path()
+    #: Test → controller → its round-off ensemble (empty: not measured).
+    ensembles: dict[str, dict[str, RoundoffEnsemble]] = field(default_factory=dict)
+    #: Test → the setup it ran (models, gains, reference), for the diagnosis.
+    setups: dict[str, Setup] = field(default_factory=dict)
 
     def test_reproduces(self, test: str) -> bool:
         return not any(row.flagged for row in self.comparisons if row.test == test)
@@ -461,6 +562,21 @@ class Reproduction:
         for test, run in self.runs.items():
             for name, note in run.diverged.items():
                 lines.append(f"{test}: {name} {note}; its values are not a result")
+        for test, ensembles in self.ensembles.items():
+            for name, ensemble in ensembles.items():
+                if ensemble.chaotic and not ensemble.diverged:
+                    key, spread = ensemble.worst()
+                    lines.append(
+                        f"{test}: {CONTROLLER_LABELS.get(name, name)} is chaotic: the value is "
+                        f"reproducible only to ±{100 * spread.relative:.2g} % ({key.upper()} "
+                        f"{spread.low:.4g}–{spread.high:.4g} over {ensemble.size} runs whose q(0) "
+                        f"differs by up to {ensemble.offset:g} rad)"
+                    )
+                elif ensemble.diverged:
+                    lines.append(
+                        f"{test}: {CONTROLLER_LABELS.get(name, name)}: {ensemble.diverged} of "
+                        f"{ensemble.size} round-off neighbours diverged"
+                    )
         for test, variant_rows in self.sensitivity.items():
             fixes = [row.variant.label for row in variant_rows if row.reproduces]
             lines.append(
@@ -508,8 +624,10 @@ def reproduce(
     jobs: int = 2,
     executor: Executor | None = None,
     sensitivity: bool = True,
+    roundoff: int = DEFAULT_MEMBERS,
     progress: Callable[[int], None] | None = None,
     on_total: Callable[[int], None] | None = None,
+    on_more: Callable[[int], None] | None = None,
 ) -> Reproduction:
     """Run the four tests, compare with the paper, study sensitivity, write ``out_dir``.
 
@@ -519,9 +637,18 @@ def reproduce(
         jobs: Worker processes (when no ``executor`` is given).
         executor: Where the runs go (see :func:`~pdrbf_pin.executors.make_executor`).
         sensitivity: Whether to run the sensitivity study for tests that do not reproduce.
-        progress: Called with 1 after each finished run.
+        roundoff: Members of each reported run's round-off ensemble (q(0) offset by up to
+            1e-12 rad, :mod:`pdrbf_pin.roundoff`); 0 skips them.
+        progress: Called with 1 after each finished run (an ensemble counts as one).
         on_total: Called once the number of runs is known (before they start).
+        on_more: Called with the number of runs added later (the round-off ensembles of the
+            sensitivity variants of a test found chaotic).
     """
+    if roundoff == 1 or roundoff < 0:
+        raise ConfigError(
+            f"a round-off ensemble needs at least 2 runs (0 skips it), got {roundoff}",
+            field="roundoff",
+        )
     out_dir = Path(out_dir)
     folder = Path(experiments_dir) if experiments_dir is not None else default_experiments_dir()
     experiments = {test: Experiment.load(folder / f"{test}.toml") for test in TESTS}
@@ -541,27 +668,80 @@ def reproduce(
         for v in variants
         if v.overrides
     )
+    tasks = (
+        [
+            (test, task)
+            for test, setup in setups.items()
+            for task in ensemble_tasks(setup, members=roundoff)
+        ]
+        if roundoff
+        else []
+    )
     if on_total is not None:
-        on_total(base_count + variant_count)
+        on_total(base_count + variant_count + len(tasks))
+    own = executor is None
+    if executor is None:
+        executor = SerialExecutor() if jobs <= 1 else make_executor(jobs)
+    try:
+        result = _reproduce(
+            experiments,
+            setups,
+            candidates,
+            tasks,
+            out_dir,
+            executor,
+            sensitivity,
+            progress,
+            roundoff,
+            on_more,
+        )
+    finally:
+        if own:
+            executor.close()
+    _write(result, experiments)
+    return result
 
+
+def _reproduce(
+    experiments: dict[str, Experiment],
+    setups: dict[str, Setup],
+    candidates: dict[str, list[Variant]],
+    tasks: list[tuple[str, EnsembleTask]],
+    out_dir: Path,
+    executor: Executor,
+    sensitivity: bool,
+    progress: Callable[[int], None] | None,
+    members: int = 0,
+    on_more: Callable[[int], None] | None = None,
+) -> Reproduction:
     base_runs = dict(
         zip(
             TESTS,
-            run_experiments(
-                list(setups.values()), jobs=jobs, executor=executor, progress=progress
-            ),
+            run_experiments(list(setups.values()), executor=executor, progress=progress),
             strict=True,
         )
     )
+    ensembles: dict[str, dict[str, RoundoffEnsemble]] = {}
+    jobs = [task for _, task in tasks]
+    for position, ensemble in executor.map_unordered(run_ensemble_task, jobs):
+        ensembles.setdefault(tasks[position][0], {})[ensemble.controller] = ensemble
+        if progress is not None:
+            progress(1)
     comparisons = [
-        row for table in RESULT_TABLES for row in compare_table(base_runs[table.experiment], table)
+        row
+        for table in RESULT_TABLES
+        for row in compare_table(
+            base_runs[table.experiment], table, ensembles.get(table.experiment)
+        )
     ]
     result = Reproduction(
         runs=base_runs,
         comparisons=comparisons,
-        improvements=compare_improvements(base_runs),
+        improvements=compare_improvements(base_runs, ensembles),
         fit=fit_residual(base_runs["step"]),
         out_dir=out_dir,
+        ensembles=ensembles,
+        setups=setups,
     )
     studied = [test for test in TESTS if not result.test_reproduces(test)] if sensitivity else []
     tables = {table.experiment: table for table in RESULT_TABLES}
@@ -572,21 +752,20 @@ def reproduce(
         if variant.overrides
     ]
     variant_runs = (
-        iter(
-            run_experiments(
-                [item[2] for item in to_run], jobs=jobs, executor=executor, progress=progress
-            )
-        )
+        iter(run_experiments([item[2] for item in to_run], executor=executor, progress=progress))
         if to_run
         else iter(())
     )
-    for test, variant in planned:
+    variant_ensembles = _variant_ensembles(
+        planned, setups, ensembles, members, executor, on_more, progress
+    )
+    for position, (test, variant) in enumerate(planned):
         run = (
             next(variant_runs)
             if variant.overrides
             else _with_aggregation(base_runs[test], str(variant.aggregation))
         )
-        rows = tuple(compare_table(run, tables[test]))
+        rows = tuple(compare_table(run, tables[test], variant_ensembles.get(position)))
         notes = run.diverged
         result.sensitivity.setdefault(test, []).append(
             SensitivityRow(
@@ -597,7 +776,6 @@ def reproduce(
                 tuple(f"{name} {note}" for name, note in notes.items()),
             )
         )
-    _write(result, experiments)
     return result
 
 
@@ -609,18 +787,24 @@ def _fmt(value: float | None, digits: int = 4) -> str:
     return f"{value:.{digits}g}"
 
 
-def _comparison_table(rows: Sequence[Comparison]) -> list[str]:
-    lines = [
-        "| controller | quantity | paper | reproduced | rel. diff. | |",
-        "|---|---|---:|---:|---:|---|",
-    ]
+def _comparison_table(rows: Sequence[Comparison], *, by_test: bool = False) -> list[str]:
+    """A Markdown table of ``rows``; ``by_test`` names each row's test (Table 9)."""
+    head = (
+        "| test | index | paper [%] | reproduced [%] | rel. diff. [%] | |"
+        if by_test
+        else ("| controller | quantity | paper | reproduced | rel. diff. [%] | |")
+    )
+    lines = [head, "|---|---|---:|---:|---:|---|"]
     for row in rows:
         relative = row.relative_difference
-        diff = "–" if relative is None else f"{100 * relative:+.1f} %"
+        diff = "–" if relative is None else f"{100 * relative:+.1f}"
         flag = "**≠**" if row.flagged else "ok"
+        if row.chaotic:
+            flag += " (chaotic)"
+        first = row.test if by_test else CONTROLLER_LABELS.get(row.controller, row.controller)
         lines.append(
-            f"| {CONTROLLER_LABELS.get(row.controller, row.controller)} | {row.quantity} | "
-            f"{_fmt(row.paper)} | {_cell(row.shown)} | {diff} | {flag} |"
+            f"| {first} | {row.quantity} | {_fmt(row.paper)} | {_cell(row.shown)} | {diff} | "
+            f"{flag} |"
         )
     return lines
 
@@ -665,16 +849,23 @@ def assumptions(experiments: dict[str, Experiment], fit: dict[str, float]) -> li
 
 
 def _table_section(result: Reproduction, table: PaperTable) -> list[str]:
+    from .diagnosis import figure_paragraph, table_paragraph
+
+    test = table.experiment
     rows = [row for row in result.comparisons if row.table == table.number]
-    figure = f"figure{FIGURES[table.experiment]}_{table.experiment}.png"
+    number = FIGURES[test]
     lines = [f"## Table {table.number}: {table.caption}", "", *_comparison_table(rows), ""]
-    for name, note in result.runs[table.experiment].diverged.items():
+    for name, note in result.runs[test].diverged.items():
         lines.append(f"- **{name} {note}**: its values are not a result.")
+    lines += ["", f"**Diagnosis.** {' '.join(table_paragraph(result, test))}", ""]
+    shows = figure_paragraph(result, test)
     return [
         *lines,
-        f"![Figure {FIGURES[table.experiment]}]({figure})",
+        f"![Figure {number}](figure{number}_{test}.png)",
         "",
-        f"Run details: [`{table.experiment}/`]({table.experiment}/README.md).",
+        *([f"**What Figure {number} shows.** {' '.join(shows)}", ""] if shows else []),
+        f"Run details and the other figures (error, torque, weights): "
+        f"[`{test}/`]({test}/README.md).",
         "",
     ]
 
@@ -716,23 +907,29 @@ def _sensitivity_section(result: Reproduction) -> list[str]:
         "",
         "For each test that does not reproduce, each alternative reading of an open choice is",
         "run (both controllers) and compared with the published table. *within* counts values",
-        "within 5 %; *worst* is the largest relative difference. A variant that reproduces a",
-        "table hints at what the authors did; it does not replace the as-printed result above.",
+        "within 5 %; *worst* is the largest relative difference, in %. A variant that",
+        "reproduces a table hints at what the authors did; it does not replace the as-printed",
+        "result above. Where a controller's own run is chaotic, its run of every variant is",
+        "a round-off ensemble too: *round-off* is the relative half-range of the ITAEs so",
+        "measured, and chaotic values are shown as mean ± half-range.",
         "",
     ]
     for test, rows in result.sensitivity.items():
         base = [row for row in result.comparisons if row.test == test]
+        measured = any(row.roundoff is not None for row in rows)
+        extra = (" round-off [%] |", "---:|") if measured else ("", "")
         lines += [
             f"### {test} (Table {TABLE_OF[test]})",
             "",
-            "| choice | variant | within 5 % | worst | PD+G ITAE | proposed ITAE |",
-            "|---|---|---:|---:|---:|---:|",
-            _sensitivity_row("(as in the file)", "—", base),
+            "| choice | variant | within 5 % | worst rel. diff. [%] | PD+G ITAE | proposed ITAE |"
+            + extra[0],
+            "|---|---|---:|---:|---:|---:|" + extra[1],
+            _sensitivity_row("(as in the file)", "—", base, measured),
         ]
         for row in rows:
             note = f" (diverged: {', '.join(row.diverged)})" if row.diverged else ""
             label = f"{row.variant.label}{note}"
-            lines.append(_sensitivity_row(row.variant.choice, label, row.comparisons))
+            lines.append(_sensitivity_row(row.variant.choice, label, row.comparisons, measured))
         fixes = [row.variant.label for row in rows if row.reproduces]
         verdict = (
             f"within 5 % under {'; '.join(fixes)}"
@@ -748,7 +945,7 @@ def _sensitivity_section(result: Reproduction) -> list[str]:
         skipped = sum(bool(row.diverged) for row in rows)
         plural = "variant" if skipped == 1 else "variants"
         left_out = f"; {skipped} diverged {plural} left out" if skipped and best else ""
-        lines += ["", f"Diagnosis: {verdict}; closest: {closest}{left_out}.", ""]
+        lines += ["", f"Verdict: {verdict}; closest: {closest}{left_out}.", ""]
     return lines
 
 
@@ -758,14 +955,29 @@ def _closest(rows: Sequence[SensitivityRow]) -> SensitivityRow | None:
     return min(candidates, key=lambda row: (-row.within, row.worst), default=None)
 
 
-def _sensitivity_row(choice: str, label: str, rows: Sequence[Comparison]) -> str:
+def _sensitivity_row(
+    choice: str, label: str, rows: Sequence[Comparison], roundoff: bool = False
+) -> str:
     within = sum(not row.flagged for row in rows)
     worst = _worst(rows)
-    return (
+    line = (
         f"| {choice} | {label} | {within}/{len(rows)} | "
-        f"{_fmt(worst, 3) if math.isfinite(worst) else '–'} | "
+        f"{_fmt(100 * worst, 3) if math.isfinite(worst) else '–'} | "
         f"{_cell(_itae(rows, 'pdg'))} | {_cell(_itae(rows, 'pdg_rbfnn'))} |"
     )
+    return line + f" {_roundoff_cell(rows)} |" if roundoff else line
+
+
+def _roundoff_cell(rows: Sequence[Comparison]) -> str:
+    """The larger relative half-range of the ITAEs [%], marked when chaotic."""
+    spreads = [row.spread for row in rows if row.spread is not None and row.quantity == "ITAE"]
+    if not spreads or any(row.note is not None for row in rows):
+        return "–"
+    worst = max(spread.relative for spread in spreads)
+    if not math.isfinite(worst):
+        return "neighbours diverged"
+    chaotic = " (chaotic)" if any(spread.chaotic for spread in spreads) else ""
+    return f"±{_fmt(100 * worst, 2)}{chaotic}"
 
 
 def _cell(text: str) -> str:
@@ -783,6 +995,23 @@ def _comparison_json(row: Comparison) -> dict[str, Any]:
         "relative_difference": row.relative_difference,
         "flagged": row.flagged,
         "diverged": row.note,
+        "roundoff": None if row.spread is None else _spread_json(row.spread),
+    }
+
+
+def _spread_json(spread: Spread) -> dict[str, Any]:
+    """An ensemble's values of one quantity (``None`` for what is undefined)."""
+
+    def finite(value: float) -> float | None:
+        return value if math.isfinite(value) else None
+
+    return {
+        "mean": finite(spread.mean),
+        "low": finite(spread.low),
+        "high": finite(spread.high),
+        "relative_half_range": finite(spread.relative),
+        "chaotic": spread.chaotic,
+        "members": [finite(float(value)) for value in spread.values],
     }
 
 
@@ -814,17 +1043,29 @@ def _write(result: Reproduction, experiments: dict[str, Experiment]) -> None:
     ]
     for table in RESULT_TABLES:
         lines += _table_section(result, table)
+    from .diagnosis import improvement_paragraph
+
+    improvements = improvement_paragraph(result)
     lines += [
         "## Table 9: % improvement of the proposed controller over PD+G",
         "",
-        *_comparison_table(result.improvements),
+        "Improvement = 100·(PD+G − proposed)/PD+G of each aggregate index, per test.",
         "",
+        *_comparison_table(result.improvements, by_test=True),
+        "",
+        *([f"**Diagnosis.** {' '.join(improvements)}", ""] if improvements else []),
         *_fit_section(result, experiments),
         *_sensitivity_section(result),
-        "Conclusions: see `docs/paper-notes.md`.",
+        "The long form of these diagnoses, with the derivations: `docs/paper-notes.md`.",
         "",
     ]
-    atomic_write_text(out / "report.md", "\n".join(lines))
+    text = "\n".join(lines)
+    atomic_write_text(out / "report.md", text)
+    from .report_html import markdown_page
+
+    atomic_write_text(
+        out / "report.html", markdown_page(text, out, title="pdrbf-pin: reproduction report")
+    )
     summary = {
         "tables": {
             str(number): [
@@ -836,6 +1077,18 @@ def _write(result: Reproduction, experiments: dict[str, Experiment]) -> None:
         },
         "fit": {
             key: (value if math.isfinite(value) else None) for key, value in result.fit.items()
+        },
+        "roundoff": {
+            test: {
+                name: {
+                    "members": ensemble.size,
+                    "offset_rad": ensemble.offset,
+                    "diverged": ensemble.diverged,
+                    "chaotic": ensemble.chaotic,
+                }
+                for name, ensemble in ensembles.items()
+            }
+            for test, ensembles in result.ensembles.items()
         },
         "sensitivity": {
             test: [

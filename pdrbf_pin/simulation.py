@@ -490,13 +490,18 @@ class SimulationResult:
         ]
 
 
-def _initial_state(values: np.ndarray | None, n: int, name: str) -> np.ndarray:
+def _initial_state(values: np.ndarray | None, batch: int, n: int, name: str) -> np.ndarray:
+    """Each run's initial state ``(B, n)`` from ``(n,)`` (shared) or ``(B, n)`` (per run)."""
     if values is None:
-        return np.zeros(n)
-    array = np.asarray(values, dtype=float).copy()
-    if array.shape != (n,) or not np.all(np.isfinite(array)):
-        raise SimulationError(f"expected {n} finite values, got {array.tolist()}", field=name)
-    return array
+        return np.zeros((batch, n))
+    array = np.asarray(values, dtype=float)
+    if array.shape not in ((n,), (batch, n)) or not np.all(np.isfinite(array)):
+        shape = f"({n},) or ({batch}, {n})" if batch > 1 else f"({n},)"
+        raise SimulationError(
+            f"expected {shape} finite values, got shape {array.shape}: {array.tolist()}",
+            field=name,
+        )
+    return np.broadcast_to(array, (batch, n)).copy()  # C order, writable, the caller's kept
 
 
 LOG_LEVELS = ("full", "metrics")
@@ -612,7 +617,8 @@ def simulate(
             up for the batch (:meth:`Controller.start`) before the run.
         reference: Desired trajectory (``reference.n`` must equal the plants' n), shared.
         settings: Timing, integrator, divergence bound, delay.
-        q0, v0: Initial state [rad], [rad/s], ``(n,)``, shared; default zero (at rest).
+        q0, v0: Initial state [rad], [rad/s]: ``(n,)`` shared, or ``(B, n)`` one per run
+            (e.g. a round-off ensemble, :mod:`pdrbf_pin.roundoff`); default zero (at rest).
         disturbance: Torque added at the plant input, shared.
         name: Controller label in the result (default ``controller.kind``).
         log: ``"full"`` keeps every signal of every run; ``"metrics"`` keeps only the
@@ -658,8 +664,8 @@ def simulate(
                 field="sensing",
             )
         sensors = Sensors(sensing, batch, n, settings.control_period, sensing_seeds)
-    start_q = _initial_state(q0, n, "initial.q")
-    start_v = _initial_state(v0, n, "initial.v")
+    start_q = _initial_state(q0, batch, n, "initial.q")
+    start_v = _initial_state(v0, batch, n, "initial.v")
     samples, substeps, h = settings.samples, settings.substeps, settings.step
     count = samples + 1
     times = np.arange(count) * settings.control_period
@@ -684,8 +690,7 @@ def simulate(
     )
     applied = np.zeros((batch, n))
     controller.start(batch, threads)
-    q = np.tile(start_q, (batch, 1))
-    v = np.tile(start_v, (batch, 1))
+    q, v = start_q, start_v
     full = log == "full"
     stream = (
         MetricsStream(
@@ -908,7 +913,7 @@ def resolve_plant_step(
     bound = STABILITY_LIMIT[settings.integrator]
     period = settings.control_period
     why = (
-        f"the damping pole of joint {pole.joint!r}, λ = {pole.rate:.3g} 1/s,"
+        f"the damping pole of joint {pole.joint!r}, λ = {pole.rate:.3g} 1/s"
         if pole.rate > 0.0
         else "no joint damping or friction"
     )
@@ -916,7 +921,7 @@ def resolve_plant_step(
         substeps = max(1, math.ceil(period * pole.rate / (AUTO_MARGIN * bound)))
         if substeps > AUTO_MAX_SUBSTEPS:
             raise SimulationError(
-                f"{why} would need {substeps} plant steps per control period (at most "
+                f"{why}, would need {substeps} plant steps per control period (at most "
                 f"{AUTO_MAX_SUBSTEPS} are taken automatically): raise "
                 f"actuators.friction_velocity, turn actuators.friction off, or give plant_step",
                 field="plant_step",
@@ -931,7 +936,7 @@ def resolve_plant_step(
     if resolved.step * pole.rate > bound:
         substeps = math.ceil(period * pole.rate / (AUTO_MARGIN * bound))
         raise SimulationError(
-            f"plant step {resolved.step * 1e3:.4g} ms is unstable: {why} needs h ≤ "
+            f"plant step {resolved.step * 1e3:.4g} ms is unstable: {why}, needs h ≤ "
             f"{bound / pole.rate * 1e3:.3g} ms with {settings.integrator}; set plant_step = "
             f'{period / substeps:.6g} or "auto"',
             field="plant_step",

@@ -175,13 +175,13 @@ def _write_delay_sweep(sweep: DelaySweep, out_dir: str | Path) -> Path:
     atomic_write_text(out_dir / "delay_sweep.json", json.dumps(sweep.to_dict(), indent=2) + "\n")
     import textwrap
 
-    from .plots import TITLE_WIDTH
+    from .plots import TITLE_WIDTH, label
 
     title = f"{sweep.experiment}: ITAE against delay (gaps: diverged)"
     for name in sweep.itae:
         first = sweep.first_divergence(name)
         if first is not None:
-            note = f"{name} from {first[0]:g} ms: {first[1]}"
+            note = f"{label(name)} from {first[0]:g} ms: {first[1]}"
             title += "\n" + "\n".join(textwrap.wrap(note, TITLE_WIDTH))
     figure = line_figure(
         sweep.delays_ms,
@@ -620,7 +620,7 @@ def _write_montecarlo(result: MonteCarlo, out_dir: Path) -> None:
     import json
 
     from ._io import atomic_write_text
-    from .plots import histogram_figure, save_figure
+    from .plots import histogram_figure, label, save_figure
 
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=list(result.rows[0]), lineterminator="\n")
@@ -642,9 +642,12 @@ def _write_montecarlo(result: MonteCarlo, out_dir: Path) -> None:
             for name in result.controllers
         }
         if any(counts.values()):
-            diverged = ", ".join(f"{name} {count}" for name, count in counts.items() if count)
+            diverged = ", ".join(
+                f"{label(name)} {count}" for name, count in counts.items() if count
+            )
             title += f"\ndiverged (left out): {diverged} of {result.count}"
-        figure = histogram_figure(series, xlabel=f"ITAE improvement over {base} [%]", title=title)
+        xlabel = f"ITAE improvement over {label(base)} [%]"
+        figure = histogram_figure(series, xlabel=xlabel, title=title)
         save_figure(figure, out_dir / "improvement.png")
 
 

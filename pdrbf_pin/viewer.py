@@ -11,18 +11,30 @@ Scene. One arm per controller run (distinct colours), a translucent ghost arm fo
 desired trajectory, and each end effector's path drawn as a line. Arms are side by side
 (spaced along x, the camera looks along +y at the x-z plane) or overlaid. Geometry comes from
 the URDF's visuals through Pinocchio's ``MeshcatVisualizer``.
+
+Page. The live page and the saved one carry the same overlay (:func:`overlay_html`): a
+legend naming each arm's controller in its colour (diverged runs marked), the simulated time,
+play / pause / speed / loop controls and a time slider, and a small plot of each joint's
+error with a cursor at the shown time. The controls drive meshcat's animation of the whole run
+(``viewer.animator`` in the page), which both pages hold. The readout reads the time from a
+scene node, :data:`CLOCK_NODE`, that moves with the arms whoever moves them: the animation,
+or, on the live page, Python's :meth:`Viewer.show` / :meth:`Viewer.play`. A live page follows
+Python until its controls are touched, then plays the animation on its own (Python's frames
+are ignored) until its "live" button hands it back.
 """
 
 from __future__ import annotations
 
 import contextlib
+import html as html_text
 import io
+import json
 import math
 import queue
 import socket
 import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,7 +44,9 @@ import pinocchio as pin
 
 from ._io import SIGNATURE, check_output, toolkit_version, write_file
 from .errors import ModelError, PdrbfError, ResultsError
+from .metrics import divergence_note
 from .model import ArmModel
+from .plots import label
 from .simulation import RunResult
 
 #: RGBA colour of each controller's arm, by position in the run (matplotlib's tab10).
@@ -53,6 +67,14 @@ SHUTDOWN_TIMEOUT = 2.0
 #: Frames per second of the live playback and of the saved page's animation.
 LIVE_FPS = 30.0
 HTML_FPS = 25.0
+#: Scene node (under the visualizer's root) whose x coordinate [m as stored, read as s] is
+#: the time of the pose on screen: a node rather than page state, so that the animation and
+#: Python's live frames move it exactly as they move the arms, and the readout cannot drift.
+CLOCK_NODE = "clock"
+#: Playback speeds offered by the page's speed menu [× real time].
+SPEEDS = (0.1, 0.25, 0.5, 1.0, 2.0, 4.0)
+#: Points per line of the page's error plot at most (the page stays small for long runs).
+ERROR_PLOT_POINTS = 300
 
 
 class ViewerError(PdrbfError):
@@ -130,14 +152,24 @@ class ViewerServer:
         host, port: Where the web page is served.
         zmq_url: Where Python clients send scene commands (always on 127.0.0.1).
         note: A message for the user when the default port was busy.
+        overlay: HTML added at the end of the served page's body (the :class:`Viewer` puts
+            its legend and controls there); read at each request.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int | None = None):
         self.host = host
         self.port, self.note = choose_port(host, port)
         self.zmq_url = f"tcp://127.0.0.1:{_free_loopback_port()}"
+        self.overlay = ""
         self._thread: threading.Thread | None = None
         self._bridge: Any = None
+
+    def index_page(self) -> str:
+        """meshcat's page with :attr:`overlay` at the end of its body."""
+        from meshcat.servers import zmqserver
+
+        page = (Path(zmqserver.VIEWER_ROOT) / zmqserver.VIEWER_HTML).read_text(encoding="utf-8")
+        return _with_overlay(page, self.overlay)
 
     @property
     def web_url(self) -> str:
@@ -161,7 +193,7 @@ class ViewerServer:
 
         asyncio.set_event_loop(asyncio.new_event_loop())
         try:
-            self._bridge = _bound_bridge(self.host, self.port, self.zmq_url)
+            self._bridge = _bound_bridge(self.host, self.port, self.zmq_url, self.index_page)
         except BaseException as exc:  # reported to the starting thread
             ready.put(exc)
             return
@@ -207,10 +239,18 @@ class ViewerServer:
         self.close()
 
 
-def _bound_bridge(host: str, port: int, zmq_url: str) -> Any:
-    """A ``ZMQWebSocketBridge`` whose web server listens on ``host`` only."""
+def _bound_bridge(host: str, port: int, zmq_url: str, index: Callable[[], str]) -> Any:
+    """A ``ZMQWebSocketBridge`` whose web server listens on ``host`` only and serves
+    ``index()`` as its page."""
     import tornado.web
     from meshcat.servers import zmqserver
+
+    class IndexHandler(tornado.web.RequestHandler):
+        # The page is built per request: the overlay is set after the server starts.
+        def get(self) -> None:
+            self.set_header("Content-Type", "text/html; charset=utf-8")
+            self.set_header("Cache-Control", "no-store")
+            self.write(index())
 
     class BoundApplication(tornado.web.Application):
         http_server: Any = None
@@ -232,6 +272,7 @@ def _bound_bridge(host: str, port: int, zmq_url: str) -> Any:
         def make_app(self) -> Any:
             return BoundApplication(
                 [
+                    (r"/static/(?:index\.html)?", IndexHandler),
                     (
                         r"/static/(.*)",
                         zmqserver.StaticFileHandlerNoCache,
@@ -433,21 +474,26 @@ class ArmScene:
         return min(len(track.t) - 1, max(0, int(np.searchsorted(track.t, t))))
 
     def show(self, t: float) -> None:
-        """Pose every arm at time ``t`` [s] (the nearest recorded sample)."""
+        """Pose every arm at time ``t`` [s] (the nearest recorded sample), and move the page's
+        clock there."""
         for name, viz in self._viz.items():
             track = self._track_of(name)
             viz.display(track.q[self.sample_index(track, t)])
+        self.visualizer[CLOCK_NODE].set_transform(_clock(min(max(t, 0.0), self.duration)))
 
     def animation(self, fps: float = HTML_FPS) -> Any:
-        """A meshcat ``Animation`` of the whole run at ``fps`` frames per second."""
+        """A meshcat ``Animation`` of the whole run at ``fps`` frames per second; its clip
+        time is the simulated time [s] (frame k at k / fps), and it moves the clock too."""
         from meshcat.animation import Animation
         from pinocchio.visualize.meshcat_visualizer import applyScalingOnHomegeneousTransform
 
+        _check_fps(fps)
         animation = Animation(default_framerate=fps)
         frames = math.floor(self.duration * fps) + 1
         for frame_index in range(frames):
             t = frame_index / fps
             with animation.at_frame(self.visualizer, frame_index) as frame:
+                frame[CLOCK_NODE].set_transform(_clock(t))
                 for name, viz in self._viz.items():
                     track = self._track_of(name)
                     pin.forwardKinematics(
@@ -473,6 +519,16 @@ def _signed(page: str) -> str:
         return comment + "\n" + page
     end = head + len("<head>")
     return page[:end] + comment + page[end:]
+
+
+def _check_fps(fps: float) -> None:
+    if not (math.isfinite(fps) and fps > 0):
+        raise ViewerError(f"expected a positive frame rate, got {fps}", field="fps")
+
+
+def _clock(t: float) -> np.ndarray:
+    """The clock node's transform at time ``t`` [s]: a translation of ``t`` along x."""
+    return _translation(np.array([t, 0.0, 0.0]))
 
 
 def _translation(offset: np.ndarray) -> np.ndarray:
@@ -522,6 +578,314 @@ class Recording:
         return tracks, Track("desired", GHOST_COLOUR, first.t, first.q_d)
 
 
+# ---------------------------------------------------------------------------- the page
+
+
+def legend_entries(recording: Recording) -> list[dict[str, str]]:
+    """One legend entry per arm: ``name``, ``kind`` (``"run"``, or ``"ghost"`` for the
+    desired trajectory, last), ``label`` (the toolkit's controller label), ``colour`` (CSS)
+    and ``note`` (when and why it diverged; empty when it did not)."""
+    tracks, ghost = recording.tracks()
+    entries = []
+    for track in tracks:
+        run = recording.runs[track.name]
+        note = divergence_note(run.diverged_at, run.reason) if run.diverged else ""
+        entries.append(
+            {
+                "name": track.name,
+                "kind": "run",
+                "label": label(track.name),
+                "colour": _css(track.colour),
+                "note": note,
+            }
+        )
+    entries.append(
+        {
+            "name": ghost.name,
+            "kind": "ghost",
+            "label": "desired trajectory",
+            "colour": _css(ghost.colour),
+            "note": "",
+        }
+    )
+    return entries
+
+
+def overlay_html(recording: Recording, *, live: bool, autoplay: bool) -> str:
+    """The legend, time readout, controls and error plot added to a page (module docstring).
+
+    Args:
+        recording: The runs shown (for the legend, the duration and the errors).
+        live: A page of the live server: it follows Python's frames until its controls are
+            used, and has a "live" button to follow them again.
+        autoplay: Start the animation when the page opens (the saved page).
+    """
+    duration = max(float(run.t[-1]) for run in recording.runs.values())
+    title = recording.directory.name if recording.directory is not None else ""
+    rows = []
+    for entry in legend_entries(recording):
+        ghost = entry["kind"] == "ghost"
+        note = (
+            f'<div class="pdrbf-note">{html_text.escape(entry["note"])}</div>'
+            if entry["note"]
+            else ""
+        )
+        rows.append(
+            f'<div class="pdrbf-entry{" pdrbf-diverged" if note else ""}"'
+            f' data-name="{html_text.escape(entry["name"])}">'
+            f'<span class="pdrbf-swatch{" pdrbf-ghost" if ghost else ""}"'
+            f' style="background:{entry["colour"]}"></span>'
+            f'<span class="pdrbf-label">{html_text.escape(entry["label"])}</span>'
+            f"{' (diverged)' if note else ''}{note}</div>"
+        )
+    speeds = "".join(
+        f'<option value="{speed:g}"{" selected" if speed == 1.0 else ""}>{speed:g}×</option>'
+        for speed in SPEEDS
+    )
+    live_button = (
+        '<button id="pdrbf-live" class="pdrbf-on" title="follow the Python session">live</button>'
+        if live
+        else ""
+    )
+    heading = f'<div class="pdrbf-title">{html_text.escape(title)}</div>' if title else ""
+    plot, plot_geometry = _error_plot(recording, duration)
+    config = {
+        "duration": duration,
+        "live": live,
+        "autoplay": autoplay,
+        "clock": CLOCK_NODE,
+        "arms": "/meshcat/arms/",
+        "plot": plot_geometry,
+    }
+    script = _OVERLAY_JS.replace("__CONFIG__", json.dumps(config).replace("<", "\\u003c"))
+    return (
+        f"<style>{_OVERLAY_CSS}</style>\n"
+        '<div id="pdrbf-overlay">'
+        f'<div id="pdrbf-legend" class="pdrbf-panel">{heading}{"".join(rows)}</div>'
+        f'<div id="pdrbf-errors" class="pdrbf-panel">{plot}</div>'
+        '<div id="pdrbf-controls" class="pdrbf-panel">'
+        '<button id="pdrbf-play" title="play / pause (space)">▶ play</button>'
+        f'<input id="pdrbf-scrub" type="range" min="0" max="{duration:.6g}" step="0.01"'
+        ' value="0" aria-label="time">'
+        '<span id="pdrbf-time">t = 0.00 s</span>'
+        f'<span class="pdrbf-of">/ {duration:.2f} s</span>'
+        f'<label>speed <select id="pdrbf-speed">{speeds}</select></label>'
+        '<label><input id="pdrbf-loop" type="checkbox"> loop</label>'
+        f"{live_button}</div></div>\n"
+        f"<script>{script}</script>\n"
+    )
+
+
+def _error_plot(recording: Recording, duration: float) -> tuple[str, dict[str, float]]:
+    """An SVG of each joint's error e = q_d - q [rad] over time (one panel per joint, one
+    line per run in its arm's colour), and where its time axis lies (for the cursor)."""
+    tracks, _ = recording.tracks()
+    n = next(iter(recording.runs.values())).n
+    width, left, right = 300.0, 46.0, 6.0
+    panel = 46.0 if n <= 3 else 28.0
+    span = max(duration, 1e-9)
+    parts = []
+    for joint in range(n):
+        top = 14.0 + joint * panel
+        errors = [recording.runs[track.name].error[:, joint] for track in tracks]
+        # Zero is always in range: the lines are read against it.
+        finite = np.concatenate([e[np.isfinite(e)] for e in errors] + [np.zeros(1)])
+        low, high = float(finite.min()), float(finite.max())
+        if high - low < 1e-9:
+            low, high = low - 1e-3, high + 1e-3
+        parts.append(
+            f'<rect x="{left}" y="{top}" width="{width - left - right}" height="{panel - 6.0}"'
+            ' class="pdrbf-frame"/>'
+            f'<text x="{left - 4}" y="{top + 8}" text-anchor="end">{high:.2g}</text>'
+            f'<text x="{left - 4}" y="{top + panel - 6}" text-anchor="end">{low:.2g}</text>'
+            f'<text x="{left + 4}" y="{top + 10}">joint {joint + 1}</text>'
+        )
+        for track, error in zip(tracks, errors, strict=True):
+            t = recording.runs[track.name].t
+            keep = np.arange(0, len(t), max(1, math.ceil(len(t) / ERROR_PLOT_POINTS)))
+            keep = keep[np.isfinite(error[keep])]
+            xs = left + (width - left - right) * t[keep] / span
+            ys = top + (panel - 6.0) * (high - error[keep]) / (high - low)
+            points = " ".join(f"{a:.1f},{b:.1f}" for a, b in zip(xs, ys, strict=True))
+            parts.append(
+                f'<polyline points="{points}" fill="none" stroke="{_css(track.colour)}"'
+                ' stroke-width="1.2"/>'
+            )
+    height = 14.0 + n * panel + 4.0
+    parts.append(
+        f'<line id="pdrbf-cursor" x1="{left}" x2="{left}" y1="12" y2="{height - 8}"'
+        ' stroke="#222" stroke-width="1"/>'
+    )
+    svg = (
+        f'<svg width="{width:g}" height="{height:g}" viewBox="0 0 {width:g} {height:g}">'
+        '<text x="2" y="10" class="pdrbf-heading">error q_d − q [rad]</text>'
+        f"{''.join(parts)}</svg>"
+    )
+    return svg, {"left": left, "width": width - left - right}
+
+
+def _with_overlay(page: str, overlay: str) -> str:
+    """``page`` with ``overlay`` just before its closing body tag."""
+    if not overlay:
+        return page
+    end = page.rfind("</body>")
+    if end < 0:
+        return page + overlay
+    return page[:end] + overlay + page[end:]
+
+
+def _css(colour: tuple[float, float, float, float]) -> str:
+    red, green, blue = (round(255 * c) for c in colour[:3])
+    return f"rgba({red}, {green}, {blue}, {colour[3]:g})"
+
+
+_OVERLAY_CSS = """
+#pdrbf-overlay { position: fixed; inset: 0; pointer-events: none; z-index: 10;
+  font: 13px/1.35 system-ui, -apple-system, "Segoe UI", sans-serif; color: #222; }
+#pdrbf-overlay .pdrbf-panel { position: absolute; pointer-events: auto;
+  background: rgba(255, 255, 255, 0.88); border-radius: 6px; padding: 6px 10px;
+  box-shadow: 0 1px 4px rgba(0, 0, 0, 0.25); }
+#pdrbf-legend { top: 10px; left: 10px; max-width: 40vw; }
+#pdrbf-legend .pdrbf-title { font-weight: 600; margin-bottom: 2px; }
+#pdrbf-legend .pdrbf-entry { white-space: nowrap; }
+#pdrbf-legend .pdrbf-swatch { display: inline-block; width: 14px; height: 14px;
+  border-radius: 3px; margin-right: 6px; vertical-align: -2px; }
+#pdrbf-legend .pdrbf-ghost { border: 1px dashed #666; box-sizing: border-box; }
+#pdrbf-legend .pdrbf-diverged { color: #a00; }
+#pdrbf-legend .pdrbf-note { font-size: 11px; margin-left: 20px; white-space: normal; }
+#pdrbf-errors { left: 10px; bottom: 58px; padding: 4px 6px; }
+#pdrbf-errors svg { display: block; font-size: 10px; }
+#pdrbf-errors .pdrbf-frame { fill: none; stroke: #bbb; }
+#pdrbf-errors .pdrbf-heading { font-weight: 600; }
+#pdrbf-controls { left: 10px; right: 10px; bottom: 10px; display: flex;
+  align-items: center; gap: 10px; }
+#pdrbf-controls button { min-width: 5.5em; }
+#pdrbf-controls #pdrbf-live.pdrbf-on { background: #c62828; color: #fff; }
+#pdrbf-scrub { flex: 1; }
+#pdrbf-time { font-variant-numeric: tabular-nums; min-width: 6.2em; text-align: right;
+  font-weight: 600; }
+#pdrbf-controls .pdrbf-of { margin-left: -6px; }
+"""
+
+# The page's side: every frame, the readout, slider and cursor show the clock node's time;
+# the controls drive meshcat's Animator (play, pause, seek, mixer.timeScale).
+_OVERLAY_JS = """
+(function () {
+  "use strict";
+  var config = __CONFIG__;
+  var $ = function (id) { return document.getElementById(id); };
+  var play = $("pdrbf-play"), scrub = $("pdrbf-scrub"), readout = $("pdrbf-time"),
+    speed = $("pdrbf-speed"), loop = $("pdrbf-loop"), live = $("pdrbf-live"),
+    cursor = $("pdrbf-cursor");
+  var state = {follow: config.live, ready: false, dragging: false, mixer: null,
+    playing: false, started: false, dropped: 0};
+  // The page's handle for the console and the tests: pdrbf.seek(t), pdrbf.toggle(),
+  // pdrbf.time(), pdrbf.follow (a live page following Python).
+  window.pdrbf = state;
+
+  function animator() { return window.viewer ? window.viewer.animator : undefined; }
+  function loaded() { var a = animator(); return a !== undefined && a.actions.length > 0; }
+  function clockTime() {
+    return window.viewer.scene_tree.find(["meshcat", config.clock]).object.position.x;
+  }
+  function seek(t) {
+    if (!loaded()) { return; }
+    var a = animator();
+    t = Math.max(0, Math.min(a.duration, Number(t)));
+    // An animation loaded paused has inactive actions, which the mixer skips: activate them
+    // (this starts no clock; only meshcat's play() does).
+    a.actions.forEach(function (action) { action.play(); });
+    a.seek(t);
+    a.display_progress(t);  // meshcat's own time slider too
+  }
+  function takeControl() {
+    if (!state.follow || !loaded()) { return; }
+    state.follow = false;  // from here Python's frames are ignored (see handle_command)
+    if (live) { live.classList.remove("pdrbf-on"); }
+    animator().pause();
+    seek(clockTime());
+  }
+  function toggle() {
+    if (!loaded()) { return; }
+    takeControl();
+    var a = animator();
+    if (a.playing) { a.pause(); } else { a.play(); }
+  }
+  state.seek = function (t) { takeControl(); seek(t); };
+  state.toggle = toggle;
+  state.time = clockTime;
+
+  play.addEventListener("click", toggle);
+  scrub.addEventListener("input", function () {
+    takeControl(); state.dragging = true; seek(scrub.value);
+  });
+  scrub.addEventListener("change", function () { state.dragging = false; });
+  speed.addEventListener("change", function () {
+    var a = animator();
+    if (a) { a.mixer.timeScale = Number(speed.value); }
+  });
+  if (live) {
+    live.addEventListener("click", function () {
+      if (loaded()) { animator().pause(); }
+      state.follow = true;
+      live.classList.add("pdrbf-on");
+    });
+  }
+  document.addEventListener("keydown", function (event) {
+    if (event.code === "Space" && event.target === document.body) {
+      event.preventDefault(); toggle();
+    }
+  });
+
+  function install() {
+    if (config.live) {
+      // While the page plays on its own, Python's poses of the arms and clock would fight
+      // the animation: drop them (everything else still goes through).
+      var viewer = window.viewer, original = viewer.handle_command.bind(viewer);
+      viewer.handle_command = function (cmd) {
+        if (!state.follow && cmd.type === "set_transform" &&
+            (cmd.path.indexOf(config.arms) === 0 || cmd.path === "/meshcat/" + config.clock)) {
+          state.dropped += 1;
+          return;
+        }
+        original(cmd);
+      };
+    }
+    state.ready = true;
+  }
+
+  function update() {
+    if (!window.viewer) { return; }
+    if (!state.ready) { install(); }
+    var a = animator();
+    if (loaded() && a.mixer !== state.mixer) {  // meshcat makes a new mixer per animation
+      state.mixer = a.mixer;
+      a.mixer.timeScale = Number(speed.value);
+      if (config.autoplay && !state.started) { state.started = true; a.play(); }
+    }
+    var t = clockTime();
+    readout.textContent = "t = " + t.toFixed(2) + " s";
+    if (!state.dragging) { scrub.value = t; }
+    if (cursor) {
+      var x = config.plot.left + config.plot.width * Math.min(1, t / (config.duration || 1));
+      cursor.setAttribute("x1", x); cursor.setAttribute("x2", x);
+    }
+    var playing = !state.follow && loaded() && a.playing;
+    // meshcat resets every action to 0 when the clip ends: that, not a pause, loops.
+    if (state.playing && !playing && loop.checked &&
+        a.actions.every(function (action) { return action.time === 0; })) {
+      a.play(); playing = true;
+    }
+    state.playing = playing;
+    play.textContent = playing ? "❚❚ pause" : "▶ play";
+  }
+  function frame() { requestAnimationFrame(frame); update(); }
+  update();  // the saved page's animation is already loaded: start it at once
+  requestAnimationFrame(frame);
+})();
+"""
+
+
 class Viewer:
     """Play recorded runs in meshcat: the notebook and CLI entry point.
 
@@ -555,6 +919,8 @@ class Viewer:
         self.server = ViewerServer(host, port)
         self.scene: ArmScene | None = None
         self._visualizer: Any = None
+        self._animations: dict[float, Any] = {}  # by frame rate [1/s]
+        self._shown_fps: float | None = None  # the animation the live page holds
 
     @classmethod
     def for_result(cls, arm: ArmModel, runs: Mapping[str, RunResult], **kwargs: Any) -> Viewer:
@@ -568,6 +934,7 @@ class Viewer:
     def start(self) -> Viewer:
         import meshcat
 
+        self.server.overlay = overlay_html(self.recording, live=True, autoplay=False)
         self.server.start()
         try:
             with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL
@@ -577,6 +944,8 @@ class Viewer:
                 self._visualizer, self.recording.arm, tracks, ghost, self.layout, self.geometry
             )
             self.scene.show(0.0)
+            # The live page's controls play this animation in the browser.
+            self._show_animation(HTML_FPS)
         except BaseException:
             self.close()
             raise
@@ -615,10 +984,26 @@ class Viewer:
                 return
 
     def html(self, fps: float = HTML_FPS) -> str:
-        """A self-contained page of the scene with the whole run as an animation."""
-        scene = self._scene()
-        self._visualizer.set_animation(scene.animation(fps), play=True, repetitions=0)
-        return _signed(str(self._visualizer.static_html()))
+        """A self-contained page of the scene with the whole run as an animation at ``fps``
+        frames per second, with the legend, time readout and controls; it plays when
+        opened."""
+        _check_fps(fps)
+        self._show_animation(fps)
+        page = _with_overlay(
+            str(self._visualizer.static_html()),
+            overlay_html(self.recording, live=False, autoplay=True),
+        )
+        return _signed(page)
+
+    def _show_animation(self, fps: float) -> None:
+        """Load the run's animation at ``fps`` [1/s] into the scene, paused (the page's
+        controls, or its autoplay, start it)."""
+        if self._shown_fps == fps:
+            return
+        if fps not in self._animations:
+            self._animations[fps] = self._scene().animation(fps)
+        self._visualizer.set_animation(self._animations[fps], play=False, repetitions=1)
+        self._shown_fps = fps
 
     def save_html(self, path: str | Path, fps: float = HTML_FPS, *, force: bool = False) -> Path:
         """Write :meth:`html` to ``path`` atomically.

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 from conftest import REPO
@@ -105,3 +106,138 @@ def test_sinusoid_diagnosis_slow_sine_started_on_the_reference():
     assert all(abs(row.relative_difference) < 0.08 for row in rows), [
         (r.quantity, r.relative_difference) for r in rows
     ]
+
+
+def _section(report: str, heading: str) -> str:
+    start = report.index(heading)
+    end = report.find("\n## ", start + 1)
+    return report[start : end if end >= 0 else None]
+
+
+def _diagnosis(section: str) -> str:
+    line = next(line for line in section.splitlines() if line.startswith("**Diagnosis.**"))
+    return line.removeprefix("**Diagnosis.**").strip()
+
+
+def test_every_table_is_followed_by_a_diagnosis_with_numbers(reproduction):
+    report = (reproduction.out_dir / "report.md").read_text()
+    for number in (4, 5, 6, 8, 9):
+        text = _diagnosis(_section(report, f"## Table {number}"))
+        sentences = re.split(r"(?<=[.)])\s+(?=[A-Z])", text)
+        assert 2 <= len(sentences) <= 5, (number, sentences)
+        assert len(re.findall(r"\d+\.\d+", text)) >= 3, text
+    assert "Conclusions: see" not in report
+
+
+def test_diagnosis_numbers_come_from_the_runs(reproduction):
+    """The sentences quote the computed values, not the paper's or typed-in ones."""
+    report = (reproduction.out_dir / "report.md").read_text()
+    disturbance = reproduction.runs["disturbance"].runs
+    itae = disturbance["pdg"].metrics.aggregate.itae
+    text = _diagnosis(_section(report, "## Table 6"))
+    assert f"the run gives {itae:.4g}" in text
+    tau_nn = disturbance["pdg_rbfnn"].result.signals["tau_nn"][-1000:].mean(axis=0)
+    assert f"τ_NN ends at [{tau_nn[0]:.3g}, {tau_nn[1]:.3g}] N·m" in text
+    uncertainty = reproduction.runs["uncertainty"].runs["pdg"].result
+    final = uncertainty.error[uncertainty.t >= uncertainty.t[-1] - 1.0].mean(axis=0)
+    assert f"its run ends at [{final[0]:.3g}, {final[1]:.3g}] rad" in report
+
+
+def test_figures_are_described(reproduction):
+    report = (reproduction.out_dir / "report.md").read_text()
+    sinusoid = _section(report, "## Table 5")
+    assert "loses the reference from t ≈" in sinusoid
+    assert "the weights drift" in sinusoid
+    disturbance = _section(report, "## Table 6")
+    assert "pushes it toward the target" in disturbance
+    table6 = reproduction.runs["disturbance"].runs["pdg_rbfnn"].metrics.aggregate.itae
+    table4 = reproduction.runs["step"].runs["pdg_rbfnn"].metrics.aggregate.itae
+    assert ("which is why" in disturbance) is (table6 < table4)
+    for number in (5, 6, 7, 8):
+        assert f"**What Figure {number} shows.**" in report
+
+
+def test_table9_names_its_tests_and_units(reproduction):
+    report = (reproduction.out_dir / "report.md").read_text()
+    table9 = _section(report, "## Table 9")
+    assert "| test | index | paper [%] | reproduced [%] | rel. diff. [%] |" in table9
+    rows = [line for line in table9.splitlines() if line.startswith("| ") and "ITAE" in line]
+    assert [row.split("|")[1].strip() for row in rows] == list(TESTS)
+    for number in (4, 5, 6, 8):
+        assert "rel. diff. [%]" in _section(report, f"## Table {number}")
+
+
+def test_chaotic_and_reproducible_runs_are_told_apart(reproduction):
+    """The 1 Hz sinusoid's proposed run is marked chaotic with mean ± spread; the step test's
+    values are called reproducible."""
+    report = (reproduction.out_dir / "report.md").read_text()
+    sinusoid = _section(report, "## Table 5")
+    assert "chaotic: the value is reproducible only to ±" in sinusoid
+    proposed = [row for row in reproduction.comparisons if row.test == "sinusoid"]
+    chaotic = [row for row in proposed if row.chaotic]
+    assert {row.controller for row in chaotic} == {"pdg_rbfnn"}
+    for row in chaotic:
+        assert row.spread is not None
+        assert " ± " in row.shown
+        assert f"| {row.shown} |" in sinusoid
+        assert row.value == pytest.approx(row.spread.mean, rel=1e-12)
+    step = _section(report, "## Table 4")
+    assert "these values are reproducible" in step
+    assert "chaotic" not in step
+    summary = json.loads((reproduction.out_dir / "reproduction.json").read_text())
+    assert summary["roundoff"]["sinusoid"]["pdg_rbfnn"]["chaotic"] is True
+    assert summary["roundoff"]["step"]["pdg"]["chaotic"] is False
+
+
+def test_html_report_is_one_self_contained_file(reproduction):
+    page = (reproduction.out_dir / "report.html").read_text()
+    assert page.startswith("<!DOCTYPE html>")
+    assert page.count('src="data:image/png;base64,') == 4
+    assert 'src="figure' not in page
+    assert "http://" not in page
+    assert "https://" not in page
+    assert "<table>" in page
+    assert "Diagnosis." in page
+
+
+def test_a_diverged_test_is_reported_as_such(tmp_path):
+    """With the sinusoid run at a 50 ms control period (it diverges), its table rows, its
+    Table 9 rows and its diagnosis say so, and no number of it appears as a result."""
+    folder = tmp_path / "paper"
+    folder.mkdir()
+    urdf = (REPO / "urdf" / "arm2dof.urdf").resolve()
+    table7 = (REPO / "urdf" / "arm2dof_table7.urdf").resolve()
+    for test in TESTS:
+        text = (PAPER / f"{test}.toml").read_text()
+        text = text.replace('"../../urdf/arm2dof.urdf"', f'"{urdf}"')
+        text = text.replace('"../../urdf/arm2dof_table7.urdf"', f'"{table7}"')
+        if test == "sinusoid":
+            text = text.replace("control_period = 0.001", "control_period = 0.05")
+        (folder / f"{test}.toml").write_text(text)
+    result = reproduce(
+        tmp_path / "out", experiments_dir=folder, sensitivity=False, roundoff=3, jobs=1
+    )
+    assert set(result.runs["sinusoid"].diverged) == {"pdg", "pdg_rbfnn"}
+    report = (tmp_path / "out" / "report.md").read_text()
+    table5 = _section(report, "## Table 5")
+    rows = [
+        line
+        for line in table5.splitlines()
+        if line.startswith("| PD+G") or line.startswith("| Proposed")
+    ]
+    assert len(rows) == 8
+    assert all("diverged at t = " in row and "**≠**" in row for row in rows)
+    text = _diagnosis(table5)
+    assert text.startswith("0 of 8 values are within 5 % of the paper")
+    assert "PD+G and Proposed diverged (PD+G diverged at t = " in text
+    assert "no value of theirs is a result" in text
+    assert (
+        "Round-off: every one of 3 runs whose q(0) differs by up to 1e-12 rad diverges too" in text
+    )
+    assert "chaotic" not in text
+    assert "reproducible" not in text
+    table9 = _section(report, "## Table 9")
+    sinusoid = [line for line in table9.splitlines() if line.startswith("| sinusoid")]
+    assert all("diverged at t = " in line for line in sinusoid)
+    summary = json.loads((tmp_path / "out" / "reproduction.json").read_text())
+    assert all(row["reproduced"] is None for row in summary["tables"]["5"])

@@ -329,3 +329,151 @@ def test_cli_html_and_bad_input(results_dir, tmp_path):
         assert bad.returncode == 2
         assert message in bad.stderr
         assert "Traceback" not in bad.stderr
+
+
+# ---------------------------------------------------------------------------- the overlay
+
+LABELS = ("PD+G", "PD+G+RBFNN (proposed)")
+#: Two renders show different poses when more than DIFFERENT_PIXELS pixels differ by more
+#: than CHANGED (0-1 per channel; the arms sweep thousands of pixels between the scrubbed
+#: times); two renders of the same time may differ by SAME_MAX at most (a PNG level or two).
+CHANGED = 0.1
+DIFFERENT_PIXELS = 500
+SAME_MAX = 2.0 / 255.0
+
+
+def changed_pixels(first: np.ndarray, second: np.ndarray) -> int:
+    return int(np.count_nonzero(np.abs(first - second).max(axis=2) > CHANGED))
+
+
+def scrub_to(page, t: float) -> np.ndarray:
+    """Move the page's time slider to ``t`` [s] as a user would (an ``input`` event), wait for
+    the readout and a rendered frame, and screenshot the scene with the overlay hidden."""
+    page.evaluate(
+        "t => { const s = document.getElementById('pdrbf-scrub'); s.value = t;"
+        " s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change')); }",
+        t,
+    )
+    page.wait_for_function(
+        "text => document.getElementById('pdrbf-time').textContent === text",
+        arg=f"t = {t:.2f} s",
+        timeout=10_000,
+    )
+    return scene_screenshot(page)
+
+
+def scene_screenshot(page) -> np.ndarray:
+    """The 3D scene only: the overlay (whose readout and slider move too) hidden."""
+    page.evaluate(
+        "() => new Promise(done => requestAnimationFrame(() => requestAnimationFrame(done)))"
+    )
+    page.evaluate("document.getElementById('pdrbf-overlay').style.visibility = 'hidden'")
+    image = browser.screenshot(page)
+    page.evaluate("document.getElementById('pdrbf-overlay').style.visibility = ''")
+    return image
+
+
+def readout(page) -> float:
+    text = page.inner_text("#pdrbf-time")
+    assert text.startswith("t = "), text
+    assert text.endswith(" s"), text
+    return float(text[4:-2])
+
+
+def assert_legend(page):
+    legend = page.inner_text("#pdrbf-legend")
+    for name in (*LABELS, "desired trajectory"):
+        assert name in legend, legend
+    swatches = page.eval_on_selector_all(
+        "#pdrbf-legend .pdrbf-swatch", "els => els.map(e => getComputedStyle(e).backgroundColor)"
+    )
+    for swatch, colour in zip(swatches, (BLUE, RED), strict=False):
+        assert swatch == "rgb({}, {}, {})".format(*(round(255 * c) for c in colour)), swatches
+
+
+def test_saved_page_legend_time_and_scrubbing(context, results_dir, tmp_path):
+    with Viewer(Recording.load(results_dir)) as viewer:
+        page_path = viewer.save_html(tmp_path / "step.html")
+    page = context.new_page()
+    page.goto(page_path.as_uri())
+    page.wait_for_function("window.pdrbf !== undefined && pdrbf.started", timeout=20_000)
+    assert_legend(page)
+    # Playing at 0.1× (the 2 s run lasts 20 s), the readout advances.
+    page.select_option("#pdrbf-speed", "0.1")
+    assert page.evaluate("viewer.animator.mixer.timeScale") == pytest.approx(0.1)
+    if page.inner_text("#pdrbf-play").startswith("▶"):  # the run had ended: play it again
+        page.click("#pdrbf-play")
+    first = readout(page)
+    page.wait_for_function(
+        f"parseFloat(document.getElementById('pdrbf-time').textContent.slice(4)) > {first}",
+        timeout=10_000,
+    )
+    page.click("#pdrbf-play")  # pause
+    assert page.inner_text("#pdrbf-play") == "▶ play"
+    assert not page.evaluate("viewer.animator.playing")
+    early = scrub_to(page, 0.5)
+    late = scrub_to(page, 1.8)  # joint 2 has stepped at t = 1 s
+    again = scrub_to(page, 0.5)
+    page.close()
+    assert_arms_drawn(early)
+    assert_arms_drawn(late)
+    assert changed_pixels(early, late) > DIFFERENT_PIXELS
+    assert np.abs(early - again).max() <= SAME_MAX
+
+
+def test_live_page_legend_follows_python_and_takes_over(context, results_dir):
+    with Viewer(Recording.load(results_dir)) as viewer:
+        page = context.new_page()
+        page.goto(viewer.url)
+        assert wait_until(lambda: viewer.connections == 1, timeout=20)
+        page.wait_for_function(
+            "window.pdrbf !== undefined && viewer.animator.actions.length > 0", timeout=20_000
+        )
+        assert_legend(page)
+        assert page.inner_text("#pdrbf-live") == "live"
+        viewer.show(1.25)  # Python drives the page: the readout follows
+        page.wait_for_function(
+            "document.getElementById('pdrbf-time').textContent === 't = 1.25 s'",
+            timeout=10_000,
+        )
+        following = scene_screenshot(page)
+        scrubbed = scrub_to(page, 0.3)  # the page's slider takes over from Python
+        assert not page.evaluate("pdrbf.follow")
+        viewer.show(1.6)  # ignored while the page plays on its own
+        page.wait_for_function("pdrbf.dropped > 0", timeout=10_000)
+        assert readout(page) == pytest.approx(0.3)
+        page.click("#pdrbf-live")  # follow Python again
+        viewer.show(1.6)
+        page.wait_for_function(
+            "document.getElementById('pdrbf-time').textContent === 't = 1.60 s'",
+            timeout=10_000,
+        )
+        page.close()
+    assert_arms_drawn(scrubbed)
+    assert changed_pixels(following, scrubbed) > DIFFERENT_PIXELS
+
+
+def test_overlay_marks_diverged_runs_and_escapes_names(results_dir):
+    from dataclasses import replace
+
+    from pdrbf_pin.viewer import overlay_html
+
+    recording = Recording.load(results_dir)
+    pdg = recording.runs["pdg"]
+    recording.runs = {
+        "pdg": replace(pdg, diverged=True, diverged_at=0.75, reason="|q̇| too large"),
+        "<b>mine</b>": recording.runs["pdg_rbfnn"],
+    }
+    page = overlay_html(recording, live=False, autoplay=True)
+    assert "PD+G</span> (diverged)" in page
+    assert "diverged at t = 0.75 s (|q̇| too large)" in page
+    assert "&lt;b&gt;mine&lt;/b&gt;" in page
+    assert "<b>mine</b>" not in page
+
+
+def test_bad_frame_rate(results_dir, tmp_path):
+    with Viewer(Recording.load(results_dir)) as viewer:
+        for fps in (0.0, -1.0, float("nan")):
+            with pytest.raises(ViewerError, match=r"^fps: expected a positive frame rate, got"):
+                viewer.save_html(tmp_path / "page.html", fps=fps)
+    assert not (tmp_path / "page.html").exists()

@@ -132,12 +132,15 @@ def run_on_plants(
     *,
     threads: int = 1,
     samples: Sequence[int] | None = None,
+    q0: np.ndarray | None = None,
 ) -> SimulationResult:
     """Controller ``name`` of ``setup`` on every plant of ``plants`` in lock-step, with the
-    metrics streamed (no trajectories kept): the run of a Monte Carlo batch or a robust score.
+    metrics streamed (no trajectories kept): the run of a Monte Carlo batch, a robust score
+    or a round-off ensemble.
 
     ``samples``: each run's sample index, which seeds its sensor noise (child i of the
     ``[sensing]`` seed), so a run's noise does not depend on the batch it ran in.
+    ``q0``: initial positions [rad], ``(B, n)`` one per run (default: the setup's).
     """
     seeds = None
     if setup.sensing is not None:
@@ -149,7 +152,7 @@ def run_on_plants(
         setup.controller(name),
         setup.reference,
         setup.settings,
-        q0=setup.q0,
+        q0=setup.q0 if q0 is None else q0,
         v0=setup.v0,
         disturbance=setup.disturbance,
         name=name,

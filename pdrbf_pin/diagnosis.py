@@ -1,0 +1,684 @@
+"""The reproduction report's words: what each table and figure shows, generated from the data.
+
+Every number in these sentences is computed from the runs the report tabulates (or from the
+models and gains they used); nothing is typed in. Each function returns sentences, or none
+when the data do not support the statement (a diverged run, a missing controller): the report
+then says less rather than something untrue. ``docs/paper-notes.md`` keeps the long form.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+
+import numpy as np
+
+from .controllers.pd import PDController
+from .experiments import ControllerRun, Setup
+from .references import SinusoidReference
+from .reproduction import (
+    CONTROLLER_LABELS,
+    FLAG_THRESHOLD,
+    Comparison,
+    Reproduction,
+    SensitivityRow,
+    _closest,
+)
+from .roundoff import CHAOS_THRESHOLD, RoundoffEnsemble
+from .simulation import RunResult, StepDisturbance
+
+#: Flagged values named in a table's diagnosis, the largest differences first.
+MISSES_SHOWN = 2
+#: Window of the tracking-loss analysis [s] (one period of the paper's 1 Hz reference).
+TRACKING_WINDOW = 1.0
+#: A window's RMS error beyond this multiple of the best window's counts as lost tracking.
+LOSS_FACTOR = 3.0
+#: Tolerance of "the network has learned −d": |τ_NN + d| within this fraction of |d|.
+LEARNED_FRACTION = 0.1
+#: The last part of a run taken as its end state [s].
+END_WINDOW = 1.0
+WITHIN = f"{100 * FLAG_THRESHOLD:g} %"
+
+
+def _name(controller: str) -> str:
+    return CONTROLLER_LABELS.get(controller, controller)
+
+
+def _g(value: float, digits: int = 4) -> str:
+    return f"{value:.{digits}g}"
+
+
+def _vector(values: Sequence[float] | np.ndarray, digits: int = 3) -> str:
+    return "[" + ", ".join(_g(float(v), digits) for v in values) + "]"
+
+
+def _pct(fraction: float, digits: int = 2) -> str:
+    return f"{100 * fraction:+.{digits}g} %"
+
+
+_UNIT = re.compile(r"^(.*) \[(.+)\]$")
+
+
+def _quantity_value(row: Comparison, value: float) -> str:
+    """``"θ1 settling time 1.051 s"`` from the label ``"θ1 settling time [s]"``."""
+    match = _UNIT.match(row.quantity)
+    if match is None:
+        return f"{row.quantity} {_g(value)}"
+    return f"{match.group(1)} {_g(value)} {match.group(2)}"
+
+
+def _paper_value(row: Comparison) -> str:
+    match = _UNIT.match(row.quantity)
+    unit = "" if match is None else f" {match.group(2)}"
+    return f"{_g(row.paper)}{unit}"
+
+
+# ---------------------------------------------------------------------------- agreement
+
+
+def agreement(rows: Sequence[Comparison]) -> str:
+    """How many values are within the flag threshold, per controller, with the largest gap."""
+    within = sum(not row.flagged for row in rows)
+    parts = []
+    for controller in dict.fromkeys(row.controller for row in rows):
+        own = [row for row in rows if row.controller == controller]
+        ok = sum(not row.flagged for row in own)
+        gaps = [abs(row.relative_difference) for row in own if row.relative_difference is not None]
+        largest = f", largest difference {100 * max(gaps):.3g} %" if gaps else ""
+        parts.append(f"{_name(controller)} {ok}/{len(own)}{largest}")
+    head = f"{within} of {len(rows)} values are within {WITHIN} of the paper ({'; '.join(parts)})"
+    miss = misses(rows)
+    return f"{head}; {miss}" if miss else f"{head}."
+
+
+def misses(rows: Sequence[Comparison], shown: int = MISSES_SHOWN) -> str | None:
+    """The flagged values with the largest differences, against the printed ones."""
+    flagged = [row for row in rows if row.flagged and row.note is None and row.value is not None]
+
+    def size(row: Comparison) -> float:
+        relative = row.relative_difference
+        return abs(relative) if relative is not None else abs(float(row.value or 0.0))
+
+    flagged.sort(key=size, reverse=True)
+    if not flagged:
+        return None
+    texts = []
+    for row in flagged[:shown]:
+        assert row.value is not None
+        relative = row.relative_difference
+        gap = f" ({_pct(relative, 3)})" if relative is not None else ""
+        mean = " (round-off ensemble mean)" if row.chaotic else ""
+        texts.append(
+            f"{_name(row.controller)} {_quantity_value(row, row.value)}{mean} against "
+            f"{_paper_value(row)}{gap}"
+        )
+    more = len(flagged) - shown
+    tail = f" and {more} more" if more > 0 else ""
+    return f"furthest: {', '.join(texts)}{tail}."
+
+
+def _usable(result: Reproduction, test: str, *controllers: str) -> list[ControllerRun] | None:
+    """The runs of ``controllers`` in ``test``, or ``None`` when one is missing or diverged."""
+    runs = result.runs.get(test)
+    if runs is None:
+        return None
+    out = []
+    for name in controllers:
+        run = runs.runs.get(name)
+        if run is None or run.diverged:
+            return None
+        out.append(run)
+    return out
+
+
+def _gains(setup: Setup, controller: str) -> tuple[np.ndarray, np.ndarray] | None:
+    built = setup.controller(controller)
+    if not isinstance(built, PDController):
+        return None
+    return np.asarray(built.kp, dtype=float), np.asarray(built.kd, dtype=float)
+
+
+def _pdg_context(
+    result: Reproduction, test: str
+) -> tuple[Setup, ControllerRun, np.ndarray] | None:
+    """The setup of ``test``, its PD+G run and PD+G's K_p [N·m/rad] (``None``: any missing,
+    or the run diverged)."""
+    setup = result.setups.get(test)
+    runs = _usable(result, test, "pdg")
+    gains = None if setup is None else _gains(setup, "pdg")
+    if setup is None or runs is None or gains is None:
+        return None
+    return setup, runs[0], gains[0]
+
+
+def _end_mean(result: RunResult, values: np.ndarray) -> np.ndarray:
+    """Mean of ``values`` (``(K, ...)``) over the run's last :data:`END_WINDOW` seconds."""
+    end = result.t >= result.t[-1] - END_WINDOW
+    return np.asarray(values[end].mean(axis=0))
+
+
+# ---------------------------------------------------------------------------- per-test reasons
+
+
+def step_reason(result: Reproduction) -> list[str]:
+    """The step amplitudes are fitted: which values are a check and which are not."""
+    fit = result.fit
+    setup = result.setups.get("step")
+    if setup is None or not math.isfinite(fit.get("rms_log", math.inf)):
+        return []
+    amplitude = np.atleast_1d(np.asarray(setup.config.reference.amplitude, dtype=float))
+    return [
+        f"The step amplitudes ({_vector(amplitude, 4)} rad, not printed in the paper) are "
+        f"fitted to the PD+G row (RMS log-residual {_g(fit['rms_log'], 2)}), so its indices "
+        "agree by construction; the proposed controller's row, the settling times and the "
+        "overshoots are the out-of-sample check."
+    ]
+
+
+def sinusoid_reason(result: Reproduction) -> list[str]:
+    """Joint bandwidth of PD+G against the reference frequency."""
+    context = _pdg_context(result, "sinusoid")
+    sine = None if context is None else context[0].reference
+    if context is None or not isinstance(sine, SinusoidReference):
+        return []
+    setup, pdg, kp = context
+    q0 = np.zeros(setup.nominal.n) if setup.q0 is None else setup.q0
+    inertia = np.diag(setup.nominal.mass_matrix(q0))
+    natural = np.sqrt(kp / inertia)  # [rad/s]
+    reference = 2.0 * math.pi * sine.frequency  # [rad/s]
+    rmse = [joint.rmse for joint in pdg.metrics.joints]
+    amplitude = np.abs(sine.amplitude)
+    slow = natural < reference
+    if not slow.any():
+        return [
+            f"PD+G's joint loops (ω_n = √(K_p/D_jj(q0)) = {_vector(natural)} rad/s) are faster "
+            f"than the reference ({_vector(reference)} rad/s); its RMSE is {_vector(rmse)} rad."
+        ]
+    joints = ", ".join(f"θ{j + 1}" for j in np.flatnonzero(slow))
+    return [
+        f"PD+G's loop is slower than the reference on {joints}: ω_n = √(K_p/D_jj(q0)) = "
+        f"{_vector(natural)} rad/s against 2πf = {_vector(reference)} rad/s, so its error is of "
+        f"the order of the amplitude (RMSE {_vector(rmse)} rad for amplitudes "
+        f"{_vector(amplitude)} rad) — physics of Table 2's gains, not a numerical effect."
+    ]
+
+
+def _same_model(setup: Setup) -> bool:
+    if setup.plant is setup.nominal:
+        return True
+    plant, nominal = setup.plant.parameters(), setup.nominal.parameters()
+    return plant.keys() == nominal.keys() and all(
+        math.isclose(plant[key], nominal[key], rel_tol=1e-12, abs_tol=1e-15) for key in plant
+    )
+
+
+def disturbance_reason(result: Reproduction) -> list[str]:
+    """PD+G's steady error under a constant disturbance; what the network learns."""
+    context = _pdg_context(result, "disturbance")
+    step = None if context is None else context[0].disturbance
+    if context is None or not isinstance(step, StepDisturbance):
+        return []
+    setup, pdg, kp = context
+    d = np.asarray(step.amplitude, dtype=float)  # [N·m]
+    onset, duration = step.time, setup.settings.duration
+    out = []
+    if _same_model(setup):
+        steady = d / kp  # |e| = K_p⁻¹|d| with exact gravity compensation [rad]
+        predicted = float(np.abs(steady).sum() * (duration**2 - onset**2) / 2.0)
+        ours = pdg.metrics.index("itae")
+        paper = next(
+            (
+                row.paper
+                for row in result.comparisons
+                if row.test == "disturbance" and row.controller == "pdg" and row.quantity == "ITAE"
+            ),
+            None,
+        )
+        text = (
+            f"With exact gravity compensation a constant disturbance d = {_vector(d)} N·m leaves "
+            f"PD+G the steady error |e| = K_p⁻¹|d| = {_vector(np.abs(steady))} rad whatever the "
+            f"arm's inertia: an ITAE of ≈ Σ|e_j|·(T² − t_d²)/2 = {_g(predicted, 3)} from "
+            f"t_d = {_g(onset)} s on alone; the run gives {_g(float(ours or math.nan))}"
+        )
+        if paper is not None:
+            text += f", the paper {_g(paper)}"
+            if abs(paper - predicted) > FLAG_THRESHOLD * predicted and ours is not None:
+                text += ", a value Table 2's gains cannot produce with this disturbance"
+        out.append(text + ".")
+    learned = _usable(result, "disturbance", "pdg_rbfnn")
+    if learned is not None and "tau_nn" in learned[0].result.signals:
+        run = learned[0].result
+        tau_nn = run.signals["tau_nn"]
+        end = _end_mean(run, tau_nn)
+        active = np.abs(d) > 0
+        miss = np.abs(tau_nn[:, active] + d[active]) > LEARNED_FRACTION * np.abs(d[active])
+        after = run.t >= onset
+        late = np.flatnonzero(after & miss.any(axis=1))
+        learnt_in = (
+            None
+            if late.size and late[-1] == run.t.shape[0] - 1
+            else (float(run.t[late[-1] + 1]) - onset if late.size else 0.0)
+        )
+        timing = (
+            f"within {_g(learnt_in, 2)} s of the onset"
+            if learnt_in is not None
+            else "not within the run"
+        )
+        out.append(
+            f"The proposed controller's network torque τ_NN ends at {_vector(end)} N·m (mean of "
+            f"the last {_g(END_WINDOW)} s), −d to {100 * LEARNED_FRACTION:g} % {timing}: with α "
+            "applied every control sample the learning law acts as a strong integral action, "
+            "which is why its errors are far smaller than the paper prints."
+        )
+    return out
+
+
+def _steady_gravity_error(setup: Setup, kp: np.ndarray, q_d: np.ndarray) -> np.ndarray:
+    """e with K_p e = G(q) − Ĝ(q) at q = q_d − e (PD+G at rest), by fixed-point iteration."""
+    error = np.zeros_like(q_d)
+    for _ in range(50):
+        q = q_d - error
+        updated = (setup.plant.gravity(q) - setup.nominal.gravity(q)) / kp
+        if np.max(np.abs(updated - error)) < 1e-12:
+            return np.asarray(updated)
+        error = updated
+    return np.asarray(error)
+
+
+def uncertainty_reason(result: Reproduction) -> list[str]:
+    """The gravity mismatch PD+G leaves as a steady error, and the network removes."""
+    context = _pdg_context(result, "uncertainty")
+    if context is None or _same_model(context[0]):
+        return []
+    setup, pdg, kp = context
+    run = pdg.result
+    target = run.q_d[-1]
+    mismatch = setup.plant.gravity(target) - setup.nominal.gravity(target)
+    steady = _steady_gravity_error(setup, kp, target)
+    final = _end_mean(run, run.error)
+    out = [
+        f"The plant (Table 7) is heavier than the model the controllers use: at the final "
+        f"target G − Ĝ = {_vector(mismatch)} N·m, which PD+G can only hold with the steady "
+        f"error e = K_p⁻¹(G − Ĝ) = {_vector(steady)} rad; its run ends at {_vector(final)} rad "
+        f"(mean of the last {_g(END_WINDOW)} s)."
+    ]
+    proposed = _usable(result, "uncertainty", "pdg_rbfnn")
+    if proposed is not None:
+        own = proposed[0].result
+        out.append(
+            f"The proposed controller ends at {_vector(_end_mean(own, own.error), 2)} rad: its "
+            "network learns the mismatch, so its indices are far below PD+G's and below the "
+            "printed ones."
+        )
+    return out
+
+
+REASONS = {
+    "step": step_reason,
+    "sinusoid": sinusoid_reason,
+    "disturbance": disturbance_reason,
+    "uncertainty": uncertainty_reason,
+}
+
+
+# ---------------------------------------------------------------------------- sensitivity
+
+
+def sensitivity_sentence(result: Reproduction, test: str) -> list[str]:
+    """What the sensitivity study says about this test: the closest variant, and how far the
+    worst-reproduced value moves across the variants."""
+    rows = result.sensitivity.get(test)
+    if not rows:
+        return []
+    fixes = [row.variant.label for row in rows if row.reproduces]
+    if fixes:
+        return [
+            f"The sensitivity study reproduces the table under: {'; '.join(fixes)} "
+            "(a hint at what the authors did, not a replacement of the result above)."
+        ]
+    best = _closest(rows)
+    if best is None:
+        return [f"Every one of the {len(rows)} sensitivity variants diverged."]
+    text = (
+        f"None of the {len(rows)} alternative readings of the paper's open choices brings "
+        f"every value within {WITHIN}; the closest is “{best.variant.label}” "
+        f"({best.within}/{len(best.comparisons)} within {WITHIN})"
+    )
+    base = [row for row in result.comparisons if row.test == test]
+    flagged = [row for row in base if row.flagged and row.note is None]
+    if flagged:
+        worst = max(flagged, key=lambda row: abs(row.relative_difference or 0.0))
+        spread = _range_over_variants(worst, rows)
+        if spread:
+            text += f", and {spread}"
+    return [text + "."]
+
+
+def _range_over_variants(worst: Comparison, rows: Sequence[SensitivityRow]) -> str:
+    values: list[tuple[float, str]] = []
+    for row in rows:
+        if row.diverged:
+            continue
+        match = next(
+            (
+                item
+                for item in row.comparisons
+                if item.controller == worst.controller and item.quantity == worst.quantity
+            ),
+            None,
+        )
+        if match is not None and match.value is not None and math.isfinite(match.value):
+            values.append((match.value, row.variant.label))
+    if not values:
+        return ""
+    low, high = min(v for v, _ in values), max(v for v, _ in values)
+    closest_value, closest_label = min(values, key=lambda item: abs(item[0] - worst.paper))
+    parts = _UNIT.match(worst.quantity)
+    name, unit = (worst.quantity, "") if parts is None else (parts.group(1), f" {parts.group(2)}")
+    return (
+        f"{_name(worst.controller)}'s {name}, the value furthest from the paper, ranges over "
+        f"{_g(low)}–{_g(high)}{unit} across the {len(values)} variants that ran (paper "
+        f"{_g(worst.paper)}{unit}; nearest: “{closest_label}”, {_g(closest_value)}{unit})"
+    )
+
+
+# ---------------------------------------------------------------------------- round-off
+
+
+def roundoff_sentence(result: Reproduction, test: str) -> list[str]:
+    """Whether the test's numbers survive 1e-12 rad changes of the initial state."""
+    ensembles = result.ensembles.get(test)
+    if not ensembles:
+        return []
+    sample = next(iter(ensembles.values()))
+    who = f"{sample.size} runs whose q(0) differs by up to {_g(sample.offset, 1)} rad"
+    lost = [name for name, item in ensembles.items() if item.diverged == item.size]
+    chaotic = {name: item for name, item in ensembles.items() if item.chaotic}
+    steady = [item for name, item in ensembles.items() if name not in lost and name not in chaotic]
+    out = []
+    if lost:
+        names = " and ".join(_name(name) for name in lost)
+        out.append(f"Round-off: every one of {who} diverges too for {names}.")
+    out += [chaotic_sentence(name, item, who) for name, item in chaotic.items()]
+    if steady and not chaotic:
+        largest = max(item.worst()[1].relative for item in steady)
+        subject = f"{who} agree" if not lost else f"for the others, {who} agree"
+        out.append(
+            f"Round-off: {subject} to {_g(largest, 1)} (largest relative half-range of an "
+            "index): these values are reproducible."
+        )
+    return out
+
+
+def chaotic_sentence(name: str, ensemble: RoundoffEnsemble, who: str) -> str:
+    """``"chaotic: the value is reproducible only to ±x %"``, with the range that shows it."""
+    if ensemble.diverged:
+        return (
+            f"Round-off: {_name(name)} is chaotic: of {who}, {ensemble.diverged} diverged; "
+            "its values are not reproducible."
+        )
+    key, spread = ensemble.worst()
+    return (
+        f"Round-off: {_name(name)} is **chaotic: the value is reproducible only to "
+        f"±{100 * spread.relative:.2g} %** — {who} give {key.upper()} {_g(spread.low)}–"
+        f"{_g(spread.high)} (more than the {100 * CHAOS_THRESHOLD:g} % this report calls "
+        "reproducible); its cells show the ensemble's mean ± half-range."
+    )
+
+
+# ---------------------------------------------------------------------------- figures
+
+
+def _weights_sentence(run: ControllerRun) -> str | None:
+    result = run.result
+    if "weights" not in result.signals or result.t.shape[0] < 10:
+        return None
+    weights = result.signals["weights"].reshape(result.t.shape[0], -1)
+    norm = np.linalg.norm(weights, axis=1)  # [N·m]
+    tail = result.t >= result.t[-1] * 0.9
+    rate = float(np.polyfit(result.t[tail], norm[tail], 1)[0])  # [N·m/s]
+    growing = rate > 0.01 * max(float(norm[-1]), 1e-12) / max(float(result.t[-1]), 1e-12)
+    trend = (
+        f"still growing at {_g(rate, 2)} N·m/s over the last tenth of the run: the weights "
+        "drift (eq. 12 has no leakage)"
+        if growing
+        else "levelled off"
+    )
+    return f"‖W‖ reaches {_g(float(norm[-1]), 3)} N·m at t = {_g(float(result.t[-1]))} s, {trend}."
+
+
+def _window_rms(result: RunResult, window: float) -> tuple[np.ndarray, np.ndarray]:
+    """RMS of ‖e‖ [rad] over consecutive windows; their start times [s]."""
+    starts = np.arange(0.0, result.t[-1] - window / 2, window)
+    squared = np.sum(result.error**2, axis=1)
+    rms = np.array(
+        [
+            math.sqrt(float(squared[(result.t >= a) & (result.t < a + window)].mean()))
+            for a in starts
+        ]
+    )
+    return starts, rms
+
+
+def tracking_loss(
+    result: RunResult, window: float = TRACKING_WINDOW
+) -> tuple[float, float, float] | None:
+    """(best windowed RMS error [rad], when tracking was lost [s], the final window's RMS
+    [rad]), or ``None`` when tracking was not lost: lost means the windowed RMS error rises
+    above :data:`LOSS_FACTOR` × its best after the best window and never comes back."""
+    starts, rms = _window_rms(result, window)
+    if rms.size < 3:
+        return None
+    best_index = int(np.argmin(rms[1:])) + 1  # the first window is the start-up transient
+    best = float(rms[best_index])
+    below = np.flatnonzero(rms[best_index:] <= LOSS_FACTOR * best) + best_index
+    lost_index = int(below[-1]) + 1
+    if lost_index >= rms.size - 1:  # at most the last window above: not a sustained loss
+        return None
+    return best, float(starts[lost_index]), float(rms[-1])
+
+
+def step_figure(result: Reproduction, test: str) -> list[str]:
+    """Settling and overshoot per stepped joint, per controller."""
+    runs = result.runs.get(test)
+    setup = result.setups.get(test)
+    if runs is None or setup is None or setup.step_instants is None:
+        return []
+    texts = []
+    for joint, instant in enumerate(setup.step_instants):
+        if not math.isfinite(instant):
+            continue
+        parts = []
+        for name, run in runs.runs.items():
+            if run.diverged:
+                parts.append(f"{_name(name)} {run.note}")
+                continue
+            metrics = run.metrics.joints[joint]
+            settle = metrics.settling_time_s
+            settling = "does not settle" if settle is None else f"settles in {_g(settle)} s"
+            overshoot = metrics.overshoot_pct
+            over = "" if overshoot is None else f" ({_g(overshoot, 2)} % overshoot)"
+            parts.append(f"{_name(name)} {settling}{over}")
+        texts.append(f"θ{joint + 1} steps at t = {_g(float(instant))} s: {', '.join(parts)}")
+    return [("; ".join(texts) + ".") if texts else ""] if texts else []
+
+
+def sinusoid_figure(result: Reproduction, test: str = "sinusoid") -> list[str]:
+    """Who tracks the sinusoid, and whether (and when) the proposed controller loses it."""
+    runs = _usable(result, test, "pdg", "pdg_rbfnn")
+    if runs is None:
+        return []
+    pdg, proposed = runs
+    _, pdg_rms = _window_rms(pdg.result, TRACKING_WINDOW)
+    steady = float(np.median(pdg_rms[1:])) if pdg_rms.size > 1 else float(pdg_rms[0])
+    loss = tracking_loss(proposed.result)
+    out = [
+        f"PD+G lags the reference with a steady windowed RMS error of {_g(steady, 3)} rad "
+        f"({_g(TRACKING_WINDOW)} s windows)."
+    ]
+    if loss is None:
+        out.append(
+            f"The proposed controller keeps tracking to the end (best windowed RMS error "
+            f"{_g(float(np.min(_window_rms(proposed.result, TRACKING_WINDOW)[1][1:])), 3)} rad)."
+        )
+    else:
+        best, lost_at, final = loss
+        out.append(
+            f"The proposed controller first tracks better (windowed RMS error down to "
+            f"{_g(best, 2)} rad) and then loses the reference from t ≈ {_g(lost_at, 3)} s on "
+            f"(windowed RMS {_g(final, 2)} rad in the last window, "
+            f"{'above' if final > steady else 'still below'} PD+G's)."
+        )
+    weights = _weights_sentence(proposed)
+    if weights:
+        out.append(weights)
+    return out
+
+
+def disturbance_figure(result: Reproduction, test: str = "disturbance") -> list[str]:
+    """Where the disturbance pushes each joint at its onset, and what that does to ITAE."""
+    setup = result.setups.get(test)
+    runs = result.runs.get(test)
+    if setup is None or runs is None or not isinstance(setup.disturbance, StepDisturbance):
+        return []
+    d = np.asarray(setup.disturbance.amplitude, dtype=float)
+    onset = setup.disturbance.time
+    out = [f"The disturbance {_vector(d)} N·m starts at t = {_g(onset)} s (dotted line)."]
+    proposed = _usable(result, test, "pdg_rbfnn")
+    baseline = _usable(result, "step", "pdg_rbfnn")
+    if proposed is None:
+        return out
+    run = proposed[0].result
+    at = int(np.searchsorted(run.t, onset))
+    error = run.error[min(at, run.t.shape[0] - 1)]
+    toward = [j for j in range(d.shape[0]) if d[j] != 0 and np.sign(error[j]) == np.sign(d[j])]
+    if not toward:
+        return out
+    joint = max(toward, key=lambda j: abs(error[j]))
+    text = (
+        f"At the onset the proposed controller's θ{joint + 1} is still short of its target "
+        f"(e = {_g(float(error[joint]), 2)} rad, the sign of d): the disturbance pushes it "
+        "toward the target"
+    )
+    if baseline is not None:
+        horizon = min(float(run.t[-1]), float(baseline[0].result.t[-1]))
+        with_d = _itae_until(run, joint, horizon)
+        without = _itae_until(baseline[0].result, joint, horizon)
+        table6 = proposed[0].metrics.index("itae")
+        table4 = baseline[0].metrics.index("itae")
+        text += (
+            f", lowering θ{joint + 1}'s ITAE over the first {_g(horizon)} s from "
+            f"{_g(without, 3)} (step test) to {_g(with_d, 3)}"
+        )
+        if table6 is not None and table4 is not None and table6 < table4:
+            text += (
+                f" — which is why the proposed controller's Table 6 ITAE ({_g(table6)}, over "
+                f"{_g(float(run.t[-1]))} s) is lower than its Table 4 one ({_g(table4)}, over "
+                f"{_g(float(baseline[0].result.t[-1]))} s)"
+            )
+    return [*out, text + "."]
+
+
+def _itae_until(result: RunResult, joint: int, horizon: float) -> float:
+    keep = result.t <= horizon + 1e-12
+    t = result.t[keep]
+    return float(np.trapezoid(t * np.abs(result.error[keep, joint]), t))
+
+
+def final_errors(result: Reproduction, test: str) -> list[str]:
+    """Each controller's error at the end of the run (mean of the last second)."""
+    runs = result.runs.get(test)
+    if runs is None:
+        return []
+    parts = [
+        f"{_name(name)} {_vector(_end_mean(run.result, run.result.error), 2)} rad"
+        for name, run in runs.runs.items()
+        if not run.diverged
+    ]
+    if not parts:
+        return []
+    end = max(float(run.result.t[-1]) for run in runs.runs.values())
+    return [
+        f"The error at the end (mean over t = {_g(end - END_WINDOW)}–{_g(end)} s): "
+        f"{', '.join(parts)}."
+    ]
+
+
+def uncertainty_figure(result: Reproduction, test: str = "uncertainty") -> list[str]:
+    out = final_errors(result, test)
+    runs = _usable(result, test, "pdg_rbfnn")
+    weights = None if runs is None else _weights_sentence(runs[0])
+    return [*out, weights] if weights else out
+
+
+FIGURES = {
+    "step": lambda result: step_figure(result, "step"),
+    "sinusoid": sinusoid_figure,
+    "disturbance": disturbance_figure,
+    "uncertainty": uncertainty_figure,
+}
+
+
+# ---------------------------------------------------------------------------- the paragraphs
+
+
+def table_paragraph(result: Reproduction, test: str) -> list[str]:
+    """The diagnosis under a results table: agreement, misses, likely reason, sensitivity,
+    round-off."""
+    rows = [row for row in result.comparisons if row.test == test]
+    sentences = [agreement(rows)]
+    runs = result.runs.get(test)
+    diverged = {} if runs is None else runs.diverged
+    if diverged:
+        who = " and ".join(_name(name) for name in diverged)
+        when = "; ".join(f"{_name(name)} {note}" for name, note in diverged.items())
+        sentences.append(f"{who} diverged ({when}): no value of theirs is a result.")
+    reason = REASONS.get(test)
+    if reason is not None:
+        sentences += reason(result)
+    sentences += [text for text in sensitivity_sentence(result, test) if text]
+    sentences += roundoff_sentence(result, test)
+    return sentences
+
+
+def figure_paragraph(result: Reproduction, test: str) -> list[str]:
+    """What the test's figure shows."""
+    describe = FIGURES.get(test)
+    return [] if describe is None else [text for text in describe(result) if text]
+
+
+def improvement_paragraph(result: Reproduction) -> list[str]:
+    """Table 9 against Tables 4-8: where the improvement keeps its sign and size."""
+    texts = []
+    for test in dict.fromkeys(row.test for row in result.improvements):
+        row = next(
+            (r for r in result.improvements if r.test == test and r.quantity == "ITAE"), None
+        )
+        if row is None or row.note is not None or row.value is None:
+            continue
+        ours, paper = row.value, row.paper
+        if not row.flagged:
+            verdict = "agrees"
+        elif (ours > 0) != (paper > 0):
+            verdict = (
+                "opposite sign: the proposed controller is worse than PD+G here"
+                if ours < 0
+                else "opposite sign: the proposed controller is better than PD+G here"
+            )
+        else:
+            verdict = "larger than printed" if abs(ours) > abs(paper) else "smaller than printed"
+        texts.append(f"{test} {ours:+.3g} % against {paper:+.3g} % ({verdict})")
+    if not texts:
+        return []
+    out = [
+        "Table 9 is computed from the same runs as Tables 4-8, so it inherits their "
+        f"agreement; ITAE improvement: {'; '.join(texts)}."
+    ]
+    chaotic = [row.test for row in result.improvements if row.chaotic and row.quantity == "ITAE"]
+    if chaotic:
+        out.append(
+            f"The {', '.join(chaotic)} improvement is shown as the mean ± half-range over the "
+            "round-off ensemble (each pair of neighbours started from the same q(0))."
+        )
+    return out
