@@ -82,8 +82,11 @@ def handle_errors(function: F) -> F:
 
     @functools.wraps(function)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        from ._interrupt import interrupts_outside_compilers
+
         try:
-            return function(*args, **kwargs)
+            with interrupts_outside_compilers():  # else numba's compiler may swallow Ctrl-C
+                return function(*args, **kwargs)
         except PdrbfError as exc:
             _fail(_error_line(exc))
         except KeyboardInterrupt as exc:

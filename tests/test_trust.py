@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import pickle
 import signal
 import subprocess
@@ -307,8 +308,15 @@ def test_help_lists_the_exit_codes():
         assert text in result.stdout
 
 
-def test_ctrl_c_exits_130_with_a_resume_hint(tmp_path):
+@pytest.mark.parametrize("cache", ["warm", "cold"])
+def test_ctrl_c_exits_130_with_a_resume_hint(tmp_path, cache):
+    """Ctrl-C stops a sweep cleanly, also while numba compiles its kernels (a cold cache:
+    llvmlite's ctypes callbacks used to swallow the interrupt, or turn it into an
+    AttributeError)."""
     out = tmp_path / "mc"
+    env = dict(os.environ)
+    if cache == "cold":
+        env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba-cache")
     process = subprocess.Popen(
         [
             sys.executable,
@@ -334,6 +342,7 @@ def test_ctrl_c_exits_130_with_a_resume_hint(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        env=env,
     )
     try:
         deadline = time.monotonic() + 120
@@ -352,6 +361,7 @@ def test_ctrl_c_exits_130_with_a_resume_hint(tmp_path):
     assert last.startswith("pdrbf: interrupted; ")
     assert "--resume" in last
     assert "Traceback" not in stderr
+    assert "Exception ignored" not in stderr
 
 
 # ---------------------------------------------------------------------------- messages
