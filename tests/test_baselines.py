@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from conftest import REPO
@@ -285,3 +287,10 @@ def test_the_study_script_runs_end_to_end(tmp_path):
     assert "| step | Slotine–Li |" in table
     assert table.count("\n") == 4
     assert (out / "step" / "mc_slotine_li.csv").read_text().count("\n") == 4
+    nominal = json.loads((out / "step" / "nominal.json").read_text())
+    for name in ("pdg", "slotine_li"):
+        roundoff = nominal[name]["file"]["roundoff"]
+        assert roundoff["members"] == 10
+        assert roundoff["chaotic"] is False
+        assert roundoff["relative_half_range"] < 1e-9
+    assert "chaotic" not in table

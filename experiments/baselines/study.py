@@ -141,8 +141,10 @@ def _tuned(test: str, out: Path) -> dict[str, list[str]]:
 
 
 def nominal_stage(test: str, controllers: Sequence[str], out: Path) -> None:
-    """One run per controller on the test's plant, file values and tuned values."""
+    """One run per controller on the test's plant, file values and tuned values, each with
+    its round-off ensemble (is the single run's ITAE reproducible?)."""
     from pdrbf_pin.experiments import run_controller
+    from pdrbf_pin.roundoff import roundoff_ensemble
 
     setup = _setup(test)
     tuned = _tuned(test, out)
@@ -154,10 +156,19 @@ def nominal_stage(test: str, controllers: Sequence[str], out: Path) -> None:
             variants.append(("tuned", setup.with_overrides(tuned[name])))
         for label, variant in variants:
             run = run_controller(variant, name)
+            ensemble = roundoff_ensemble(variant, name)
+            spread = ensemble.index("itae")
             entry[label] = {
                 "itae": run.metrics.index("itae"),
                 "effort": None if run.result.diverged else run.metrics.aggregate.effort,
                 "diverged": run.result.diverged,
+                "roundoff": {
+                    "members": ensemble.size,
+                    "diverged": ensemble.diverged,
+                    "chaotic": ensemble.chaotic,
+                    "mean": spread.mean if spread.defined else None,
+                    "relative_half_range": spread.relative if spread.defined else None,
+                },
             }
         rows[name] = entry
     _write_json(out / test / "nominal.json", rows)
@@ -245,8 +256,21 @@ def table_stage(tests: Sequence[str], controllers: Sequence[str], out: Path) -> 
                     return "–"
                 return "∞ (diverged)" if math.isinf(value) else f"{value:.4g}"
 
-            file_itae = fmt(entry.get("file", {}).get("itae"))
-            tuned_itae = fmt(entry.get("tuned", {}).get("itae"))
+            def single(run: dict[str, Any]) -> str:
+                """A single run's ITAE, and its round-off spread where it is chaotic."""
+                text = fmt(run.get("itae"))
+                roundoff = run.get("roundoff") or {}
+                if roundoff.get("chaotic") and roundoff.get("relative_half_range") is not None:
+                    text += (
+                        f" (chaotic: {roundoff['mean']:.4g} ± "
+                        f"{100 * roundoff['relative_half_range']:.2g} %)"
+                    )
+                elif roundoff.get("chaotic"):
+                    text += f" (chaotic: {roundoff['diverged']} round-off neighbours diverge)"
+                return text
+
+            file_itae = single(entry.get("file", {}))
+            tuned_itae = single(entry.get("tuned", {}))
             path = out / test / f"mc_{name}.csv"
             if path.exists():
                 itae, effort = _column(path, "itae"), _column(path, "effort")
