@@ -501,7 +501,7 @@ def step_figure(result: Reproduction, test: str) -> list[str]:
             over = "" if overshoot is None else f" ({_g(overshoot, 2)} % overshoot)"
             parts.append(f"{_name(name)} {settling}{over}")
         texts.append(f"θ{joint + 1} steps at t = {_g(float(instant))} s: {', '.join(parts)}")
-    return [("; ".join(texts) + ".") if texts else ""] if texts else []
+    return ["; ".join(texts) + "."] if texts else []
 
 
 def sinusoid_figure(result: Reproduction, test: str = "sinusoid") -> list[str]:

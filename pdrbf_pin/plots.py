@@ -51,7 +51,8 @@ def _run_label(name: str, result: RunResult) -> str:
 
 
 def diverged_title(title: str, results: Mapping[str, RunResult]) -> str:
-    """``title`` with one line per diverged run: ``NAME diverged at t = … s (reason)``."""
+    """``title`` with one line per diverged run: ``LABEL diverged at t = … s (reason)``, the
+    run named as in the legend (:func:`label`)."""
     from .metrics import divergence_note
 
     notes = [
@@ -59,7 +60,7 @@ def diverged_title(title: str, results: Mapping[str, RunResult]) -> str:
         for name, result in results.items()
         if result.diverged
         for line in textwrap.wrap(
-            f"{name} {divergence_note(result.diverged_at, result.reason)}", TITLE_WIDTH
+            f"{label(name)} {divergence_note(result.diverged_at, result.reason)}", TITLE_WIDTH
         )
     ]
     return "\n".join([title, *notes] if title else notes)

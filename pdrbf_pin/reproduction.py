@@ -99,8 +99,7 @@ class Comparison:
         if self.chaotic and self.spread is not None:
             if not self.spread.defined:
                 return f"{_fmt(self.ours)} (some round-off neighbours diverged)"
-            half = (self.spread.high - self.spread.low) / 2.0
-            return f"{_fmt(self.spread.mean)} ± {_fmt(half, 2)}"
+            return f"{_fmt(self.spread.mean)} ± {_fmt(self.spread.half_range, 2)}"
         return _fmt(self.ours)
 
     @property
@@ -995,23 +994,7 @@ def _comparison_json(row: Comparison) -> dict[str, Any]:
         "relative_difference": row.relative_difference,
         "flagged": row.flagged,
         "diverged": row.note,
-        "roundoff": None if row.spread is None else _spread_json(row.spread),
-    }
-
-
-def _spread_json(spread: Spread) -> dict[str, Any]:
-    """An ensemble's values of one quantity (``None`` for what is undefined)."""
-
-    def finite(value: float) -> float | None:
-        return value if math.isfinite(value) else None
-
-    return {
-        "mean": finite(spread.mean),
-        "low": finite(spread.low),
-        "high": finite(spread.high),
-        "relative_half_range": finite(spread.relative),
-        "chaotic": spread.chaotic,
-        "members": [finite(float(value)) for value in spread.values],
+        "roundoff": None if row.spread is None else row.spread.to_dict(),
     }
 
 

@@ -59,18 +59,38 @@ class Spread:
         return float(np.max(self.values)) if self.defined else math.nan
 
     @property
+    def half_range(self) -> float:
+        """(high − low) / 2, in the quantity's unit (NaN when undefined)."""
+        return (self.high - self.low) / 2.0
+
+    @property
     def relative(self) -> float:
         """Half-range over |mean| (0 for an all-zero quantity; inf when undefined)."""
         if not self.defined:
             return math.inf
-        half = (self.high - self.low) / 2.0
-        if half == 0.0:
+        if self.half_range == 0.0:
             return 0.0
-        return half / abs(self.mean) if self.mean != 0.0 else math.inf
+        return self.half_range / abs(self.mean) if self.mean != 0.0 else math.inf
 
     @property
     def chaotic(self) -> bool:
         return self.relative > CHAOS_THRESHOLD
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: mean, low, high, relative half-range, chaotic, the members' values
+        (``None`` for what is undefined)."""
+        return {
+            "mean": _finite(self.mean),
+            "low": _finite(self.low),
+            "high": _finite(self.high),
+            "relative_half_range": _finite(self.relative),
+            "chaotic": self.chaotic,
+            "members": [_finite(float(value)) for value in self.values],
+        }
+
+
+def _finite(value: float) -> float | None:
+    return value if math.isfinite(value) else None
 
 
 @dataclass(frozen=True)
@@ -209,19 +229,7 @@ def ensemble_summary(ensemble: RoundoffEnsemble) -> dict[str, Any]:
     """An ensemble as JSON-ready data: per aggregate index the members' values, mean, range
     and relative half-range (``None`` where undefined), and the verdict."""
 
-    def finite(value: float) -> float | None:
-        return value if math.isfinite(value) else None
-
-    indices = {}
-    for key in ("itae", "ise", "iae", "rmse"):
-        spread = ensemble.index(key)
-        indices[key] = {
-            "mean": finite(spread.mean),
-            "low": finite(spread.low),
-            "high": finite(spread.high),
-            "relative_half_range": finite(spread.relative),
-            "members": [finite(float(value)) for value in spread.values],
-        }
+    indices = {key: ensemble.index(key).to_dict() for key in ("itae", "ise", "iae", "rmse")}
     return {
         "members": ensemble.size,
         "offset_rad": ensemble.offset,

@@ -574,3 +574,11 @@ def test_generic_integrators_on_a_harmonic_oscillator() -> None:
     assert abs(euler[0][0] - math.cos(1.0)) < 1e-2
     assert abs(euler[0][0] ** 2 + euler[1][0] ** 2 - 1.0) < 1e-2
     assert abs(float(euler[2]) - 1.0) < 1e-12
+
+
+def test_public_flag_names_the_path_in_use():
+    import pdrbf_pin.native
+    from pdrbf_pin.plant import NATIVE, native_status
+
+    assert pdrbf_pin.native.HAVE_NATIVE is NATIVE
+    assert pdrbf_pin.native.native_status() == native_status()

@@ -115,7 +115,7 @@ def test_metrics_table_and_figure_titles_say_diverged():
     results = {name: item.result for name, item in run.runs.items()}
     title = tracking_figure(results, "step")._suptitle.get_text()
     assert title.startswith("step\n")
-    assert "pdg diverged at t = " in title
+    assert "PD+G diverged at t = " in title  # named as in the legend
 
 
 def test_loaded_results_keep_the_divergence(tmp_path):
