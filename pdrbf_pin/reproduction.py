@@ -35,6 +35,7 @@ from .metrics import Metrics, aggregate_indices
 from .model import ArmModel
 from .paper import FIGURES, INDICES, RESULT_TABLES, TABLE4, TABLE9, PaperTable
 from .roundoff import (
+    CHAOS_THRESHOLD,
     DEFAULT_MEMBERS,
     EnsembleTask,
     RoundoffEnsemble,
@@ -847,6 +848,20 @@ def assumptions(experiments: dict[str, Experiment], fit: dict[str, float]) -> li
     ]
 
 
+def _roundoff_assumption(result: Reproduction) -> list[str]:
+    """How the round-off ensembles were made, and what "chaotic" means (none: not run)."""
+    sample = next((item for pair in result.ensembles.values() for item in pair.values()), None)
+    if sample is None:
+        return ["Round-off: not measured (`--roundoff 0`): single runs only."]
+    return [
+        f"Round-off: every reported run is rerun as {sample.size} runs in lock-step, from q(0) "
+        f"and from q(0) + δ with δ drawn uniformly in ±{sample.offset:g} rad per joint "
+        f"(seeded); a value whose relative half-range exceeds {100 * CHAOS_THRESHOLD:g} % is "
+        "called chaotic and shown as the ensemble's mean ± half-range (its comparison uses "
+        "the mean)."
+    ]
+
+
 def _table_section(result: Reproduction, table: PaperTable) -> list[str]:
     from .diagnosis import figure_paragraph, table_paragraph
 
@@ -1022,6 +1037,7 @@ def _write(result: Reproduction, experiments: dict[str, Experiment]) -> None:
         "## Assumptions",
         "",
         *[f"- {item}" for item in assumptions(experiments, result.fit)],
+        *[f"- {item}" for item in _roundoff_assumption(result)],
         "",
     ]
     for table in RESULT_TABLES:

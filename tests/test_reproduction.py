@@ -184,6 +184,8 @@ def test_chaotic_and_reproducible_runs_are_told_apart(reproduction):
     step = _section(report, "## Table 4")
     assert "these values are reproducible" in step
     assert "chaotic" not in step
+    assumptions = _section(report, "## Assumptions")
+    assert "- Round-off: every reported run is rerun as 10 runs in lock-step" in assumptions
     summary = json.loads((reproduction.out_dir / "reproduction.json").read_text())
     assert summary["roundoff"]["sinusoid"]["pdg_rbfnn"]["chaotic"] is True
     assert summary["roundoff"]["step"]["pdg"]["chaotic"] is False
