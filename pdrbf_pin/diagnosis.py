@@ -16,6 +16,7 @@ import numpy as np
 
 from .controllers.pd import PDController
 from .experiments import ControllerRun, Setup
+from .metrics import integral_indices
 from .references import SinusoidReference
 from .reproduction import (
     CONTROLLER_LABELS,
@@ -431,11 +432,12 @@ def chaotic_sentence(name: str, ensemble: RoundoffEnsemble, who: str) -> str:
 
 
 def _weights_sentence(run: ControllerRun) -> str | None:
+    from .plots import weight_norm
+
     result = run.result
-    if "weights" not in result.signals or result.t.shape[0] < 10:
+    norm = weight_norm(result)  # [N·m]
+    if norm is None or result.t.shape[0] < 10:
         return None
-    weights = result.signals["weights"].reshape(result.t.shape[0], -1)
-    norm = np.linalg.norm(weights, axis=1)  # [N·m]
     tail = result.t >= result.t[-1] * 0.9
     rate = float(np.polyfit(result.t[tail], norm[tail], 1)[0])  # [N·m/s]
     growing = rate > 0.01 * max(float(norm[-1]), 1e-12) / max(float(result.t[-1]), 1e-12)
@@ -581,9 +583,9 @@ def disturbance_figure(result: Reproduction, test: str = "disturbance") -> list[
 
 
 def _itae_until(result: RunResult, joint: int, horizon: float) -> float:
+    """Joint ``joint``'s ITAE over [0, ``horizon``] s (the metrics module's integral)."""
     keep = result.t <= horizon + 1e-12
-    t = result.t[keep]
-    return float(np.trapezoid(t * np.abs(result.error[keep, joint]), t))
+    return float(integral_indices(result.t[keep], result.error[keep])["itae"][joint])
 
 
 def final_errors(result: Reproduction, test: str) -> list[str]:

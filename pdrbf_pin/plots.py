@@ -282,12 +282,26 @@ def weights_figure(results: Mapping[str, RunResult], title: str = "") -> Any:
     figure, axes = _figure(1, height=3.2)
     axis = axes[0]
     for colour, (name, result) in zip(COLOURS, results.items(), strict=False):
-        if "weights" in result.signals:
-            weights = result.signals["weights"].reshape(len(result.t), -1)
-            norm = np.linalg.norm(weights, axis=1)
+        norm = weight_norm(result)
+        if norm is not None:
             axis.plot(result.t, norm, color=colour, label=_run_label(name, result))
+    return _finish_over_time(figure, axis, "‖W‖ [N·m]", title, results)
+
+
+def weight_norm(result: RunResult) -> np.ndarray | None:
+    """‖W(t)‖_F [N·m] ``(K,)`` of a learning run (``None``: the run logs no weights)."""
+    if "weights" not in result.signals:
+        return None
+    return np.asarray(np.linalg.norm(result.signals["weights"].reshape(len(result.t), -1), axis=1))
+
+
+def _finish_over_time(
+    figure: Any, axis: Any, ylabel: str, title: str, results: Mapping[str, RunResult]
+) -> Any:
+    """The common end of a one-panel figure over time: labels, grid, legend, title (with
+    the diverged runs)."""
     axis.set_xlabel("t [s]")
-    axis.set_ylabel("‖W‖ [N·m]")
+    axis.set_ylabel(ylabel)
     axis.grid(alpha=0.3)
     axis.legend(fontsize=8)
     title = diverged_title(title, results)
@@ -363,14 +377,7 @@ def parameters_figure(results: Mapping[str, RunResult], title: str = "") -> Any:
             truth = np.linalg.norm(result.signals["theta_hat"][0] - error[0])
             relative = np.linalg.norm(error, axis=1) / max(float(truth), 1e-300)
             axis.plot(result.t, relative, color=colour, label=_run_label(name, result))
-    axis.set_xlabel("t [s]")
-    axis.set_ylabel("‖θ̂ − θ‖ / ‖θ‖")
-    axis.grid(alpha=0.3)
-    axis.legend(fontsize=8)
-    title = diverged_title(title, results)
-    if title:
-        figure.suptitle(title)
-    return figure
+    return _finish_over_time(figure, axis, "‖θ̂ − θ‖ / ‖θ‖", title, results)
 
 
 def histogram_figure(

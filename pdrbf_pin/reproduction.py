@@ -42,6 +42,7 @@ from .roundoff import (
     Spread,
     ensemble_tasks,
     run_ensemble_task,
+    verdict,
 )
 
 #: Relative difference beyond which a value is flagged as not reproduced.
@@ -564,18 +565,10 @@ class Reproduction:
                 lines.append(f"{test}: {name} {note}; its values are not a result")
         for test, ensembles in self.ensembles.items():
             for name, ensemble in ensembles.items():
-                if ensemble.chaotic and not ensemble.diverged:
-                    key, spread = ensemble.worst()
+                if ensemble.chaotic or ensemble.diverged:
                     lines.append(
-                        f"{test}: {CONTROLLER_LABELS.get(name, name)} is chaotic: the value is "
-                        f"reproducible only to ±{100 * spread.relative:.2g} % ({key.upper()} "
-                        f"{spread.low:.4g}–{spread.high:.4g} over {ensemble.size} runs whose q(0) "
-                        f"differs by up to {ensemble.offset:g} rad)"
-                    )
-                elif ensemble.diverged:
-                    lines.append(
-                        f"{test}: {CONTROLLER_LABELS.get(name, name)}: {ensemble.diverged} of "
-                        f"{ensemble.size} round-off neighbours diverged"
+                        f"{test}: {CONTROLLER_LABELS.get(name, name)}: {verdict(ensemble)} "
+                        f"({ensemble.size} runs, q(0) moved by up to {ensemble.offset:g} rad)"
                     )
         for test, variant_rows in self.sensitivity.items():
             fixes = [row.variant.label for row in variant_rows if row.reproduces]

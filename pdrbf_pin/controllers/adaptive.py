@@ -22,7 +22,7 @@ from pydantic import Field, field_validator
 from ..errors import ConfigError
 from ..model import ArmModel
 from ..plant import ModelBatch
-from .base import ContinuousController, Controller, default_joint_gains, gain_vector
+from .base import ContinuousController, Controller, filtered_error_gains, gain_vector
 from .rbf import (
     PAPER_CENTRES,
     Centres,
@@ -181,12 +181,7 @@ def build_filtered_rbf(
     config: FilteredRBFConfig, nominal: ArmModel, context: BuildContext
 ) -> Controller:
     """The proof's controller on ``nominal``; unset K_d and Λ from the default gains."""
-    kd: object = config.kd
-    lam: object = config.lam
-    if kd is None or lam is None:
-        default_kp, default_kd = default_joint_gains(nominal, context.q0)
-        kd = default_kd if kd is None else kd
-        lam = default_kp / default_kd if lam is None else lam
+    kd, lam = filtered_error_gains(nominal, context.q0, config.kd, config.lam)
     return FilteredRBFController(
         nominal,
         kd,

@@ -48,6 +48,20 @@ def default_joint_gains(
     return omega**2 * inertia, 2.0 * zeta * omega * inertia
 
 
+def filtered_error_gains(
+    nominal: object, q0: np.ndarray, kd: object, lam: object
+) -> tuple[object, object]:
+    """K_d and Λ of a law on s = ė + Λe, the ones not given (``None``) from
+    :func:`default_joint_gains`: K_d as there, Λ = K_p / K_d (so K_d·Λ is the default K_p)."""
+    if kd is not None and lam is not None:
+        return kd, lam
+    default_kp, default_kd = default_joint_gains(nominal, q0)
+    return (
+        default_kd if kd is None else kd,
+        default_kp / default_kd if lam is None else lam,
+    )
+
+
 def gain_vector(values: object, n: int, name: str, *, positive: bool = True) -> np.ndarray:
     """A per-joint gain as an ``(n,)`` array; a scalar is broadcast to every joint."""
     array = np.asarray(values, dtype=float)

@@ -45,7 +45,7 @@ from .adaptive_gravity import (
     gradient_step,
     initial_theta,
 )
-from .base import Controller, default_joint_gains, gain_vector
+from .base import Controller, filtered_error_gains, gain_vector
 from .registry import BuildContext, ControllerSettings, ControllerType, Gains
 from .regressor import Regressor, parameter_scales, reference_states
 
@@ -203,12 +203,7 @@ def build_slotine_li(
     config: SlotineLiConfig, nominal: ArmModel, context: BuildContext
 ) -> Controller:
     """Slotine–Li on ``nominal``; unset K_D, Λ from the default gains, Γ over the reference."""
-    kd: object = config.kd
-    lam: object = config.lam
-    if kd is None or lam is None:
-        default_kp, default_kd = default_joint_gains(nominal, context.q0)
-        kd = default_kd if kd is None else kd
-        lam = default_kp / default_kd if lam is None else lam
+    kd, lam = filtered_error_gains(nominal, context.q0, config.kd, config.lam)
     q_d, v_d, a_d = reference_states(context.reference, context.times)
     q0 = context.q0[None]
     zero = np.zeros_like(q0)
