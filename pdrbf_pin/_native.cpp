@@ -148,6 +148,19 @@ View checked(
   throw py::value_error(std::string(name) + ": expected a writable array, got a read-only one");
 }
 
+/// The ndarray passed as `name`; anything else (a list, a scalar) is refused: pybind11 would
+/// convert it into a temporary array, freed while the threads still write into it.
+py::array ndarray(const py::handle & object, const char * name)
+{
+  if (!py::isinstance<py::array>(object))
+  {
+    throw py::type_error(
+      std::string(name) + ": expected a numpy.ndarray, got "
+      + py::str(py::type::of(object)).cast<std::string>());
+  }
+  return py::reinterpret_borrow<py::array>(object);
+}
+
 View checked_f64(
   const py::array & array,
   const char * name,
@@ -331,7 +344,7 @@ class PlantBatch
 public:
   PlantBatch(
     const py::sequence & models,
-    const py::array & damping,
+    const py::object & damping,
     int threads,
     int min_rows,
     const py::object & friction,
@@ -369,7 +382,7 @@ public:
       datas_.push_back(std::make_unique<Data>(*models_.back()));
     }
     batch_ = static_cast<py::ssize_t>(batch);
-    const View view = checked_f64(damping, "damping", {batch_, n_});
+    const View view = checked_f64(ndarray(damping, "damping"), "damping", {batch_, n_});
     const auto * values = reinterpret_cast<const double *>(view.data);
     damping_.assign(values, values + batch * static_cast<std::size_t>(n_));
     const std::size_t size = batch * static_cast<std::size_t>(n_);
@@ -377,14 +390,14 @@ public:
     limit_.assign(size, std::numeric_limits<double>::infinity());
     if (!friction.is_none())
     {
-      const View f = checked_f64(friction.cast<py::array>(), "friction", {batch_, n_});
+      const View f = checked_f64(ndarray(friction, "friction"), "friction", {batch_, n_});
       const auto * data = reinterpret_cast<const double *>(f.data);
       friction_.assign(data, data + size);
       has_friction_ = std::any_of(friction_.begin(), friction_.end(), [](double x) { return x != 0.0; });
     }
     if (!effort_limit.is_none())
     {
-      const View l = checked_f64(effort_limit.cast<py::array>(), "effort_limit", {batch_, n_});
+      const View l = checked_f64(ndarray(effort_limit, "effort_limit"), "effort_limit", {batch_, n_});
       const auto * data = reinterpret_cast<const double *>(l.data);
       limit_.assign(data, data + size);
       saturates_ = std::any_of(
@@ -395,7 +408,9 @@ public:
       throw py::value_error("friction_velocity: expected a finite value > 0");
     }
     friction_velocity_ = friction_velocity;
-    for (std::size_t t = 0; t < threads_; ++t)
+    // Scratch per row, not per thread: a row may be stepped from any thread (the compiled
+    // loop's threads own rows for the whole horizon), never from two at once.
+    for (std::size_t b = 0; b < batch; ++b)
     {
       scratch_.emplace_back(n_);
     }
@@ -416,15 +431,15 @@ public:
 
   /// Returns the number of alive rows whose speed exceeds max_speed (non-finite: +inf).
   int step(
-    const py::array & q,
-    const py::array & v,
-    const py::array & tau,
+    const py::object & q,
+    const py::object & v,
+    const py::object & tau,
     const py::object & disturbance,
     double h,
     int substeps,
     const std::string & integrator,
-    const py::array & alive,
-    const py::array & speed,
+    const py::object & alive,
+    const py::object & speed,
     double max_speed,
     const py::object & applied)
   {
@@ -442,25 +457,21 @@ public:
     {
       throw py::value_error("substeps: expected a whole number >= 1");
     }
-    const View qv = checked_f64(q, "q", {batch_, n_}, true);
-    const View vv = checked_f64(v, "v", {batch_, n_}, true);
-    const View tv = checked_f64(tau, "tau", {batch_, n_});
-    const View av = checked<bool>(alive, "alive", {batch_}, false, "bool");
-    const View sv = checked_f64(speed, "speed", {batch_}, true);
+    const View qv = checked_f64(ndarray(q, "q"), "q", {batch_, n_}, true);
+    const View vv = checked_f64(ndarray(v, "v"), "v", {batch_, n_}, true);
+    const View tv = checked_f64(ndarray(tau, "tau"), "tau", {batch_, n_});
+    const View av = checked<bool>(ndarray(alive, "alive"), "alive", {batch_}, false, "bool");
+    const View sv = checked_f64(ndarray(speed, "speed"), "speed", {batch_}, true);
     View dv{"disturbance", nullptr, 0, false};
     if (!disturbance.is_none())
     {
-      if (!py::isinstance<py::array>(disturbance))
-      {
-        throw py::type_error("disturbance: expected None or a float64 array");
-      }
       dv = checked_f64(
-        disturbance.cast<py::array>(), "disturbance", {py::ssize_t(substeps), n_});
+        ndarray(disturbance, "disturbance"), "disturbance", {py::ssize_t(substeps), n_});
     }
     View pv{"applied", nullptr, 0, true};
     if (!applied.is_none())
     {
-      pv = checked_f64(applied.cast<py::array>(), "applied", {batch_, n_}, true);
+      pv = checked_f64(ndarray(applied, "applied"), "applied", {batch_, n_}, true);
     }
     check_no_overlap({qv, vv, tv, av, sv, dv, pv});
 
@@ -478,8 +489,7 @@ public:
     std::lock_guard<std::mutex> lock(mutex_);
     parallel_rows(
       static_cast<std::size_t>(batch_), threads_, step_rows_,
-      [&](std::size_t thread, std::size_t begin, std::size_t end) {
-        Scratch & scratch = scratch_[thread];
+      [&](std::size_t, std::size_t begin, std::size_t end) {
         for (std::size_t b = begin; b < end; ++b)
         {
           if (!alive_data[b])
@@ -487,24 +497,9 @@ public:
             continue;
           }
           const std::size_t offset = b * static_cast<std::size_t>(n_);
-          double * q_row = q_data + offset;
-          double * v_row = v_data + offset;
-          // The actuators: the torque the plant receives, clipped to the effort limits.
-          const double * torque = tau_data + offset;
-          if (saturates_ || applied_data)
-          {
-            double * clipped = applied_data ? applied_data + offset : scratch.applied.data();
-            const double * limit = limit_.data() + offset;
-            for (Eigen::Index i = 0; i < n_; ++i)
-            {
-              clipped[i] = std::min(std::max(torque[i], -limit[i]), limit[i]);
-            }
-            torque = clipped;
-          }
-          step_row(
-            *models_[b], *datas_[b], offset, q_row, v_row, torque, dist_data, h, substeps, rk4,
-            scratch);
-          speed_data[b] = row_speed(q_row, v_row, n_);
+          speed_data[b] = step_one(
+            b, q_data + offset, v_data + offset, tau_data + offset, dist_data, h, substeps, rk4,
+            applied_data ? applied_data + offset : nullptr);
         }
       });
     int fast = 0;
@@ -516,17 +511,17 @@ public:
   }
 
   void accelerations(
-    const py::array & q,
-    const py::array & v,
-    const py::array & tau,
-    const py::array & alive,
-    const py::array & out)
+    const py::object & q,
+    const py::object & v,
+    const py::object & tau,
+    const py::object & alive,
+    const py::object & out)
   {
-    const View qv = checked_f64(q, "q", {batch_, n_});
-    const View vv = checked_f64(v, "v", {batch_, n_});
-    const View tv = checked_f64(tau, "tau", {batch_, n_});
-    const View av = checked<bool>(alive, "alive", {batch_}, false, "bool");
-    const View ov = checked_f64(out, "out", {batch_, n_}, true);
+    const View qv = checked_f64(ndarray(q, "q"), "q", {batch_, n_});
+    const View vv = checked_f64(ndarray(v, "v"), "v", {batch_, n_});
+    const View tv = checked_f64(ndarray(tau, "tau"), "tau", {batch_, n_});
+    const View av = checked<bool>(ndarray(alive, "alive"), "alive", {batch_}, false, "bool");
+    const View ov = checked_f64(ndarray(out, "out"), "out", {batch_, n_}, true);
     check_no_overlap({qv, vv, tv, av, ov});
 
     const double * q_data = reinterpret_cast<const double *>(qv.data);
@@ -539,15 +534,14 @@ public:
     std::lock_guard<std::mutex> lock(mutex_);
     parallel_rows(
       static_cast<std::size_t>(batch_), threads_, evaluation_rows_,
-      [&](std::size_t thread, std::size_t begin, std::size_t end) {
-        Scratch & scratch = scratch_[thread];
-        double * tau_eff = scratch.tau_eff.data();
+      [&](std::size_t, std::size_t begin, std::size_t end) {
         for (std::size_t b = begin; b < end; ++b)
         {
           if (!alive_data[b])
           {
             continue;
           }
+          double * tau_eff = scratch_[b].tau_eff.data();
           const std::size_t offset = b * static_cast<std::size_t>(n_);
           const double * v_row = v_data + offset;
           effective_torque(offset, tau_data + offset, v_row, tau_eff);
@@ -555,6 +549,45 @@ public:
           std::copy(a.data(), a.data() + n_, out_data + offset);
         }
       });
+  }
+
+  /// Row b: the actuators (the torque clipped to the row's effort limits, written to
+  /// `applied` when given), then `substeps` plant steps of q, v (n,) in place with that
+  /// torque held plus disturbance (substeps, n) (or none). Returns max |v| after the last
+  /// sub-step, +inf for a non-finite state. Row b's Data and scratch: never two calls on one
+  /// row at once; calls on different rows are independent (any threads).
+  double step_one(
+    std::size_t b,
+    double * q_row,
+    double * v_row,
+    const double * tau,
+    const double * disturbance,
+    double h,
+    int substeps,
+    bool rk4,
+    double * applied)
+  {
+    Scratch & scratch = scratch_[b];
+    const std::size_t offset = b * static_cast<std::size_t>(n_);
+    const double * torque = tau;
+    if (saturates_ || applied)
+    {
+      double * clipped = applied ? applied : scratch.applied.data();
+      const double * limit = limit_.data() + offset;
+      for (Eigen::Index i = 0; i < n_; ++i)
+      {
+        clipped[i] = std::min(std::max(tau[i], -limit[i]), limit[i]);
+      }
+      torque = clipped;
+    }
+    step_row(*models_[b], *datas_[b], offset, q_row, v_row, torque, disturbance, h, substeps, rk4, scratch);
+    return row_speed(q_row, v_row, n_);
+  }
+
+  /// The address of this object, for the compiled loop's calls of pdrbf_plant_step_row.
+  std::uintptr_t address() const
+  {
+    return reinterpret_cast<std::uintptr_t>(this);
   }
 
 private:
@@ -718,10 +751,10 @@ public:
     return static_cast<int>(threads_);
   }
 
-  void gravity(const py::array & q, const py::array & out)
+  void gravity(const py::object & q, const py::object & out)
   {
-    const View qv = checked_f64(q, "q", {batch_, nq()});
-    const View ov = checked_f64(out, "out", {batch_, n()}, true);
+    const View qv = checked_f64(ndarray(q, "q"), "q", {batch_, nq()});
+    const View ov = checked_f64(ndarray(out, "out"), "out", {batch_, n()}, true);
     check_no_overlap({qv, ov});
     const double * q_data = reinterpret_cast<const double *>(qv.data);
     double * out_data = reinterpret_cast<double *>(ov.data);
@@ -743,12 +776,12 @@ public:
   }
 
   void inverse_dynamics(
-    const py::array & q, const py::array & v, const py::array & a, const py::array & out)
+    const py::object & q, const py::object & v, const py::object & a, const py::object & out)
   {
-    const View qv = checked_f64(q, "q", {batch_, nq()});
-    const View vv = checked_f64(v, "v", {batch_, n()});
-    const View av = checked_f64(a, "a", {batch_, n()});
-    const View ov = checked_f64(out, "out", {batch_, n()}, true);
+    const View qv = checked_f64(ndarray(q, "q"), "q", {batch_, nq()});
+    const View vv = checked_f64(ndarray(v, "v"), "v", {batch_, n()});
+    const View av = checked_f64(ndarray(a, "a"), "a", {batch_, n()});
+    const View ov = checked_f64(ndarray(out, "out"), "out", {batch_, n()}, true);
     check_no_overlap({qv, vv, av, ov});
     const double * q_data = reinterpret_cast<const double *>(qv.data);
     const double * v_data = reinterpret_cast<const double *>(vv.data);
@@ -772,6 +805,29 @@ public:
       });
   }
 
+  /// Row b: out (nv,) = G(q) (nq,). Row b's Data: never two calls on one row at once.
+  void gravity_one(std::size_t b, const double * q, double * out)
+  {
+    const ConstMap q_row(q, model_->nq);
+    const Vector & g = pinocchio::computeGeneralizedGravity(*model_, *datas_[b], ConstRef(q_row));
+    std::copy(g.data(), g.data() + model_->nv, out);
+  }
+
+  /// Row b: out (nv,) = RNEA(q, v, a), no damping.
+  void inverse_dynamics_one(
+    std::size_t b, const double * q, const double * v, const double * a, double * out)
+  {
+    const ConstMap q_row(q, model_->nq), v_row(v, model_->nv), a_row(a, model_->nv);
+    const Vector & tau =
+      pinocchio::rnea(*model_, *datas_[b], ConstRef(q_row), ConstRef(v_row), ConstRef(a_row));
+    std::copy(tau.data(), tau.data() + model_->nv, out);
+  }
+
+  std::uintptr_t address() const
+  {
+    return reinterpret_cast<std::uintptr_t>(this);
+  }
+
 private:
   std::size_t threads_;
   std::size_t step_rows_ = kStepRowsPerThread;
@@ -781,6 +837,66 @@ private:
   std::vector<std::unique_ptr<Data>> datas_;
   std::mutex mutex_;
 };
+
+// ---------------------------------------------------------------- the compiled loop's entry
+
+// C entry points for the compiled closed loop (pdrbf_pin/engine/compiled.py), which numba
+// calls through their addresses (ENTRY_POINTS) with the objects' addresses (`.address`).
+// The Python objects own what the addresses point to and outlive the loop's call. A C++
+// exception must not cross into numba's frames: it becomes a NaN state (a diverged run).
+extern "C" {
+
+double pdrbf_plant_step_row(
+  void * plant,
+  std::int64_t row,
+  double * q,
+  double * v,
+  const double * tau,
+  const double * disturbance,
+  double h,
+  std::int64_t substeps,
+  std::int64_t rk4,
+  double * applied) noexcept
+{
+  try
+  {
+    return static_cast<PlantBatch *>(plant)->step_one(
+      static_cast<std::size_t>(row), q, v, tau, disturbance, h, static_cast<int>(substeps),
+      rk4 != 0, applied);
+  }
+  catch (...)
+  {
+    return std::numeric_limits<double>::infinity();
+  }
+}
+
+void pdrbf_gravity_row(void * model, std::int64_t row, const double * q, double * out) noexcept
+{
+  try
+  {
+    static_cast<ModelBatch *>(model)->gravity_one(static_cast<std::size_t>(row), q, out);
+  }
+  catch (...)
+  {
+    std::fill(out, out + static_cast<ModelBatch *>(model)->n(), std::numeric_limits<double>::quiet_NaN());
+  }
+}
+
+void pdrbf_inverse_dynamics_row(
+  void * model, std::int64_t row, const double * q, const double * v, const double * a,
+  double * out) noexcept
+{
+  try
+  {
+    static_cast<ModelBatch *>(model)->inverse_dynamics_one(static_cast<std::size_t>(row), q, v, a, out);
+  }
+  catch (...)
+  {
+    std::fill(out, out + static_cast<ModelBatch *>(model)->n(), std::numeric_limits<double>::quiet_NaN());
+  }
+}
+
+} // extern "C"
 
 } // namespace
 
@@ -800,18 +916,25 @@ PYBIND11_MODULE(_native, m)
   m.doc() = "Pinocchio's ABA/RNEA on batches of rows (see pdrbf_pin.plant, the public API).";
   m.attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
   m.attr("EIGEN_VERSION") = kEigenVersion;
+  py::dict entry_points;
+  entry_points["plant_step_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_plant_step_row);
+  entry_points["gravity_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_gravity_row);
+  entry_points["inverse_dynamics_row"] =
+    reinterpret_cast<std::uintptr_t>(&pdrbf_inverse_dynamics_row);
+  m.attr("ENTRY_POINTS") = entry_points;
 
   py::class_<PlantBatch>(m, "PlantBatch")
     .def(
       py::init<
-        const py::sequence &, const py::array &, int, int, const py::object &, const py::object &,
-        double>(),
+        const py::sequence &, const py::object &, int, int, const py::object &,
+        const py::object &, double>(),
       py::arg("models"), py::arg("damping"), py::arg("threads") = 1, py::arg("min_rows") = 0,
       py::arg("friction") = py::none(), py::arg("effort_limit") = py::none(),
       py::arg("friction_velocity") = 1e-2)
     .def_property_readonly("batch", &PlantBatch::batch)
     .def_property_readonly("n", &PlantBatch::n)
     .def_property_readonly("threads", &PlantBatch::threads)
+    .def_property_readonly("address", &PlantBatch::address)
     .def(
       "step", &PlantBatch::step, py::arg("q"), py::arg("v"), py::arg("tau"),
       py::arg("disturbance"), py::arg("h"), py::arg("substeps"), py::arg("integrator"),
@@ -830,6 +953,7 @@ PYBIND11_MODULE(_native, m)
     .def_property_readonly("n", &ModelBatch::n)
     .def_property_readonly("nq", &ModelBatch::nq)
     .def_property_readonly("threads", &ModelBatch::threads)
+    .def_property_readonly("address", &ModelBatch::address)
     .def("gravity", &ModelBatch::gravity, py::arg("q"), py::arg("out"))
     .def(
       "inverse_dynamics", &ModelBatch::inverse_dynamics, py::arg("q"), py::arg("v"),

@@ -7,6 +7,8 @@ import pinocchio as pin
 
 PINOCCHIO_VERSION: str
 EIGEN_VERSION: str
+#: Addresses of the C entry points the compiled loop calls (pdrbf_pin.engine.native_calls).
+ENTRY_POINTS: dict[str, int]
 
 class PlantBatch:
     def __init__(
@@ -25,6 +27,8 @@ class PlantBatch:
     def n(self) -> int: ...
     @property
     def threads(self) -> int: ...
+    @property
+    def address(self) -> int: ...
     def step(
         self,
         q: np.ndarray,
@@ -55,6 +59,8 @@ class ModelBatch:
     def nq(self) -> int: ...
     @property
     def threads(self) -> int: ...
+    @property
+    def address(self) -> int: ...
     def gravity(self, q: np.ndarray, out: np.ndarray) -> None: ...
     def inverse_dynamics(
         self, q: np.ndarray, v: np.ndarray, a: np.ndarray, out: np.ndarray

@@ -141,6 +141,7 @@ class DaskExecutor(Executor):
         self, function: Callable[[Any], Any], tasks: Sequence[Any]
     ) -> Iterator[tuple[int, Any]]:
         from distributed import KilledWorker, as_completed
+        from distributed.comm.core import CommClosedError
 
         futures: list[Any] = []
         try:
@@ -153,8 +154,11 @@ class DaskExecutor(Executor):
         except concurrent.futures.CancelledError as exc:
             raise self._lost(exc) from exc
         except (OSError, TimeoutError) as exc:
-            if self._client.status == "running":
-                raise  # a task's own error
+            # A closed connection to the scheduler is lost contact, even while the client
+            # still says "running" (it notices a moment later); any other OSError with the
+            # client running is a task's own error.
+            if self._client.status == "running" and not isinstance(exc, CommClosedError):
+                raise
             raise self._lost(exc) from exc
         except KilledWorker as exc:
             raise ExecutorError(

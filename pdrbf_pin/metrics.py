@@ -314,7 +314,7 @@ def _add(
 
 
 @njit(cache=True)
-def _stream_sample(
+def stream_sample(
     k: int,
     t_k: float,
     dt: float,
@@ -480,7 +480,7 @@ class MetricsStream:
         """Sample ``k`` of the runs ``rows`` (default all): positions ``q`` [rad] and the
         controller's torque ``tau`` [N·m] held from it, each ``(B, n)``."""
         dt = float(self.t[k] - self.t[k - 1]) if k > 0 else 0.0
-        _stream_sample(
+        stream_sample(
             k,
             float(self.t[k]),
             dt,
@@ -489,6 +489,13 @@ class MetricsStream:
             tau,
             self._limits,
             self._all_rows if rows is None else rows,
+            *self.kernel_state(),
+        )
+
+    def kernel_state(self) -> tuple[np.ndarray, ...]:
+        """The accumulators :func:`stream_sample` updates, in its argument order after
+        ``rows`` (the compiled loop calls it with these for each run)."""
+        return (
             self._previous,
             self._previous_norm,
             self._totals,
@@ -509,6 +516,11 @@ class MetricsStream:
             self._torque_totals,
             self._torque_compensations,
         )
+
+    @property
+    def limits(self) -> np.ndarray:
+        """Each run's effort limits [N·m] ``(B, n)`` of the torque excess."""
+        return self._limits
 
     def finish(
         self, last: np.ndarray, reasons: Sequence[str | None] | None = None

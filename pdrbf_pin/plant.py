@@ -390,6 +390,14 @@ class PlantBatch:
         """Viscous damping [N·m·s/rad], ``(B, n)`` (read-only)."""
         return self._damping
 
+    @property
+    def address(self) -> int:
+        """The compiled object's address, for the compiled loop's calls into it (native only;
+        valid while this object lives)."""
+        if self._compiled is None:
+            raise SimulationError("the numpy fallback has no compiled object", field="native")
+        return int(self._compiled.address)
+
     def step(
         self,
         q: np.ndarray,
@@ -572,6 +580,13 @@ class ModelBatch:
             self._compiled = None
             self._model = model.copy()
             self._datas = [self._model.createData() for _ in range(batch)]
+
+    @property
+    def address(self) -> int:
+        """The compiled object's address (see :attr:`PlantBatch.address`)."""
+        if self._compiled is None:
+            raise SimulationError("the numpy fallback has no compiled object", field="native")
+        return int(self._compiled.address)
 
     def gravity(self, q: np.ndarray, out: np.ndarray) -> None:
         """out[b] = G(q[b]) [N·m] (``computeGeneralizedGravity``), ``(B, n)``."""

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from .controllers.base import ContinuousController, Controller
+from .controllers.base import ContinuousController, Controller, ProgrammedController
 from .errors import ResultsError, SimulationError
 from .metrics import Metrics, MetricsStream, compute_metrics
 from .model import ArmModel
@@ -588,6 +588,107 @@ class _ContinuousPlant:
         np.copyto(speed, np.where(finite, fastest, np.inf), where=alive)
 
 
+def _divergence_reason(speed: float, max_speed: float) -> str:
+    """Why a run stopped, from its speed after the step (+inf: a non-finite state)."""
+    if math.isfinite(speed):
+        return f"|q̇| = {speed:.3g} rad/s exceeds max_speed {max_speed:g} rad/s"
+    return "the state is not finite"
+
+
+def _why_not_compiled(
+    controller: Controller,
+    dynamics: PlantBatch,
+    sensors: Sensors | None,
+    stepper: object,
+) -> str | None:
+    """Why the compiled loop cannot run this simulation (``None``: it can)."""
+    if not dynamics.native:
+        return "the plant step is the numpy fallback (see pdrbf_pin.plant.native_status())"
+    if stepper is not None:
+        return "a continuous-time law is integrated with the plant"
+    if not isinstance(controller, ProgrammedController):
+        return f"{type(controller).__name__} is a Python law (it runs in the Python loop)"
+    if sensors is not None:
+        return "non-ideal sensing runs in the Python loop"
+    return None
+
+
+def _run_compiled(
+    controller: ProgrammedController,
+    dynamics: PlantBatch,
+    reference: tuple[np.ndarray, ...],
+    disturbance: np.ndarray,
+    state: tuple[np.ndarray, np.ndarray, np.ndarray],
+    actuators: tuple[bool, np.ndarray],
+    settings: SimulationSettings,
+    logs: tuple[Any, ...] | None,
+    stream: MetricsStream | None,
+    outcome: tuple[np.ndarray, np.ndarray, list[str | None]],
+    threads: int,
+) -> None:
+    """Every sample of every run in one call of :func:`pdrbf_pin.engine.compiled.run`;
+    fills the logs (and their signals) or the stream, and the outcome, in place."""
+    from . import _native
+    from .engine import compiled as compiled_loop
+
+    law = controller.program_in_use
+    batch, n = state[0].shape
+    entry = _native.ENTRY_POINTS
+    gravity = controller.gravity_model
+    count = reference[0].shape[0]
+    full = logs is not None
+    if full:
+        q_log, v_log, tau_log, applied_log, signal_logs = logs  # type: ignore[misc]
+        signal_log = np.full((batch, count, law.signal_width), np.nan)
+    else:
+        q_log = v_log = tau_log = np.zeros((batch, 0, n))
+        applied_log, signal_log = None, np.zeros((batch, 0, law.signal_width))
+    metrics = stream or MetricsStream(reference[3][:1], reference[0][:1], state[0], batch, None)
+    delay = settings.delay_samples
+    last, adaptation, reasons = outcome
+    speed_at = np.full(batch, -1.0)  # the speed that stopped a run; < 0: none did
+    arguments = (
+        (
+            entry["plant_step_row"],
+            dynamics.address,
+            int(settings.integrator == "rk4"),
+            float(settings.step),
+            settings.substeps,
+            float(settings.max_speed),
+        ),
+        (entry["gravity_row"], 0 if gravity is None else gravity.address, law.gravity_offset),
+        (
+            law.kind,
+            law.ints,
+            law.reals,
+            controller.memory,
+            float(settings.control_period),
+            law.signal_width,
+        ),
+        tuple(np.ascontiguousarray(part, dtype=float) for part in reference),
+        np.ascontiguousarray(disturbance, dtype=float),
+        disturbance.shape[0] > 0,
+        (state[0], state[1], np.zeros((batch, n)), state[2]),
+        (actuators[0], np.ascontiguousarray(actuators[1], dtype=float)),
+        (delay, np.zeros((batch, delay + 1, n)), np.zeros((batch, delay + 1, n))),
+        (
+            full,
+            q_log,
+            v_log,
+            tau_log,
+            np.zeros((batch, 0, n)) if applied_log is None else applied_log,
+            signal_log,
+        ),
+        (not full, np.arange(batch, dtype=np.int64).reshape(batch, 1), metrics.kernel_state()),
+        (last, adaptation, speed_at),
+    )
+    compiled_loop.run(batch, threads, arguments)
+    for b in np.flatnonzero(speed_at >= 0.0).tolist():
+        reasons[b] = _divergence_reason(float(speed_at[b]), settings.max_speed)
+    if full:
+        signal_logs.update(law.views(signal_log))
+
+
 def simulate(
     plant: ArmModel | Sequence[ArmModel],
     controller: Controller,
@@ -606,6 +707,7 @@ def simulate(
     actuators: Actuators | None = None,
     sensing: Sensing | None = None,
     sensing_seeds: Sequence[int | np.random.SeedSequence] | None = None,
+    compiled: bool | None = None,
 ) -> SimulationResult:
     """Run ``controller`` on one plant or on B plants in lock-step, tracking ``reference``.
 
@@ -633,6 +735,10 @@ def simulate(
             URDFs' friction).
         sensing: What the controller measures (:mod:`pdrbf_pin.sensing`); default ideal.
         sensing_seeds: One noise seed per run (default: from ``sensing.seed``).
+        compiled: ``None``: the whole loop in compiled code when it can run it (a built-in
+            law, the compiled plant step, ideal sensors), else the Python loop; ``False``: the
+            Python loop; ``True``: require the compiled loop (SimulationError saying why not).
+            Both give the same bits.
     """
     plants = [plant] if isinstance(plant, ArmModel) else list(plant)
     if not plants:
@@ -689,7 +795,7 @@ def simulate(
         friction_velocity=actuators.friction_velocity,
     )
     applied = np.zeros((batch, n))
-    controller.start(batch, threads)
+    controller.start(batch, threads, settings.control_period)
     q, v = start_q, start_v
     full = log == "full"
     stream = (
@@ -705,6 +811,9 @@ def simulate(
         if not full
         else None
     )
+    q_log = v_log = tau_log = np.zeros((batch, 0, n))
+    applied_log = None
+    signal_logs: dict[str, np.ndarray] = {}
     if full:
         q_log = np.full((batch, count, n), np.nan)
         v_log, tau_log = np.full_like(q_log, np.nan), np.full_like(q_log, np.nan)
@@ -753,7 +862,25 @@ def simulate(
         uniform = all(value.dtype == np.float64 and value.flags.c_contiguous for value in sources)
         log_signals = _log_sample if uniform else _log_sample_numpy
 
-    for k in range(count):
+    why_not = _why_not_compiled(controller, dynamics, sensors, stepper)
+    if compiled and why_not is not None:
+        raise SimulationError(f"the compiled loop cannot run this: {why_not}", field="compiled")
+    if compiled is not False and why_not is None:
+        _run_compiled(
+            controller,  # type: ignore[arg-type]
+            dynamics,
+            (q_d, v_d, a_d, times),
+            torque_disturbance if has_disturbance else np.zeros((0, n)),
+            (q, v, applied),
+            (saturation, limits),
+            settings,
+            (q_log, v_log, tau_log, applied_log, signal_logs) if full else None,
+            stream,
+            (last, adaptation, reasons),
+            threads,
+        )
+
+    for k in range(count if why_not is not None or compiled is False else 0):
         if full:
             _log_sample(k, (q, v), state_series)
         measured_q, measured_v = (q, v) if sensors is None else sensors.measure(k, q, v)
@@ -785,11 +912,7 @@ def simulate(
             fast = step(q, v, received, window, h, substeps, integrator, alive, speed, max_speed)
         if fast:  # +inf when the state is not finite
             for b in np.flatnonzero(alive & (speed > max_speed)).tolist():
-                reasons[b] = (
-                    f"|q̇| = {speed[b]:.3g} rad/s exceeds max_speed {max_speed:g} rad/s"
-                    if math.isfinite(speed[b])
-                    else "the state is not finite"
-                )
+                reasons[b] = _divergence_reason(float(speed[b]), max_speed)
                 last[b], adaptation[b] = k + 1, k + 1
                 alive[b] = False
                 frozen[b] = (

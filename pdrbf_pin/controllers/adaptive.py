@@ -20,6 +20,7 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from ..errors import ConfigError
+from ..laws.rbf import per_joint_network
 from ..model import ArmModel
 from ..plant import ModelBatch
 from .base import ContinuousController, Controller, filtered_error_gains, gain_vector
@@ -27,7 +28,6 @@ from .rbf import (
     PAPER_CENTRES,
     Centres,
     ErrorScale,
-    _per_joint_network,
     _widths,
     paper_centres,
     per_joint_centres,
@@ -101,7 +101,7 @@ class FilteredRBFController(ContinuousController):
     def basis(self, error: np.ndarray, error_rate: np.ndarray) -> np.ndarray:
         """φ(x) per joint, ``(n, M)``."""
         phi = np.zeros((1, self.n, self.neurons))
-        _per_joint_network(
+        per_joint_network(
             np.asarray(error, float)[None],
             np.asarray(error_rate, float)[None],
             self.error_scale,
@@ -130,7 +130,7 @@ class FilteredRBFController(ContinuousController):
         self.s[...] = s
         np.multiply(self.kd, s, out=self.tau_pd)
         tau = self.tau_pd + self.tau_g
-        _per_joint_network(  # τ_NN, and τ = K_d s + Ĝ + τ_NN
+        per_joint_network(  # τ_NN, and τ = K_d s + Ĝ + τ_NN
             error,
             error_rate,
             self.error_scale,

@@ -29,6 +29,8 @@ from typing import ClassVar, cast
 import numpy as np
 
 from ..errors import ConfigError, SimulationError
+from ..laws import LawProgram, torque_rows, update_rows
+from ..plant import ModelBatch
 
 #: Natural frequency [rad/s] and damping ratio of the default joint gains.
 DEFAULT_OMEGA = 10.0
@@ -96,6 +98,8 @@ class Controller:
 
     def __init__(self, n: int):
         self.n = n
+        #: T_c [s], given by the simulator (:meth:`start`); ``None`` until then.
+        self.period: float | None = None
         self.samples = 0
         self.batch = 0
         self.threads = 1
@@ -125,14 +129,22 @@ class Controller:
 
     # -- the simulator's interface ---------------------------------------------------------
 
-    def start(self, batch: int, threads: int = 1) -> None:
+    def start(self, batch: int, threads: int = 1, period: float | None = None) -> None:
         """Set up ``batch`` runs at their initial state (weights, counters).
 
         ``threads``: threads a batched law may use for its model evaluations (e.g. Ĝ);
-        results do not depend on it.
+        results do not depend on it. ``period``: the control period T_c [s] the simulator
+        samples the law at; a law that integrates or adapts over time steps by it (the
+        engine always gives it; ``None`` keeps the one already set).
         """
         if batch < 1:
             raise SimulationError(f"expected at least one run, got {batch}")
+        if period is not None:
+            if not (np.isfinite(period) and period > 0):
+                raise SimulationError(
+                    f"expected a control period > 0 s, got {period}", field="control_period"
+                )
+            self.period = float(period)
         self.batch, self.threads = batch, threads
         self._batched = self.is_batched()
         self.samples = 0
@@ -198,7 +210,7 @@ class Controller:
         own overrides this (calling ``super().reset()``); :meth:`start` calls it before copying.
         """
         if self.is_batched():
-            self.start(self.batch or 1, self.threads)
+            self.start(self.batch or 1, self.threads, self.period)
         else:
             self.samples = 0
 
@@ -267,6 +279,77 @@ class Controller:
         for name, log in self.batch_signals.items():
             for index, row in enumerate(self._rows):
                 log[index] = row._signals[name]
+
+
+def required_period(controller: Controller) -> float:
+    """The controller's T_c [s], or a SimulationError saying how to give it."""
+    if controller.period is None:
+        raise SimulationError(
+            f"{type(controller).__name__} steps by the control period, which is not set: run "
+            "it through simulate (which gives it) or call start(batch, period=T_c) first",
+            field="control_period",
+        )
+    return controller.period
+
+
+class ProgrammedController(Controller):
+    """A built-in law run from its :class:`~pdrbf_pin.laws.LawProgram`: the adapter.
+
+    A subclass builds the program (:meth:`program`); its state is then ``memory (B, w)``, of
+    which :attr:`batch_signals` and the attributes a subclass binds (:meth:`_bind`) are views.
+    The Python loop calls the law's kernels for every run (:func:`~pdrbf_pin.laws.torque_rows`);
+    the compiled loop of :mod:`pdrbf_pin.engine` runs the same kernels, without Python per
+    sample, from :meth:`program`.
+    """
+
+    memory: np.ndarray
+
+    def program(self) -> LawProgram:
+        """The law's parameters and memory layout (see :mod:`pdrbf_pin.laws.program`)."""
+        raise NotImplementedError(f"{type(self).__name__} builds no program")
+
+    def _bind(self, views: dict[str, np.ndarray]) -> None:
+        """Name the memory's parts on the controller (a subclass's attributes)."""
+
+    @property
+    def program_in_use(self) -> LawProgram:
+        """The program the runs set up by :meth:`start` use (their memory's layout)."""
+        self._ready()
+        return self._law
+
+    @property
+    def gravity_model(self) -> ModelBatch | None:
+        """The nominal model's rows that Ĝ comes from (``None``: the law needs no Ĝ)."""
+        self._ready()
+        return self._gravity
+
+    def _allocate(self, batch: int) -> None:
+        law = self.program()
+        self._law = law
+        self.memory = law.memory(batch)
+        self.batch_signals = law.views(self.memory)
+        self._gravity: ModelBatch | None = None
+        if law.gravity_offset >= 0:
+            self._gravity = ModelBatch(law.nominal.model, batch, threads=self.threads)
+            self._gravity_out = np.zeros((batch, self.n))
+            self._gravity_view = self.memory[:, law.gravity_offset : law.gravity_offset + self.n]
+        self._bind(self.batch_signals)
+
+    def _torque_batch(
+        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
+    ) -> np.ndarray:
+        law = self._law
+        if self._gravity is not None:
+            self._gravity.gravity(np.ascontiguousarray(q), self._gravity_out)
+            self._gravity_view[...] = self._gravity_out
+        tau = np.empty((q.shape[0], self.n))
+        torque_rows(law.kind, law.ints, law.reals, self.memory, q, v, q_d, v_d, a_d, tau)
+        return tau
+
+    def _adapt_batch(self) -> None:
+        law = self._law
+        period = required_period(self) if law.uses_period else 0.0
+        update_rows(law.kind, law.ints, law.reals, self.memory, period)
 
 
 def _origin(cls: type) -> str:
@@ -344,8 +427,8 @@ class ContinuousController(Controller):
         self._gather_signals()
         return torques, rates
 
-    def start(self, batch: int, threads: int = 1) -> None:
-        super().start(batch, threads)
+    def start(self, batch: int, threads: int = 1, period: float | None = None) -> None:
+        super().start(batch, threads, period)
         if not self.is_batched():
             rows = self._continuous_rows()
             self.batch_state = np.array([row.state for row in rows], dtype=float)

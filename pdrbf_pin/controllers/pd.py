@@ -1,15 +1,18 @@
-"""PD (eq. 6) and PD with nominal gravity compensation, PD+G (eq. 7), in batched form."""
+"""PD (eq. 6) and PD with nominal gravity compensation, PD+G (eq. 7): the adapters of
+:mod:`pdrbf_pin.laws.pd` (the laws' maths) with their experiment-file tables."""
 
 from __future__ import annotations
 
 from typing import Literal
 
 import numpy as np
-from numba import njit
 
+from ..laws import LawProgram, ProgramBuilder
+from ..laws import pd as law_pd
+from ..laws.pd import pd_law
+from ..laws.program import LAW_PD, LAW_PDG
 from ..model import ArmModel
-from ..plant import ModelBatch
-from .base import Controller, gain_vector
+from .base import Controller, ProgrammedController, gain_vector
 from .registry import BuildContext, ControllerSettings, ControllerType, Gains
 
 #: Table 2 of the paper: the tuned PD gains of the 2-DOF arm.
@@ -17,30 +20,7 @@ PAPER_KP = (49.8072, 18.4379)  # [N·m/rad]
 PAPER_KD = (16.0914, 19.6671)  # [N·m·s/rad]
 
 
-@njit(cache=True)
-def pd_law(
-    q: np.ndarray,
-    v: np.ndarray,
-    q_d: np.ndarray,
-    v_d: np.ndarray,
-    kp: np.ndarray,
-    kd: np.ndarray,
-    error: np.ndarray,
-    error_rate: np.ndarray,
-    tau_pd: np.ndarray,
-) -> None:
-    """Per run b: e = q_d - q, ė = q̇_d - q̇, τ_PD = K_p e + K_d ė (diagonal gains).
-
-    Shapes: q, v, error, error_rate, tau_pd ``(B, n)``; q_d, v_d, kp, kd ``(n,)``.
-    """
-    for b in range(q.shape[0]):
-        for i in range(q.shape[1]):
-            error[b, i] = q_d[i] - q[b, i]
-            error_rate[b, i] = v_d[i] - v[b, i]
-            tau_pd[b, i] = kp[i] * error[b, i] + kd[i] * error_rate[b, i]
-
-
-class PDController(Controller):
+class PDController(ProgrammedController):
     """τ = K_p e + K_d ė with e = q_d - q, ė = q̇_d - q̇ (eq. 6); K_p, K_d diagonal.
 
     Args:
@@ -56,23 +36,26 @@ class PDController(Controller):
         self.kp = gain_vector(kp, n, "kp")
         self.kd = gain_vector(kd, n, "kd")
 
-    def _allocate(self, batch: int) -> None:
-        shape = (batch, self.n)
-        self.error = np.zeros(shape)  # e [rad]
-        self.error_rate = np.zeros(shape)  # ė [rad/s]
-        self.tau_pd = np.zeros(shape)  # [N·m]
-        self.batch_signals = {"tau_pd": self.tau_pd}
-        # The kernel's fixed arguments, bound once (the loop then looks up nothing).
-        self._pd_arguments = (self.kp, self.kd, self.error, self.error_rate, self.tau_pd)
+    def _builder(self, code: int, slots: int, neurons: int = 0) -> ProgramBuilder:
+        """The PD part of the program: K_p, K_d; τ_PD (a signal), e, ė."""
+        builder = ProgramBuilder(code, slots, (self.n, neurons))
+        n = self.n
+        builder.real(law_pd.KP, self.kp)
+        builder.real(law_pd.KD, self.kd)
+        builder.memory(law_pd.TAU_PD, "tau_pd", (n,), signal=True)
+        builder.memory(law_pd.ERROR, "error", (n,))
+        builder.memory(law_pd.RATE, "error_rate", (n,))
+        return builder
 
-    def _pd(self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray) -> np.ndarray:
-        pd_law(q, v, q_d, v_d, *self._pd_arguments)
-        return self.tau_pd
+    def program(self) -> LawProgram:
+        return self._builder(LAW_PD, law_pd.EXTRA).build()
 
-    def _torque_batch(
-        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
-    ) -> np.ndarray:
-        return self._pd(q, v, q_d, v_d).copy()
+    def _bind(self, views: dict[str, np.ndarray]) -> None:
+        offsets = self._law.ints
+        n, memory = self.n, self.memory
+        self.error = memory[:, offsets[law_pd.ERROR] : offsets[law_pd.ERROR] + n]  # e [rad]
+        self.error_rate = memory[:, offsets[law_pd.RATE] : offsets[law_pd.RATE] + n]  # [rad/s]
+        self.tau_pd = views["tau_pd"]  # [N·m]
 
     def describe(self) -> dict[str, object]:
         return {"kind": self.kind, "kp": self.kp.tolist(), "kd": self.kd.tolist()}
@@ -92,21 +75,17 @@ class PDGravityController(PDController):
         super().__init__(nominal.n, kp, kd)
         self.nominal = nominal
 
-    def _allocate(self, batch: int) -> None:
-        super()._allocate(batch)
-        self._gravity = ModelBatch(self.nominal.model, batch, threads=self.threads)
-        self.tau_g = np.zeros((batch, self.n))  # Ĝ(q) [N·m]
-        self.batch_signals["tau_g"] = self.tau_g
+    def _builder(self, code: int, slots: int, neurons: int = 0) -> ProgramBuilder:
+        builder = super()._builder(code, slots, neurons)
+        builder.memory(law_pd.TAU_G, "tau_g", (self.n,), signal=True)  # Ĝ(q) [N·m]
+        return builder
 
-    def _pdg(self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray) -> np.ndarray:
-        tau = self._pd(q, v, q_d, v_d)
-        self._gravity.gravity(q, self.tau_g)
-        return tau + self.tau_g
+    def program(self) -> LawProgram:
+        return self._builder(LAW_PDG, law_pd.EXTRA).build(self.nominal, law_pd.TAU_G)
 
-    def _torque_batch(
-        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
-    ) -> np.ndarray:
-        return self._pdg(q, v, q_d, v_d)
+    def _bind(self, views: dict[str, np.ndarray]) -> None:
+        super()._bind(views)
+        self.tau_g = views["tau_g"]
 
 
 # ---------------------------------------------------------------------------- configuration
@@ -128,6 +107,8 @@ def build_pd(config: PDConfig, nominal: ArmModel, context: BuildContext) -> Cont
         return PDGravityController(nominal, kp, kd)
     return PDController(nominal.n, kp, kd)
 
+
+__all__ = ["PAPER_KD", "PAPER_KP", "PDController", "PDGravityController", "pd_law"]
 
 #: Registered by :mod:`~pdrbf_pin.controllers.registry`, in this order.
 CONTROLLER_TYPES = (

@@ -24,10 +24,13 @@ from typing import Any, Literal
 import numpy as np
 
 from ..errors import ConfigError
+from ..laws import LawProgram, ProgramBuilder
+from ..laws import pd as law_pd
+from ..laws import pid as law_pid
+from ..laws.program import LAW_PID, LAW_PIDG
 from ..model import ArmModel
-from ..plant import ModelBatch
 from .base import Controller, gain_vector
-from .pd import pd_law
+from .pd import PDController
 from .registry import BuildContext, ControllerSettings, ControllerType, Gains
 from .regressor import reference_states
 
@@ -37,63 +40,45 @@ KI_FACTOR = 0.4
 LIMIT_FLOOR = 0.1
 
 
-class PIDController(Controller):
+class PIDController(PDController):
     """τ = K_p e + K_d ė + K_i ∫e with a clamped integrator (see the module docstring).
 
     Args:
         n: Number of joints.
         kp: [N·m/rad], kd: [N·m·s/rad], ki: [N·m/(rad·s)]: ``(n,)`` or one number.
         integral_limit: τ̄_I [N·m] ≥ 0 per joint, the bound of |K_i z|.
-        period: T_c [s], the control period the integrator steps by.
+
+    The integrator steps by the control period the simulator gives (:meth:`Controller.start`).
     """
 
     kind = "pid"
 
-    def __init__(
-        self,
-        n: int,
-        kp: object,
-        kd: object,
-        ki: object,
-        *,
-        integral_limit: object,
-        period: float = 1e-3,
-    ):
-        super().__init__(n)
-        self.kp = gain_vector(kp, n, "kp")
-        self.kd = gain_vector(kd, n, "kd")
+    def __init__(self, n: int, kp: object, kd: object, ki: object, *, integral_limit: object):
+        super().__init__(n, kp, kd)
         self.ki = gain_vector(ki, n, "ki")
         self.integral_limit = gain_vector(integral_limit, n, "integral_limit", positive=False)
         if np.any(self.integral_limit < 0):
             raise ConfigError(
                 f"expected limits >= 0, got {self.integral_limit.tolist()}", field="integral_limit"
             )
-        if not (np.isfinite(period) and period > 0):
-            raise ConfigError(f"expected a period > 0 s, got {period}", field="control_period")
-        self.period = float(period)
         self._bound = self.integral_limit / self.ki  # z̄ [rad·s]
 
-    def _allocate(self, batch: int) -> None:
-        shape = (batch, self.n)
-        self.error, self.error_rate = np.zeros(shape), np.zeros(shape)
-        self.tau_pd = np.zeros(shape)  # K_p e + K_d ė [N·m]
-        self.tau_i = np.zeros(shape)  # K_i z [N·m]
-        self.integral = np.zeros(shape)  # z [rad·s]
-        self.batch_signals = {"tau_pd": self.tau_pd, "tau_i": self.tau_i}
+    def _builder(self, code: int, slots: int, neurons: int = 0) -> ProgramBuilder:
+        builder = super()._builder(code, slots, neurons)
+        builder.memory(law_pid.TAU_I, "tau_i", (self.n,), signal=True)  # K_i z [N·m]
+        builder.memory(law_pid.INTEGRAL, "integral", (self.n,))  # z [rad·s]
+        builder.real(law_pid.KI, self.ki)
+        builder.real(law_pid.BOUND, self._bound)
+        return builder
 
-    def _pid(self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray) -> np.ndarray:
-        pd_law(q, v, q_d, v_d, self.kp, self.kd, self.error, self.error_rate, self.tau_pd)
-        np.multiply(self.ki, self.integral, out=self.tau_i)
-        return self.tau_pd + self.tau_i
+    def program(self) -> LawProgram:
+        return self._builder(LAW_PID, law_pid.SLOTS).build(uses_period=True)
 
-    def _torque_batch(
-        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
-    ) -> np.ndarray:
-        return self._pid(q, v, q_d, v_d)
-
-    def _adapt_batch(self) -> None:
-        self.integral += self.period * self.error
-        np.clip(self.integral, -self._bound, self._bound, out=self.integral)
+    def _bind(self, views: dict[str, np.ndarray]) -> None:
+        super()._bind(views)
+        self.tau_i = views["tau_i"]
+        offset = int(self._law.ints[law_pid.INTEGRAL])
+        self.integral = self.memory[:, offset : offset + self.n]
 
     def describe(self) -> dict[str, object]:
         return {
@@ -113,30 +98,23 @@ class PIDGravityController(PIDController):
     kind = "pidg"
 
     def __init__(
-        self,
-        nominal: ArmModel,
-        kp: object,
-        kd: object,
-        ki: object,
-        *,
-        integral_limit: object,
-        period: float = 1e-3,
+        self, nominal: ArmModel, kp: object, kd: object, ki: object, *, integral_limit: object
     ):
-        super().__init__(nominal.n, kp, kd, ki, integral_limit=integral_limit, period=period)
+        super().__init__(nominal.n, kp, kd, ki, integral_limit=integral_limit)
         self.nominal = nominal
 
-    def _allocate(self, batch: int) -> None:
-        super()._allocate(batch)
-        self._gravity = ModelBatch(self.nominal.model, batch, threads=self.threads)
-        self.tau_g = np.zeros((batch, self.n))  # Ĝ(q) [N·m]
-        self.batch_signals["tau_g"] = self.tau_g
+    def _builder(self, code: int, slots: int, neurons: int = 0) -> ProgramBuilder:
+        builder = super()._builder(code, slots, neurons)
+        builder.memory(law_pd.TAU_G, "tau_g", (self.n,), signal=True)  # Ĝ(q) [N·m]
+        return builder
 
-    def _torque_batch(
-        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
-    ) -> np.ndarray:
-        tau = self._pid(q, v, q_d, v_d)
-        self._gravity.gravity(q, self.tau_g)
-        return tau + self.tau_g
+    def program(self) -> LawProgram:
+        builder = self._builder(LAW_PIDG, law_pid.SLOTS)
+        return builder.build(self.nominal, law_pd.TAU_G, uses_period=True)
+
+    def _bind(self, views: dict[str, np.ndarray]) -> None:
+        super()._bind(views)
+        self.tau_g = views["tau_g"]
 
 
 def gravity_bound(nominal: ArmModel, context: BuildContext, samples: int = 64) -> np.ndarray:
@@ -173,10 +151,8 @@ def build_pid(config: PIDConfig, nominal: ArmModel, context: BuildContext) -> Co
     if limit is None:
         limit = np.maximum(gravity_bound(nominal, context), LIMIT_FLOOR * kp)
     if config.type == "pidg":
-        return PIDGravityController(
-            nominal, kp, kd, ki, integral_limit=limit, period=context.control_period
-        )
-    return PIDController(n, kp, kd, ki, integral_limit=limit, period=context.control_period)
+        return PIDGravityController(nominal, kp, kd, ki, integral_limit=limit)
+    return PIDController(n, kp, kd, ki, integral_limit=limit)
 
 
 def pid_tunable(config: PIDConfig, controller: Any) -> dict[str, object]:

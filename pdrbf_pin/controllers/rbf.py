@@ -25,14 +25,17 @@ Two network layouts:
 
 from __future__ import annotations
 
-import math
 from typing import Any, ClassVar, Literal
 
 import numpy as np
-from numba import njit
 from pydantic import Field, field_validator
 
 from ..errors import ConfigError
+from ..laws import LawProgram
+from ..laws import pd as law_pd
+from ..laws import rbf as law_rbf
+from ..laws.program import LAW_RBF_PER_JOINT, LAW_RBF_STACKED
+from ..laws.rbf import per_joint_network_row, stacked_network_row
 from ..model import ArmModel
 from ..references import Reference
 from .base import Controller
@@ -97,103 +100,6 @@ def _widths(widths: object, shape: tuple[int, ...], name: str = "widths") -> np.
     return result
 
 
-@njit(cache=True)
-def _per_joint_network(
-    error: np.ndarray,
-    error_rate: np.ndarray,
-    scale: np.ndarray,
-    centres: np.ndarray,
-    gamma: np.ndarray,
-    weights: np.ndarray,
-    phi: np.ndarray,
-    tau_nn: np.ndarray,
-    tau: np.ndarray,
-) -> None:
-    """Per run b and joint j: x = [e_bj / s_e,j, ė_bj / s_ė,j],
-    φ_bjm = exp(γ_jm ‖x - c_jm‖²), τ_NN,bj = Σ_m W_bjm φ_bjm (eqs. 8, 10); τ_bj += τ_NN,bj.
-
-    Shapes: error, error_rate, tau_nn, tau (B, n); scale (n, 2); centres (n, M, 2);
-    gamma = -1/(2σ²) (n, M); weights, phi (B, n, M).
-    """
-    for b in range(error.shape[0]):
-        for j in range(centres.shape[0]):
-            x_e = error[b, j] / scale[j, 0]
-            x_r = error_rate[b, j] / scale[j, 1]
-            total = 0.0
-            for m in range(centres.shape[1]):
-                de = x_e - centres[j, m, 0]
-                dr = x_r - centres[j, m, 1]
-                value = math.exp(gamma[j, m] * (de * de + dr * dr))
-                phi[b, j, m] = value
-                total += weights[b, j, m] * value
-            tau_nn[b, j] = total
-            tau[b, j] += total
-
-
-@njit(cache=True)
-def _stacked_network(
-    error: np.ndarray,
-    error_rate: np.ndarray,
-    scale: np.ndarray,
-    centres: np.ndarray,
-    gamma: np.ndarray,
-    weights: np.ndarray,
-    phi: np.ndarray,
-    tau_nn: np.ndarray,
-    tau: np.ndarray,
-) -> None:
-    """Per run b, one network on x = [e / s_e; ė / s_ė] ∈ R^{2n}: φ_bm = exp(γ_m ‖x - c_m‖²),
-    τ_NN,b = W_bᵀ φ_b; τ_b += τ_NN,b.
-
-    Shapes: error, error_rate, tau_nn, tau (B, n); scale (n, 2); centres (M, 2n); gamma (M,);
-    weights (B, M, n); phi (B, M).
-    """
-    n = error.shape[1]
-    for b in range(error.shape[0]):
-        for j in range(n):
-            tau_nn[b, j] = 0.0
-        for m in range(centres.shape[0]):
-            squared = 0.0
-            for k in range(n):
-                d = error[b, k] / scale[k, 0] - centres[m, k]
-                squared += d * d
-            for k in range(n):
-                d = error_rate[b, k] / scale[k, 1] - centres[m, n + k]
-                squared += d * d
-            value = math.exp(gamma[m] * squared)
-            phi[b, m] = value
-            for j in range(n):
-                tau_nn[b, j] += weights[b, m, j] * value
-        for j in range(n):
-            tau[b, j] += tau_nn[b, j]
-
-
-@njit(cache=True)
-def _per_joint_update(
-    weights: np.ndarray, phi: np.ndarray, signal: np.ndarray, alpha: float, leakage: float
-) -> None:
-    """W_bjm += α · (signal_bj · φ_bjm - leakage · W_bjm) (eq. 12 with signal = PD; leakage
-    is the σ-modification, 0 in the paper). Shapes: weights, phi (B, n, M); signal (B, n)."""
-    for b in range(weights.shape[0]):
-        for j in range(weights.shape[1]):
-            scaled = alpha * signal[b, j]
-            for m in range(weights.shape[2]):
-                weights[b, j, m] += scaled * phi[b, j, m] - alpha * leakage * weights[b, j, m]
-
-
-@njit(cache=True)
-def _stacked_update(
-    weights: np.ndarray, phi: np.ndarray, signal: np.ndarray, alpha: float, leakage: float
-) -> None:
-    """W_bmj += α · (φ_bm · signal_bj - leakage · W_bmj). Shapes: weights (B, M, n);
-    phi (B, M); signal (B, n)."""
-    for b in range(weights.shape[0]):
-        for m in range(weights.shape[1]):
-            scaled = alpha * phi[b, m]
-            for j in range(weights.shape[2]):
-                weights[b, m, j] += scaled * signal[b, j] - alpha * leakage * weights[b, m, j]
-
-
 class RBFNNController(PDGravityController):
     """PD+G plus the adaptive RBF compensator of the paper (see the module docstring).
 
@@ -246,15 +152,11 @@ class RBFNNController(PDGravityController):
             neurons = self.centres.shape[1]
             self.widths = _widths(widths, (n, neurons))  # (n, M)
             weight_shape: tuple[int, ...] = (n, neurons)
-            self._network = _per_joint_network
-            self._update = _per_joint_update
         else:
             self.centres = stacked_centres(centres, n)  # (M, 2n)
             neurons = self.centres.shape[0]
             self.widths = _widths(widths, (neurons,))  # (M,)
             weight_shape = (neurons, n)
-            self._network = _stacked_network
-            self._update = _stacked_update
         self.neurons = neurons
         self._gamma = -0.5 / self.widths**2
         initial = _array(initial_weights, "initial_weights")
@@ -266,31 +168,28 @@ class RBFNNController(PDGravityController):
                 field="initial_weights",
             ) from None
 
-    def _allocate(self, batch: int) -> None:
-        super()._allocate(batch)
-        self.batch_weights = np.repeat(self.initial_weights[None], batch, axis=0)  # W [N·m]
-        self.phi = np.zeros((batch, *self.centres.shape[:-1]))  # φ(x): (B, n, M) or (B, M)
-        self.tau_nn = np.zeros((batch, self.n))  # [N·m]
-        self.batch_signals["tau_nn"] = self.tau_nn
-        self.batch_signals["weights"] = self.batch_weights
-        # The kernels' arguments, bound once (the loop then looks up nothing).
-        self._network_arguments = (
-            self.error,
-            self.error_rate,
-            self.error_scale,
-            self.centres,
-            self._gamma,
-            self.batch_weights,
-            self.phi,
-            self.tau_nn,
+    def program(self) -> LawProgram:
+        stacked = self.layout == "stacked"
+        builder = self._builder(
+            LAW_RBF_STACKED if stacked else LAW_RBF_PER_JOINT, law_rbf.SLOTS, self.neurons
         )
-        self._update_arguments = (
-            self.batch_weights,
-            self.phi,
-            self.tau_pd,
-            self.alpha,
-            self.leakage,
-        )
+        builder.memory(law_rbf.TAU_NN, "tau_nn", (self.n,), signal=True)  # [N·m]
+        shape = self.initial_weights.shape
+        builder.memory(law_rbf.WEIGHTS, "weights", shape, self.initial_weights, signal=True)
+        builder.memory(law_rbf.PHI, "phi", self.centres.shape[:-1])  # φ(x)
+        builder.real(law_rbf.SCALE, self.error_scale)
+        builder.real(law_rbf.CENTRES, self.centres)
+        builder.real(law_rbf.GAMMA, self._gamma)
+        builder.real(law_rbf.ALPHA, self.alpha)
+        builder.real(law_rbf.LEAKAGE, self.leakage)
+        return builder.build(self.nominal, law_pd.TAU_G)
+
+    def _bind(self, views: dict[str, np.ndarray]) -> None:
+        super()._bind(views)
+        self.tau_nn = views["tau_nn"]
+        self.batch_weights = views["weights"]  # W [N·m], (B, n, M) or (B, M, n)
+        offset, size = int(self._law.ints[law_rbf.PHI]), int(np.prod(self.centres.shape[:-1]))
+        self.phi = self.memory[:, offset : offset + size].reshape(-1, *self.centres.shape[:-1])
 
     @property
     def weights(self) -> np.ndarray:
@@ -300,30 +199,20 @@ class RBFNNController(PDGravityController):
 
     def basis(self, error: np.ndarray, error_rate: np.ndarray) -> np.ndarray:
         """φ(x) for e, ė ``(n,)``: ``(n, M)`` (per_joint) or ``(M,)`` (stacked)."""
-        phi = np.zeros((1, *self.centres.shape[:-1]))
-        self._network(
-            np.asarray(error, float)[None],
-            np.asarray(error_rate, float)[None],
-            self.error_scale,
-            self.centres,
-            self._gamma,
-            np.zeros((1, *self.initial_weights.shape)),
-            phi,
-            np.zeros((1, self.n)),
-            np.zeros((1, self.n)),
+        phi = np.zeros(self.centres.shape[:-1])
+        network = stacked_network_row if self.layout == "stacked" else per_joint_network_row
+        network(
+            np.asarray(error, float),
+            np.asarray(error_rate, float),
+            self.error_scale.ravel(),
+            self.centres.ravel(),
+            self._gamma.ravel(),
+            np.zeros(self.initial_weights.size),
+            phi.reshape(-1),
+            np.zeros(self.n),
+            np.zeros(self.n),
         )
-        return phi[0]
-
-    def _torque_batch(
-        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
-    ) -> np.ndarray:
-        tau = self._pdg(q, v, q_d, v_d)
-        self._network(*self._network_arguments, tau)  # τ = τ_PD + Ĝ + τ_NN (eq. 13)
-        return tau
-
-    def _adapt_batch(self) -> None:
-        # α·PD(t)·φ(x), PD = K_p e + K_d ė of this sample (eq. 12).
-        self._update(*self._update_arguments)
+        return phi
 
     def describe(self) -> dict[str, object]:
         return {

@@ -1,0 +1,131 @@
+"""Speed of the compiled closed loop against its floor, the plant step alone.
+
+For the paper's arm (2 DOF) and UR5 (6 DOF), PD+G+RBFNN, RK4 at 1 kHz (one plant step per
+control sample), staggered steps:
+
+* **floor**: µs per run-step of the compiled plant step alone (``PlantBatch.step`` with all
+  the horizon's sub-steps in one call, torque held: 4 ABA calls and the RK4 arithmetic per
+  run-step, no law, no Python per step), on 1 thread, for B = 1, 64 and 1024;
+* **loop**: µs per run-step of ``simulate`` (the whole loop compiled: law, adaptation, Ĝ,
+  plant, monitor, streamed metrics), for a single run (``log="full"``) and for B = 64 and
+  B = 1024 (``log="metrics"``, as sweeps run) on 1 thread, and B = 1024 on 2 threads.
+
+Prints one JSON line per arm: ``single_over_floor``, ``batch64_1thread_over_floor``,
+``batch1024_1thread_over_floor`` (loop / floor at the same B), ``batch1024_2thread_speedup``
+(1-thread time / 2-thread time), UR5's keys prefixed ``ur5_``; best of ``--repeat``.
+
+    python benchmarks/loop.py [--repeat 3] [--seconds 5] [--batch-seconds 0.5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from pdrbf_pin.controllers import PAPER_KD, PAPER_KP, RBFNNController, default_joint_gains
+from pdrbf_pin.model import ArmModel
+from pdrbf_pin.plant import PlantBatch, native_status
+from pdrbf_pin.references import StepReference
+from pdrbf_pin.simulation import SimulationSettings, simulate
+
+URDF = Path(__file__).resolve().parent.parent / "urdf" / "arm2dof.urdf"
+PERIOD = 1e-3  # [s]
+
+
+def best_of(function: Callable[[], object], repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def floor_us(arm: ArmModel, batch: int, steps: int, repeat: int) -> float:
+    """µs per run-step of the plant step alone: ``steps`` RK4 sub-steps in one call."""
+    plants = PlantBatch([arm.model] * batch, np.tile(arm.damping, (batch, 1)))
+    rng = np.random.default_rng(0)
+    q0, tau = rng.uniform(-0.5, 0.5, (batch, arm.n)), rng.uniform(-1.0, 1.0, (batch, arm.n))
+    alive, speed = np.ones(batch, dtype=bool), np.empty(batch)
+
+    def run() -> None:
+        q, v = q0.copy(), np.zeros_like(q0)
+        plants.step(q, v, tau, None, PERIOD, steps, "rk4", alive, speed)
+
+    run()
+    return best_of(run, repeat) / (batch * steps) * 1e6
+
+
+def loop_us(
+    arm: ArmModel,
+    gains: tuple[np.ndarray, np.ndarray],
+    batch: int,
+    seconds: float,
+    threads: int,
+    repeat: int,
+) -> float:
+    """µs per run-step of ``simulate`` on ``batch`` copies of the arm."""
+    reference = StepReference.create(np.full(arm.n, 0.3), np.linspace(0.0, seconds / 2, arm.n))
+    settings = SimulationSettings(seconds, PERIOD)
+    log = "full" if batch == 1 else "metrics"
+
+    def run() -> None:
+        controller = RBFNNController(arm, *gains)
+        result = simulate([arm] * batch, controller, reference, settings, log=log, threads=threads)
+        assert not result.diverged.any(), "a benchmark run diverged"
+
+    run()  # compile (numba caches on disk)
+    return best_of(run, repeat) / (batch * settings.samples) * 1e6
+
+
+def measure(
+    arm: ArmModel, gains: tuple[np.ndarray, np.ndarray], args: argparse.Namespace
+) -> dict[str, float]:
+    steps = round(args.seconds / PERIOD)
+    batch_steps = round(args.batch_seconds / PERIOD)
+    floor = {
+        batch: floor_us(arm, batch, steps if batch == 1 else batch_steps, args.repeat)
+        for batch in (1, 64, 1024)
+    }
+    single = loop_us(arm, gains, 1, args.seconds, 1, args.repeat)
+    b64 = loop_us(arm, gains, 64, args.batch_seconds, 1, args.repeat)
+    b1024 = loop_us(arm, gains, 1024, args.batch_seconds, 1, args.repeat)
+    b1024_2 = loop_us(arm, gains, 1024, args.batch_seconds, 2, args.repeat)
+    figures = {
+        "floor_us_per_run_step": floor[1],
+        "single_us_per_step": single,
+        "batch1024_1thread_us_per_run_step": b1024,
+        "batch1024_2thread_us_per_run_step": b1024_2,
+        "single_over_floor": single / floor[1],
+        "batch64_1thread_over_floor": b64 / floor[64],
+        "batch1024_1thread_over_floor": b1024 / floor[1024],
+        "batch1024_2thread_speedup": b1024 / b1024_2,
+    }
+    return {key: round(value, 4) for key, value in figures.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--seconds", type=float, default=5.0, help="single run [s]")
+    parser.add_argument("--batch-seconds", type=float, default=0.5, help="batched runs [s]")
+    args = parser.parse_args()
+    print(f"plant step: {native_status()}")
+    paper = ArmModel.from_urdf(URDF)
+    ur5 = ArmModel.from_robot("ur5")
+    ur5_gains = default_joint_gains(ur5, np.zeros(ur5.n))
+    for prefix, arm, gains in (
+        ("", paper, (np.array(PAPER_KP), np.array(PAPER_KD))),
+        ("ur5_", ur5, ur5_gains),
+    ):
+        figures = measure(arm, gains, args)
+        print(json.dumps({f"{prefix}{key}": value for key, value in figures.items()}))
+
+
+if __name__ == "__main__":
+    main()

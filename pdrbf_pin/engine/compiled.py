@@ -1,0 +1,208 @@
+"""The whole closed loop in compiled code: one call runs every control sample of B runs.
+
+As MuJoCo's ``rollout``: one call for B runs × N samples, the GIL released once; each thread
+owns a contiguous range of whole runs from t = 0 to the end (a persistent pool of worker
+threads, started on first use), so the threads share no per-step barrier. Per run and sample,
+in this order (the stages of the Python loop in :mod:`pdrbf_pin.simulation`, the same
+functions where a stage is a kernel):
+
+    log q, q̇ → delay → nominal terms (Ĝ(q_m), Pinocchio through a C entry point)
+    → law torque (:func:`pdrbf_pin.laws.law_torque`) → actuators (saturation)
+    → log τ, signals / stream the metrics (:func:`pdrbf_pin.metrics.stream_sample`)
+    → law update (:func:`pdrbf_pin.laws.law_update`)
+    → plant sub-steps (RK4 or semi-implicit Euler, Pinocchio's ABA in the extension)
+    → monitor (divergence: the run stops there, its last sample logged)
+
+The plant and Ĝ are Pinocchio's, called through the extension's C entry points
+(:mod:`pdrbf_pin.engine.native_calls`); nothing here holds the GIL. Every array is allocated
+by the caller (:func:`run`), so the numba functions are cached on disk once per signature.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from ..laws import law_torque, law_update
+from ..metrics import stream_sample
+from .native_calls import gravity_row, plant_step_row
+
+
+@njit(cache=True)
+def _run_row(
+    b: int,
+    plant: tuple[Any, ...],
+    gravity: tuple[int, int, int],
+    law: tuple[Any, ...],
+    reference: tuple[np.ndarray, ...],
+    disturbance: np.ndarray,
+    has_disturbance: bool,
+    state: tuple[np.ndarray, ...],
+    actuators: tuple[bool, np.ndarray],
+    delayed: tuple[Any, ...],
+    logs: tuple[Any, ...],
+    stream: tuple[Any, ...],
+    outcome: tuple[np.ndarray, ...],
+) -> None:
+    """Run b from t = 0 to the end (or its divergence); see the module docstring."""
+    step_address, plant_address, rk4, h, substeps, max_speed = plant
+    gravity_address, nominal_address, gravity_offset = gravity
+    kind, ints, reals, memory, period, signal_width = law
+    q_d, v_d, a_d, times = reference
+    q, v, tau, applied = state
+    saturating, limits = actuators
+    delay, history_q, history_v = delayed
+    full, q_log, v_log, _, _, _ = logs
+    streaming, rows, stream_state = stream
+    last, adaptation, speed_at = outcome
+    n = q.shape[1]
+    samples = q_d.shape[0] - 1
+    q_b, v_b, tau_b, applied_b, memory_b = q[b], v[b], tau[b], applied[b], memory[b]
+    for k in range(samples + 1):
+        if full:
+            for i in range(n):
+                q_log[b, k, i] = q_b[i]
+                v_log[b, k, i] = v_b[i]
+        # The sensor (ideal) and the delay: the law sees the state of sample k - delay.
+        q_m, v_m = q_b, v_b
+        if delay > 0:
+            slot = k % (delay + 1)
+            for i in range(n):
+                history_q[b, slot, i] = q_b[i]
+                history_v[b, slot, i] = v_b[i]
+            seen = (k - delay) % (delay + 1) if k >= delay else 0
+            q_m, v_m = history_q[b, seen], history_v[b, seen]
+        if gravity_offset >= 0:
+            gravity_row(
+                gravity_address,
+                nominal_address,
+                b,
+                q_m,
+                memory_b[gravity_offset : gravity_offset + n],
+            )
+        law_torque(kind, ints, reals, memory_b, q_m, v_m, q_d[k], v_d[k], a_d[k], tau_b)
+        if saturating:  # what the plant receives, as std::min(std::max(τ, -τ̄), τ̄) there
+            for i in range(n):
+                low = -limits[b, i]
+                value = low if tau_b[i] < low else tau_b[i]
+                applied_b[i] = limits[b, i] if limits[b, i] < value else value
+        if full:
+            _log_controls(b, k, tau_b, applied_b, memory_b, signal_width, saturating, logs)
+        if streaming:
+            dt = times[k] - times[k - 1] if k > 0 else 0.0
+            stream_sample(k, times[k], dt, q, q_d[k], tau, limits, rows[b], *stream_state)
+        law_update(kind, ints, reals, memory_b, period)
+        if k == samples:
+            break
+        window = disturbance[k * substeps : (k + 1) * substeps]
+        speed = plant_step_row(
+            step_address,
+            plant_address,
+            b,
+            q_b,
+            v_b,
+            tau_b,
+            window,
+            has_disturbance,
+            h,
+            substeps,
+            rk4,
+            applied_b,
+            False,
+        )
+        if speed > max_speed:  # +inf when the state is not finite
+            last[b], adaptation[b], speed_at[b] = k + 1, k + 1, speed
+            if full:  # the diverged state, with the controls and signals it ran with
+                for i in range(n):
+                    q_log[b, k + 1, i] = q_b[i]
+                    v_log[b, k + 1, i] = v_b[i]
+                _log_controls(b, k + 1, tau_b, applied_b, memory_b, signal_width, saturating, logs)
+            if streaming:
+                dt = times[k + 1] - times[k]
+                stream_sample(
+                    k + 1, times[k + 1], dt, q, q_d[k + 1], tau, limits, rows[b], *stream_state
+                )
+            return
+
+
+@njit(cache=True, inline="always")
+def _log_controls(
+    b: int,
+    k: int,
+    tau_b: np.ndarray,
+    applied_b: np.ndarray,
+    memory_b: np.ndarray,
+    signal_width: int,
+    saturating: bool,
+    logs: tuple[Any, ...],
+) -> None:
+    """Sample k of run b's torque, applied torque and signals into the full logs."""
+    _, _, _, tau_log, applied_log, signal_log = logs
+    for i in range(tau_b.shape[0]):
+        tau_log[b, k, i] = tau_b[i]
+        if saturating:
+            applied_log[b, k, i] = applied_b[i]
+    for i in range(signal_width):
+        signal_log[b, k, i] = memory_b[i]
+
+
+@njit(cache=True, nogil=True)
+def _run_rows(begin: int, end: int, *arguments: Any) -> None:
+    """Runs begin … end - 1, one after the other, without the GIL."""
+    for b in range(begin, end):
+        _run_row(b, *arguments)
+
+
+class _Pool:
+    """The worker threads, started once per process and kept (a fork gets a new pool)."""
+
+    def __init__(self) -> None:
+        self._executor: ThreadPoolExecutor | None = None
+        self._size = 0
+        os.register_at_fork(after_in_child=self._forget)
+
+    def _forget(self) -> None:
+        self._executor, self._size = None, 0
+
+    def executor(self, size: int) -> ThreadPoolExecutor:
+        if self._executor is None or self._size < size:
+            if self._executor is not None:
+                self._executor.shutdown(wait=True)
+            self._executor = ThreadPoolExecutor(size, thread_name_prefix="pdrbf-loop")
+            self._size = size
+        return self._executor
+
+
+_POOL = _Pool()
+
+
+def chunks(batch: int, threads: int) -> list[tuple[int, int]]:
+    """Contiguous row ranges, one per thread (sizes differ by at most one)."""
+    count = max(1, min(threads, batch))
+    base, extra = divmod(batch, count)
+    bounds, begin = [], 0
+    for index in range(count):
+        end = begin + base + (1 if index < extra else 0)
+        bounds.append((begin, end))
+        begin = end
+    return bounds
+
+
+def run(batch: int, threads: int, arguments: tuple[Any, ...]) -> None:
+    """Run the loop for ``batch`` runs, each thread taking whole runs (results do not depend
+    on ``threads``: each run's arithmetic is its own)."""
+    ranges = chunks(batch, threads)
+    if len(ranges) == 1:
+        _run_rows(0, batch, *arguments)
+        return
+    pool = _POOL.executor(len(ranges) - 1)
+    futures = [pool.submit(_run_rows, begin, end, *arguments) for begin, end in ranges[1:]]
+    try:
+        _run_rows(*ranges[0], *arguments)  # the calling thread takes the first range
+    finally:
+        for future in futures:
+            future.result()

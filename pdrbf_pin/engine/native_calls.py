@@ -1,0 +1,172 @@
+"""Calls from numba-compiled code into the extension's C entry points (``pdrbf_pin._native``).
+
+The compiled loop (:mod:`pdrbf_pin.engine.compiled`) receives the entry points' addresses
+(``_native.ENTRY_POINTS``) and the objects' addresses (``PlantBatch.address``,
+``ModelBatch.address``) as integers, so that nothing process-specific is baked into numba's
+on-disk cache. Each intrinsic below casts its address to the C signature of the entry point in
+``_native.cpp`` and calls it; arrays are passed as data pointers of row views.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from llvmlite import ir  # type: ignore[import-untyped]
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+_DOUBLE = ir.DoubleType()
+_INT64 = ir.IntType(64)
+_POINTER = ir.IntType(8).as_pointer()
+_DOUBLE_POINTER = _DOUBLE.as_pointer()
+
+
+def _data(context: Any, builder: Any, array_type: Any, value: Any) -> Any:
+    """The data pointer (double*) of a numba array value."""
+    array = cgutils.create_struct_proxy(array_type)(context, builder, value=value)
+    return builder.bitcast(array.data, _DOUBLE_POINTER)
+
+
+def _plant_step_row(
+    typingctx: Any,
+    function: Any,
+    plant: Any,
+    row: Any,
+    q: Any,
+    v: Any,
+    tau: Any,
+    disturbance: Any,
+    use_disturbance: Any,
+    h: Any,
+    substeps: Any,
+    rk4: Any,
+    applied: Any,
+    use_applied: Any,
+) -> Any:
+    """``pdrbf_plant_step_row``: q, v (n,) of row ``row`` advanced in place; returns the speed
+    (max |q̇|, +inf when not finite). ``disturbance`` (substeps, n) and ``applied`` (n,) are
+    passed only when their flag is true (else a null pointer)."""
+    signature = types.float64(
+        types.int64,
+        types.int64,
+        types.int64,
+        q,
+        v,
+        tau,
+        disturbance,
+        types.boolean,
+        types.float64,
+        types.int64,
+        types.int64,
+        applied,
+        types.boolean,
+    )
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        (address, plant_address, row_index, q_v, v_v, tau_v, dist_v, dist_on) = args[:8]
+        h_v, substeps_v, rk4_v, applied_v, applied_on = args[8:]
+        arrays = sig.args
+        null = ir.Constant(_DOUBLE_POINTER, None)
+        dist_pointer = builder.select(dist_on, _data(context, builder, arrays[6], dist_v), null)
+        applied_pointer = builder.select(
+            applied_on, _data(context, builder, arrays[11], applied_v), null
+        )
+        function_type = ir.FunctionType(
+            _DOUBLE,
+            [
+                _POINTER,
+                _INT64,
+                _DOUBLE_POINTER,
+                _DOUBLE_POINTER,
+                _DOUBLE_POINTER,
+                _DOUBLE_POINTER,
+                _DOUBLE,
+                _INT64,
+                _INT64,
+                _DOUBLE_POINTER,
+            ],
+        )
+        callee = builder.inttoptr(address, function_type.as_pointer())
+        return builder.call(
+            callee,
+            [
+                builder.inttoptr(plant_address, _POINTER),
+                row_index,
+                _data(context, builder, arrays[3], q_v),
+                _data(context, builder, arrays[4], v_v),
+                _data(context, builder, arrays[5], tau_v),
+                dist_pointer,
+                h_v,
+                substeps_v,
+                rk4_v,
+                applied_pointer,
+            ],
+        )
+
+    return signature, codegen
+
+
+def _gravity_row(typingctx: Any, function: Any, model: Any, row: Any, q: Any, out: Any) -> Any:
+    """``pdrbf_gravity_row``: out (n,) = Ĝ(q) of the model's row ``row``."""
+    signature = types.void(types.int64, types.int64, types.int64, q, out)
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        address, model_address, row_index, q_v, out_v = args
+        function_type = ir.FunctionType(
+            ir.VoidType(), [_POINTER, _INT64, _DOUBLE_POINTER, _DOUBLE_POINTER]
+        )
+        callee = builder.inttoptr(address, function_type.as_pointer())
+        builder.call(
+            callee,
+            [
+                builder.inttoptr(model_address, _POINTER),
+                row_index,
+                _data(context, builder, sig.args[3], q_v),
+                _data(context, builder, sig.args[4], out_v),
+            ],
+        )
+        return context.get_dummy_value()
+
+    return signature, codegen
+
+
+def _inverse_dynamics_row(
+    typingctx: Any, function: Any, model: Any, row: Any, q: Any, v: Any, a: Any, out: Any
+) -> Any:
+    """``pdrbf_inverse_dynamics_row``: out (n,) = RNEA(q, v, a) of the model's row ``row``."""
+    signature = types.void(types.int64, types.int64, types.int64, q, v, a, out)
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        address, model_address, row_index, q_v, v_v, a_v, out_v = args
+        function_type = ir.FunctionType(
+            ir.VoidType(),
+            [_POINTER, _INT64, _DOUBLE_POINTER, _DOUBLE_POINTER, _DOUBLE_POINTER, _DOUBLE_POINTER],
+        )
+        callee = builder.inttoptr(address, function_type.as_pointer())
+        builder.call(
+            callee,
+            [
+                builder.inttoptr(model_address, _POINTER),
+                row_index,
+                *(
+                    _data(context, builder, sig.args[i], value)
+                    for i, value in zip(range(3, 7), (q_v, v_v, a_v, out_v), strict=True)
+                ),
+            ],
+        )
+        return context.get_dummy_value()
+
+    return signature, codegen
+
+
+#: The intrinsic (callable from numba only); see :func:`_plant_step_row`.
+plant_step_row: Any = intrinsic(_plant_step_row)
+
+
+#: The intrinsic (callable from numba only); see :func:`_gravity_row`.
+gravity_row: Any = intrinsic(_gravity_row)
+
+
+#: The intrinsic (callable from numba only); see :func:`_inverse_dynamics_row`.
+inverse_dynamics_row: Any = intrinsic(_inverse_dynamics_row)

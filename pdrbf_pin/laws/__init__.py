@@ -1,0 +1,101 @@
+"""The built-in laws as pure functions over explicit arrays: the one copy of each law's maths.
+
+Each law is a :class:`~pdrbf_pin.laws.program.LawProgram` (its parameters and its per-run
+memory, flat) and two kernels of one run, ``torque`` and ``update`` (see
+:mod:`pdrbf_pin.laws.program`). :func:`law_torque` and :func:`law_update` dispatch on the
+program's code: the compiled loop (:mod:`pdrbf_pin.engine.compiled`) calls them for its run
+at every sample; the Python loop calls :func:`torque_rows` / :func:`update_rows`, which call
+the same functions for each run. The ``Controller`` classes of :mod:`pdrbf_pin.controllers`
+are the adapters that build the programs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .pd import pd_torque
+from .pid import pid_torque, pid_update
+from .program import (
+    LAW_PD,
+    LAW_PDG,
+    LAW_PID,
+    LAW_PIDG,
+    LAW_RBF_PER_JOINT,
+    LAW_RBF_STACKED,
+    LawProgram,
+    ProgramBuilder,
+    Signal,
+)
+from .rbf import rbf_torque, rbf_update
+
+__all__ = [
+    "LawProgram",
+    "ProgramBuilder",
+    "Signal",
+    "law_torque",
+    "law_update",
+    "torque_rows",
+    "update_rows",
+]
+
+
+@njit(cache=True, inline="always")
+def law_torque(
+    kind: int,
+    ints: np.ndarray,
+    reals: np.ndarray,
+    memory: np.ndarray,
+    q: np.ndarray,
+    v: np.ndarray,
+    q_d: np.ndarray,
+    v_d: np.ndarray,
+    a_d: np.ndarray,
+    tau: np.ndarray,
+) -> None:
+    """One run's torque ``tau`` (n,) [N·m] from its measurement q, v (n,) and the reference
+    q_d, v_d, a_d (n,); ``memory`` (w,) is the run's."""
+    if kind in (LAW_PD, LAW_PDG):
+        pd_torque(ints, reals, memory, q, v, q_d, v_d, tau)
+    elif kind in (LAW_RBF_PER_JOINT, LAW_RBF_STACKED):
+        rbf_torque(ints, reals, memory, q, v, q_d, v_d, tau, kind == LAW_RBF_STACKED)
+    elif kind in (LAW_PID, LAW_PIDG):
+        pid_torque(ints, reals, memory, q, v, q_d, v_d, tau)
+
+
+@njit(cache=True, inline="always")
+def law_update(
+    kind: int, ints: np.ndarray, reals: np.ndarray, memory: np.ndarray, period: float
+) -> None:
+    """One run's adaptation after its sample, T_c = ``period`` [s]."""
+    if kind in (LAW_RBF_PER_JOINT, LAW_RBF_STACKED):
+        rbf_update(ints, reals, memory, kind == LAW_RBF_STACKED)
+    elif kind in (LAW_PID, LAW_PIDG):
+        pid_update(ints, reals, memory, period)
+
+
+@njit(cache=True, inline="always")
+def torque_rows(
+    kind: int,
+    ints: np.ndarray,
+    reals: np.ndarray,
+    memory: np.ndarray,
+    q: np.ndarray,
+    v: np.ndarray,
+    q_d: np.ndarray,
+    v_d: np.ndarray,
+    a_d: np.ndarray,
+    tau: np.ndarray,
+) -> None:
+    """:func:`law_torque` for each run: memory (B, w), q, v, tau (B, n); the reference (n,)."""
+    for b in range(q.shape[0]):
+        law_torque(kind, ints, reals, memory[b], q[b], v[b], q_d, v_d, a_d, tau[b])
+
+
+@njit(cache=True, inline="always")
+def update_rows(
+    kind: int, ints: np.ndarray, reals: np.ndarray, memory: np.ndarray, period: float
+) -> None:
+    """:func:`law_update` for each run of memory (B, w)."""
+    for b in range(memory.shape[0]):
+        law_update(kind, ints, reals, memory[b], period)

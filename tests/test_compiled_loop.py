@@ -1,0 +1,176 @@
+"""The whole loop in compiled code (pdrbf_pin.engine.compiled) against the Python loop, bit for
+bit: every built-in law with a program, every stage (delay, disturbance, saturation and
+friction, sub-steps, both integrators, divergence, streamed metrics), per-run plants, batch
+sizes and thread counts.
+
+Why exact equality: both loops call the same law kernels (pdrbf_pin.laws) on the same rows and
+the same Pinocchio functions of the extension; only who drives the samples differs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import PAPER_URDF
+from test_engine import MyPD, sample_plants
+
+from pdrbf_pin import plant
+from pdrbf_pin.controllers import (
+    PAPER_KD,
+    PAPER_KP,
+    PDController,
+    PDGravityController,
+    PIDController,
+    PIDGravityController,
+    RBFNNController,
+)
+from pdrbf_pin.errors import SimulationError
+from pdrbf_pin.model import ArmModel
+from pdrbf_pin.references import SinusoidReference, StepReference
+from pdrbf_pin.simulation import Actuators, SimulationSettings, StepDisturbance, simulate
+
+pytestmark = pytest.mark.skipif(not plant.NATIVE, reason=plant.native_status())
+
+REFERENCE = StepReference.create([0.5, 0.3], [0.0, 0.4])
+LAWS = {
+    "pd": lambda arm: PDController(arm.n, PAPER_KP, PAPER_KD),
+    "pdg": lambda arm: PDGravityController(arm, PAPER_KP, PAPER_KD),
+    "pdg_rbfnn": lambda arm: RBFNNController(arm, PAPER_KP, PAPER_KD, alpha=0.05),
+    "sigma": lambda arm: RBFNNController(
+        arm, PAPER_KP, PAPER_KD, leakage=0.1, error_scale=[0.5, 2.0], initial_weights=0.3
+    ),
+    "stacked": lambda arm: RBFNNController(arm, PAPER_KP, PAPER_KD, layout="stacked"),
+    "pid": lambda arm: PIDController(arm.n, PAPER_KP, PAPER_KD, [30.0, 10.0], integral_limit=2.0),
+    "pidg": lambda arm: PIDGravityController(
+        arm, PAPER_KP, PAPER_KD, [30.0, 10.0], integral_limit=[1.0, 0.5]
+    ),
+}
+SETTINGS = SimulationSettings(1.0, 2e-3, plant_step=1e-3)
+CASES = {
+    "plain": {},
+    "delay": {"settings": SimulationSettings(1.0, 2e-3, plant_step=1e-3, delay_samples=3)},
+    "disturbance": {"disturbance": StepDisturbance(0.3, (3.0, -2.0))},
+    "saturation_friction": {
+        "actuators": Actuators(saturation=True, effort_limit=(6.0, 2.0), friction=True),
+        "q0": np.array([0.2, -0.1]),
+    },
+    "semi_implicit": {
+        "settings": SimulationSettings(
+            1.0, 2e-3, plant_step=5e-4, integrator="semi_implicit_euler"
+        )
+    },
+    "diverges": {"settings": SimulationSettings(1.0, 2e-3, plant_step=1e-3, max_speed=0.3)},
+}
+
+
+@pytest.fixture(scope="module")
+def arm() -> ArmModel:
+    return ArmModel.from_urdf(PAPER_URDF)
+
+
+@pytest.fixture(scope="module")
+def plants(arm):
+    return sample_plants(arm, 5, fraction=0.3, seed=4)
+
+
+def both(plants, law, *, settings=SETTINGS, threads=1, **options):
+    """(compiled, Python loop) results of the same simulation."""
+    nominal = plants[0]
+    return tuple(
+        simulate(
+            plants,
+            law(nominal),
+            REFERENCE,
+            settings,
+            compiled=compiled,
+            threads=threads,
+            **options,
+        )
+        for compiled in (True, False)
+    )
+
+
+def assert_identical(compiled, python):
+    assert compiled.native
+    assert python.native
+    np.testing.assert_array_equal(compiled.last, python.last)
+    np.testing.assert_array_equal(compiled.adaptation_steps, python.adaptation_steps)
+    assert compiled.reasons == python.reasons
+    for name in ("q", "v", "tau", "tau_applied"):
+        a, b = getattr(compiled, name), getattr(python, name)
+        assert (a is None) == (b is None), name
+        if a is not None:
+            np.testing.assert_array_equal(a, b, err_msg=name)
+    assert compiled.signals.keys() == python.signals.keys()
+    for name, values in python.signals.items():
+        np.testing.assert_array_equal(compiled.signals[name], values, err_msg=name)
+    for ours, theirs in zip(compiled.metrics(), python.metrics(), strict=True):
+        assert ours == theirs
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("law", sorted(LAWS))
+def test_compiled_loop_equals_python_loop(plants, law, case):
+    options = dict(CASES[case])
+    compiled, python = both(plants, LAWS[law], **options)
+    assert_identical(compiled, python)
+    if case == "diverges":
+        assert compiled.diverged.any()
+    if case == "saturation_friction":
+        assert compiled.tau_applied is not None
+        assert np.nanmax(np.abs(compiled.tau_applied[:, :, 1])) <= 2.0
+        assert np.nanmax(np.abs(compiled.tau[:, :, 1])) > 2.0  # the limit was reached
+
+
+@pytest.mark.parametrize("law", ["pdg_rbfnn", "pidg"])
+def test_streamed_metrics_and_threads(plants, law):
+    compiled, python = both(plants, LAWS[law], log="metrics", threads=2)
+    assert compiled.q is None
+    assert python.q is None
+    assert compiled.metrics() == python.metrics()
+    single = [
+        simulate(arm, LAWS[law](plants[0]), REFERENCE, SETTINGS, log="metrics").metrics()[0]
+        for arm in plants
+    ]
+    assert compiled.metrics() == single  # a batch on two threads = the runs one by one
+
+
+def test_a_sinusoid_on_ur5_the_same_bits():
+    ur5 = ArmModel.from_robot("ur5")
+    reference = SinusoidReference.create(np.full(6, 0.2), np.full(6, 0.5))
+    settings = SimulationSettings(0.3, 1e-3)
+    runs = [
+        simulate(ur5, RBFNNController(ur5, 50.0, 10.0), reference, settings, compiled=compiled)
+        for compiled in (True, False)
+    ]
+    np.testing.assert_array_equal(runs[0].q, runs[1].q)
+    np.testing.assert_array_equal(runs[0].signals["weights"], runs[1].signals["weights"])
+
+
+def test_a_python_law_cannot_be_compiled(arm):
+    with pytest.raises(
+        SimulationError, match=r"compiled loop cannot run this: MyPD is a Python law"
+    ):
+        simulate(arm, MyPD(2, PAPER_KP, PAPER_KD), REFERENCE, SETTINGS, compiled=True)
+    # ... and runs in the Python loop by default
+    assert simulate(arm, MyPD(2, PAPER_KP, PAPER_KD), REFERENCE, SETTINGS).q.shape == (1, 501, 2)
+
+
+def test_the_engine_gives_the_integrator_its_period(arm):
+    """PID steps its integrator by the simulation's T_c, not by a period of its own."""
+    for period in (1e-3, 4e-3):
+        controller = LAWS["pid"](arm)
+        result = simulate(arm, controller, REFERENCE, SimulationSettings(period, period))
+        run = result[0]  # two samples, t = 0 and T_c, each adapts once: z = T_c (e_0 + e_1)
+        assert run.adaptation_steps == 2
+        expected = period * run.error[0] + period * run.error[1]
+        np.testing.assert_allclose(controller.integral[0], expected, rtol=1e-12)
+
+
+def test_a_law_stepped_alone_needs_a_period(arm):
+    controller = LAWS["pid"](arm)
+    with pytest.raises(SimulationError, match="steps by the control period, which is not set"):
+        controller.step(np.zeros(2), np.zeros(2), np.ones(2), np.zeros(2), np.zeros(2))
+    controller.start(1, period=1e-3)
+    controller.step(np.zeros(2), np.zeros(2), np.ones(2), np.zeros(2), np.zeros(2))
+    np.testing.assert_allclose(controller.integral[0], 1e-3, rtol=1e-15)
