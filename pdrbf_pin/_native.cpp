@@ -24,6 +24,7 @@
 #include <pinocchio/fwd.hpp>
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/aba.hpp>
+#include <pinocchio/algorithm/regressor.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 
 #include <pybind11/numpy.h>
@@ -288,6 +289,10 @@ std::size_t checked_threads(int threads)
 
 // ----------------------------------------------------------------------------- dynamics
 
+/// The integrators' codes (Integrator.code in pdrbf_pin/integrators.py, the registry).
+constexpr int kSemiImplicitEuler = 0;
+constexpr int kRk4 = 1;
+
 /// ABA(model, data, q, v, tau) in Pinocchio's default (LOCAL) convention, as pin.aba computes
 /// it; the Ref arguments select libpinocchio_default's explicit instantiation.
 inline const Vector & aba(
@@ -437,18 +442,19 @@ public:
     const py::object & disturbance,
     double h,
     int substeps,
-    const std::string & integrator,
+    int integrator,
     const py::object & alive,
     const py::object & speed,
     double max_speed,
     const py::object & applied)
   {
-    const bool rk4 = integrator == "rk4";
-    if (!rk4 && integrator != "semi_implicit_euler")
+    if (integrator != kSemiImplicitEuler && integrator != kRk4)
     {
       throw py::value_error(
-        "integrator: expected 'rk4' or 'semi_implicit_euler', got '" + integrator + "'");
+        "integrator: expected the code of pdrbf_pin.integrators (0 or 1), got "
+        + std::to_string(integrator));
     }
+    const bool rk4 = integrator == kRk4;
     if (!(std::isfinite(h) && h > 0.0))
     {
       throw py::value_error("h: expected a finite step > 0");
@@ -823,6 +829,52 @@ public:
     std::copy(tau.data(), tau.data() + model_->nv, out);
   }
 
+  /// Row b: out (nv, 10·nv), row-major = Pinocchio's joint-torque regressor Y(q, v, a).
+  void regressor_one(
+    std::size_t b, const double * q, const double * v, const double * a, double * out)
+  {
+    const ConstMap q_row(q, model_->nq), v_row(v, model_->nv), a_row(a, model_->nv);
+    const auto & y = pinocchio::computeJointTorqueRegressor(
+      *model_, *datas_[b], ConstRef(q_row), ConstRef(v_row), ConstRef(a_row));
+    const Eigen::Index rows = y.rows(), columns = y.cols();
+    for (Eigen::Index i = 0; i < rows; ++i)
+    {
+      for (Eigen::Index j = 0; j < columns; ++j)
+      {
+        out[i * columns + j] = y(i, j);
+      }
+    }
+  }
+
+  void regressor(
+    const py::object & q, const py::object & v, const py::object & a, const py::object & out)
+  {
+    const py::ssize_t width = 10 * n();
+    const View qv = checked_f64(ndarray(q, "q"), "q", {batch_, nq()});
+    const View vv = checked_f64(ndarray(v, "v"), "v", {batch_, n()});
+    const View av = checked_f64(ndarray(a, "a"), "a", {batch_, n()});
+    const View ov = checked_f64(ndarray(out, "out"), "out", {batch_, n(), width}, true);
+    check_no_overlap({qv, vv, av, ov});
+    const double * q_data = reinterpret_cast<const double *>(qv.data);
+    const double * v_data = reinterpret_cast<const double *>(vv.data);
+    const double * a_data = reinterpret_cast<const double *>(av.data);
+    double * out_data = reinterpret_cast<double *>(ov.data);
+    const std::size_t nq_ = static_cast<std::size_t>(nq()), nv = static_cast<std::size_t>(n());
+    const std::size_t block = nv * static_cast<std::size_t>(width);
+
+    py::gil_scoped_release release;
+    std::lock_guard<std::mutex> lock(mutex_);
+    parallel_rows(
+      static_cast<std::size_t>(batch_), threads_, evaluation_rows_,
+      [&](std::size_t, std::size_t begin, std::size_t end) {
+        for (std::size_t b = begin; b < end; ++b)
+        {
+          regressor_one(
+            b, q_data + b * nq_, v_data + b * nv, a_data + b * nv, out_data + b * block);
+        }
+      });
+  }
+
   std::uintptr_t address() const
   {
     return reinterpret_cast<std::uintptr_t>(this);
@@ -896,6 +948,21 @@ void pdrbf_inverse_dynamics_row(
   }
 }
 
+void pdrbf_regressor_row(
+  void * model, std::int64_t row, const double * q, const double * v, const double * a,
+  double * out) noexcept
+{
+  auto * batch = static_cast<ModelBatch *>(model);
+  try
+  {
+    batch->regressor_one(static_cast<std::size_t>(row), q, v, a, out);
+  }
+  catch (...)
+  {
+    std::fill(out, out + 10 * batch->n() * batch->n(), std::numeric_limits<double>::quiet_NaN());
+  }
+}
+
 } // extern "C"
 
 } // namespace
@@ -921,6 +988,7 @@ PYBIND11_MODULE(_native, m)
   entry_points["gravity_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_gravity_row);
   entry_points["inverse_dynamics_row"] =
     reinterpret_cast<std::uintptr_t>(&pdrbf_inverse_dynamics_row);
+  entry_points["regressor_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_regressor_row);
   m.attr("ENTRY_POINTS") = entry_points;
 
   py::class_<PlantBatch>(m, "PlantBatch")
@@ -957,5 +1025,8 @@ PYBIND11_MODULE(_native, m)
     .def("gravity", &ModelBatch::gravity, py::arg("q"), py::arg("out"))
     .def(
       "inverse_dynamics", &ModelBatch::inverse_dynamics, py::arg("q"), py::arg("v"),
-      py::arg("a"), py::arg("out"));
+      py::arg("a"), py::arg("out"))
+    .def(
+      "regressor", &ModelBatch::regressor, py::arg("q"), py::arg("v"), py::arg("a"),
+      py::arg("out"));
 }

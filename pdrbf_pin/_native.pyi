@@ -37,7 +37,7 @@ class PlantBatch:
         disturbance: np.ndarray | None,
         h: float,
         substeps: int,
-        integrator: str,
+        integrator: int,
         alive: np.ndarray,
         speed: np.ndarray,
         max_speed: float = ...,
@@ -65,3 +65,4 @@ class ModelBatch:
     def inverse_dynamics(
         self, q: np.ndarray, v: np.ndarray, a: np.ndarray, out: np.ndarray
     ) -> None: ...
+    def regressor(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, out: np.ndarray) -> None: ...

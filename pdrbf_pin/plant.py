@@ -34,9 +34,10 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import SimulationError
+from .integrators import Slopes, State, rk4, semi_implicit_euler
+from .integrators import integrator as integrator_named
 
 __all__ = [
-    "INTEGRATORS",
     "NATIVE",
     "ModelBatch",
     "PlantBatch",
@@ -44,11 +45,6 @@ __all__ = [
     "rk4",
     "semi_implicit_euler",
 ]
-
-INTEGRATORS = ("rk4", "semi_implicit_euler")
-
-State = tuple[np.ndarray, ...]
-Slopes = Callable[[State], State]
 
 
 # ------------------------------------------------------------------------- the extension
@@ -101,61 +97,6 @@ def _use_native(native: bool | None) -> bool:
 
 #: Default velocity scale v_s [rad/s] of the regularised Coulomb friction f·tanh(v / v_s).
 DEFAULT_FRICTION_VELOCITY = 1e-2
-
-# ------------------------------------------------------------------------ the integrators
-
-
-def rk4(slopes: Slopes, state: State, h: float) -> State:
-    """One classical Runge-Kutta step of x' = slopes(x) over h [s], for a tuple of arrays.
-
-    In this order (the compiled plant step does the same)::
-
-        k1 = slopes(x)
-        k2 = slopes(x + half*k1);  k3 = slopes(x + half*k2);  k4 = slopes(x + h*k3)
-        x + sixth*(k1 + 2.0*(k2 + k3) + k4)        half = 0.5*h, sixth = h/6.0
-
-    element-wise per array of the tuple. A time-varying right-hand side can carry the time
-    as one more 0-d array in ``state`` with slope ``1.0`` (stages at t, t + h/2, t + h).
-
-    Returns:
-        The new state (new arrays; ``state`` is not modified).
-    """
-    half, sixth = 0.5 * h, h / 6.0
-    k1 = slopes(state)
-    k2 = slopes(tuple(x + half * k for x, k in zip(state, k1, strict=True)))
-    k3 = slopes(tuple(x + half * k for x, k in zip(state, k2, strict=True)))
-    k4 = slopes(tuple(x + h * k for x, k in zip(state, k3, strict=True)))
-    return tuple(
-        x + sixth * (a + 2.0 * (b + c) + d)
-        for x, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)
-    )
-
-
-def semi_implicit_euler(slopes: Slopes, state: State, h: float) -> State:
-    """One semi-implicit (symplectic) Euler step of a mechanical state ``(q, v, *others)``.
-
-    With ``(_, a, *rates) = slopes(state)``: v⁺ = v + h·a, then q⁺ = q + h·v⁺ (the new
-    velocity); any further arrays (e.g. a controller's state) take an explicit Euler step,
-    x⁺ = x + h·ẋ. The first slope (q̇ = v) is not used.
-
-    Returns:
-        The new state (new arrays; ``state`` is not modified).
-    """
-    if len(state) < 2:
-        raise SimulationError(
-            f"expected a state (q, v, ...), got {len(state)} array(s)", field="state"
-        )
-    rates = slopes(state)
-    v = state[1] + h * rates[1]
-    q = state[0] + h * v
-    others = tuple(x + h * k for x, k in zip(state[2:], rates[2:], strict=True))
-    return (q, v, *others)
-
-
-_STEPPERS: dict[str, Callable[[Slopes, State, float], State]] = {
-    "rk4": rk4,
-    "semi_implicit_euler": semi_implicit_euler,
-}
 
 
 def _plant_slopes(
@@ -265,10 +206,7 @@ def _check_step(h: object, substeps: object, integrator: object) -> None:
         raise SimulationError(f"expected a finite step > 0 [s], got {h!r}", field="h")
     if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
         raise SimulationError(f"expected a whole number >= 1, got {substeps!r}", field="substeps")
-    if integrator not in INTEGRATORS:
-        raise SimulationError(
-            f"unknown integrator {integrator!r}; expected one of {INTEGRATORS}", field="integrator"
-        )
+    integrator_named(integrator)
 
 
 def _check_model(model: object, where: str, field: str) -> pin.Model:
@@ -436,7 +374,7 @@ class PlantBatch:
                     disturbance,
                     h,
                     substeps,
-                    integrator,
+                    integrator_named(integrator).code,
                     alive,
                     speed,
                     max_speed,
@@ -450,7 +388,7 @@ class PlantBatch:
         self._check_step_arguments(q, v, tau, disturbance, h, substeps, integrator, alive, speed)
         arrays = {"q": q, "v": v, "tau": tau, "disturbance": disturbance, "alive": alive}
         _check_separate((("q", q), ("v", v), ("speed", speed)), {**arrays, "speed": speed})
-        stepper = _STEPPERS[integrator]
+        stepper = integrator_named(integrator).step
         h = float(h)
         for b in np.flatnonzero(alive):
             model, data, tau_b = self._models[b], self._datas[b], tau[b]
@@ -625,6 +563,28 @@ class ModelBatch:
         _check_separate((("out", out),), {"q": q, "v": v, "a": a})
         for b, data in enumerate(self._datas):
             out[b] = pin.rnea(self._model, data, q[b], v[b], a[b])
+
+    def regressor(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, out: np.ndarray) -> None:
+        """out[b] = Y(q[b], v[b], a[b]), Pinocchio's joint-torque regressor ``(B, n, 10·n)``:
+        Y θ = RNEA(q, v, a) (no damping) with θ the bodies' dynamic parameters."""
+        shape, wide = (self.batch, self.n), (self.batch, self.n, 10 * self.n)
+        if self._compiled is not None:
+            try:
+                self._compiled.regressor(q, v, a, out)
+                return
+            except (ValueError, TypeError) as exc:
+                _check(q, "q", (self.batch, self.nq))
+                _check(v, "v", shape)
+                _check(a, "a", shape)
+                _check(out, "out", wide, writable=True)
+                raise SimulationError(str(exc)) from None
+        _check(q, "q", (self.batch, self.nq))
+        _check(v, "v", shape)
+        _check(a, "a", shape)
+        _check(out, "out", wide, writable=True)
+        _check_separate((("out", out),), {"q": q, "v": v, "a": a})
+        for b, data in enumerate(self._datas):
+            out[b] = pin.computeJointTorqueRegressor(self._model, data, q[b], v[b], a[b])
 
     def __repr__(self) -> str:
         path = "native" if self.native else "numpy"

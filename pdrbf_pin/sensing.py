@@ -21,8 +21,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numba import njit
 
 from .errors import SimulationError
 
@@ -96,8 +98,72 @@ class Sensing:
         )
 
 
+@njit(cache=True, inline="always")
+def sense_row(
+    k: int,
+    q: np.ndarray,
+    v: np.ndarray,
+    parameters: tuple[Any, ...],
+    previous_q: np.ndarray,
+    estimate: np.ndarray,
+    noise: np.ndarray,
+    measured_q: np.ndarray,
+    measured_v: np.ndarray,
+) -> None:
+    """Sample k of one run's sensors (see the module docstring): from the true q, q̇ (n,) into
+    ``measured_q``, ``measured_v`` (n,); ``previous_q``, ``estimate`` (n,) are the run's
+    sensor state; ``noise`` (2, n) this sample's standard normal draws (position, velocity).
+
+    ``parameters`` = (noisy, resolution Δ [rad] (≤ 0: exact), σ_q (n,), σ_q̇ (n,),
+    difference, smoothing a (< 0: no low-pass), T_c [s]).
+    """
+    noisy, resolution, sigma_q, sigma_v, difference, smoothing, period = parameters
+    for i in range(q.shape[0]):
+        value = q[i] if resolution <= 0.0 else resolution * np.rint(q[i] / resolution)
+        if noisy:
+            value = value + sigma_q[i] * noise[0, i]
+        if difference:
+            if k == 0:
+                rate = v[i]
+            else:
+                rate = (value - previous_q[i]) / period
+                if smoothing >= 0.0:
+                    rate = estimate[i] + smoothing * (rate - estimate[i])
+            estimate[i] = rate
+        else:
+            rate = v[i] + sigma_v[i] * noise[1, i] if noisy else v[i]
+        previous_q[i] = value
+        measured_q[i] = value
+        measured_v[i] = rate
+
+
+@njit(cache=True)
+def _sense_rows(
+    k: int,
+    q: np.ndarray,
+    v: np.ndarray,
+    parameters: tuple[Any, ...],
+    previous_q: np.ndarray,
+    estimate: np.ndarray,
+    noise: np.ndarray,
+    measured_q: np.ndarray,
+    measured_v: np.ndarray,
+) -> None:
+    """:func:`sense_row` for every run: q, v, the state and the outputs (B, n); noise
+    (B, 2, n)."""
+    for b in range(q.shape[0]):
+        sense_row(
+            k, q[b], v[b], parameters, previous_q[b], estimate[b], noise[b], measured_q[b],
+            measured_v[b],
+        )  # fmt: skip
+
+
 class Sensors:
     """The measurements of B runs, sample by sample (see the module docstring).
+
+    The arithmetic is :func:`sense_row`'s, for the Python loop (:meth:`measure`) and the
+    compiled loop (which takes :meth:`kernel_arguments` and the noise of each
+    :meth:`noise_block`) alike.
 
     Args:
         sensing: What is measured and how.
@@ -105,6 +171,9 @@ class Sensors:
         period: Control period T_c [s].
         seeds: One seed per run (default: children 0 … B-1 of ``SeedSequence(sensing.seed)``).
     """
+
+    #: Samples of noise per block: the compiled loop runs one block of samples per call.
+    block = _BLOCK
 
     def __init__(
         self,
@@ -115,8 +184,8 @@ class Sensors:
         seeds: Sequence[int | np.random.SeedSequence] | None = None,
     ):
         self.sensing, self.batch, self.n, self.period = sensing, batch, n, period
-        self._sigma_q = _per_joint(sensing.position_noise, n, "sensing.position_noise")
-        self._sigma_v = _per_joint(sensing.velocity_noise, n, "sensing.velocity_noise")
+        sigma_q = _per_joint(sensing.position_noise, n, "sensing.position_noise")
+        sigma_v = _per_joint(sensing.velocity_noise, n, "sensing.velocity_noise")
         if seeds is None:
             children = np.random.SeedSequence(sensing.seed).spawn(batch)
         elif len(seeds) != batch:
@@ -127,57 +196,52 @@ class Sensors:
                 for seed in seeds
             ]
         self._generators = [np.random.default_rng(child) for child in children]
-        self._noisy = bool(np.any(self._sigma_q) or np.any(self._sigma_v))
-        self._block = np.zeros((batch, 0, 2, n))
-        self._used = 0
+        self.noisy = bool(np.any(sigma_q) or np.any(sigma_v))
         counts = sensing.counts_per_revolution
-        self._resolution = None if counts is None else 2.0 * math.pi / counts  # Δ [rad]
-        self._difference = sensing.velocity == "difference"
-        self._smoothing = (
-            None
+        smoothing = (
+            -1.0
             if sensing.cutoff_hz is None
             else 1.0 - math.exp(-2.0 * math.pi * sensing.cutoff_hz * period)
         )
-        self._previous_q = np.zeros((batch, n))
-        self._estimate = np.zeros((batch, n))
+        self._parameters = (
+            self.noisy,
+            -1.0 if counts is None else 2.0 * math.pi / counts,  # Δ [rad]
+            sigma_q,
+            sigma_v,
+            sensing.velocity == "difference",
+            smoothing,
+            float(period),
+        )
+        self.previous_q = np.zeros((batch, n))
+        self.estimate = np.zeros((batch, n))
         self.q, self.v = np.zeros((batch, n)), np.zeros((batch, n))
+        self._noise = np.zeros((batch, _BLOCK, 2, n))
+        self._block_index = -1
+
+    def noise_block(self, index: int) -> np.ndarray:
+        """The standard normal draws of samples [index·block, (index + 1)·block) of every
+        run, ``(B, block, 2, n)`` (zeros without noise); blocks are drawn in order, once."""
+        if self.noisy and index != self._block_index:
+            if index != self._block_index + 1:
+                raise SimulationError(f"noise block {index} after {self._block_index}")
+            self._noise = np.stack(
+                [rng.standard_normal((_BLOCK, 2, self.n)) for rng in self._generators]
+            )
+            self._block_index = index
+        return self._noise
+
+    def kernel_arguments(self) -> tuple[Any, ...]:
+        """(parameters, previous_q, estimate, measured_q, measured_v), as :func:`sense_row`
+        takes them (the state and outputs ``(B, n)``, shared with :meth:`measure`)."""
+        return (self._parameters, self.previous_q, self.estimate, self.q, self.v)
 
     def measure(self, k: int, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q_m, q̇_m) at sample ``k`` from the true (q, q̇), each ``(B, n)``."""
-        measured_q = (
-            q if self._resolution is None else self._resolution * np.round(q / self._resolution)
+        noise = self.noise_block(k // _BLOCK)[:, k % _BLOCK]
+        _sense_rows(
+            k, q, v, self._parameters, self.previous_q, self.estimate, noise, self.q, self.v
         )
-        noise = self._noise() if self._noisy else None
-        if noise is not None:
-            measured_q = measured_q + self._sigma_q * noise[:, 0]
-        if self._difference:
-            if k == 0:
-                estimate = v.copy()
-            else:
-                raw = (measured_q - self._previous_q) / self.period
-                if self._smoothing is None:
-                    estimate = raw
-                else:
-                    estimate = self._estimate + self._smoothing * (raw - self._estimate)
-            self._estimate = estimate
-            measured_v = estimate
-        else:
-            measured_v = v if noise is None else v + self._sigma_v * noise[:, 1]
-        self._previous_q = np.array(measured_q)
-        np.copyto(self.q, measured_q)
-        np.copyto(self.v, measured_v)
         return self.q, self.v
-
-    def _noise(self) -> np.ndarray:
-        """Standard normal draws for this sample, ``(B, 2, n)`` (position, velocity)."""
-        if self._used == self._block.shape[1]:
-            self._block = np.stack(
-                [rng.standard_normal((_BLOCK, 2, self.n)) for rng in self._generators]
-            )
-            self._used = 0
-        sample = self._block[:, self._used]
-        self._used += 1
-        return sample
 
 
 def _per_joint(values: float | tuple[float, ...], n: int, name: str) -> np.ndarray:

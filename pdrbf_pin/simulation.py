@@ -36,15 +36,15 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from . import integrators
 from .controllers.base import ContinuousController, Controller, ProgrammedController
 from .errors import ResultsError, SimulationError
 from .metrics import Metrics, MetricsStream, compute_metrics
 from .model import ArmModel
-from .plant import DEFAULT_FRICTION_VELOCITY, PlantBatch, rk4, semi_implicit_euler
+from .plant import DEFAULT_FRICTION_VELOCITY, PlantBatch
 from .references import Reference
 from .sensing import Sensing, Sensors
 
-INTEGRATORS = ("rk4", "semi_implicit_euler")
 #: Relative slack when checking that the control period is a multiple of the plant step.
 PERIOD_TOLERANCE = 1e-9
 
@@ -58,7 +58,7 @@ class SimulationSettings:
         control_period: T_c [s] between controller samples.
         plant_step: h [s] of the integrator; T_c must be a whole multiple of it.
             ``None`` means h = T_c.
-        integrator: ``"rk4"`` or ``"semi_implicit_euler"``.
+        integrator: A name of :data:`pdrbf_pin.integrators.INTEGRATORS`.
         max_speed: Divergence bound on ‖q̇‖∞ [rad/s].
         delay_samples: Sensor-to-actuator delay, in control samples (≥ 0).
     """
@@ -66,7 +66,7 @@ class SimulationSettings:
     duration: float
     control_period: float = 1e-3
     plant_step: float | None = None
-    integrator: str = "rk4"
+    integrator: str = integrators.DEFAULT
     max_speed: float = 100.0
     delay_samples: int = 0
 
@@ -88,11 +88,7 @@ class SimulationSettings:
                 f"plant_step {self.step:g} s",
                 field="plant_step",
             )
-        if self.integrator not in INTEGRATORS:
-            raise SimulationError(
-                f"unknown integrator {self.integrator!r}; expected one of {INTEGRATORS}",
-                field="integrator",
-            )
+        integrators.integrator(self.integrator)
         if not isinstance(self.delay_samples, int) or self.delay_samples < 0:
             raise SimulationError(
                 f"expected a whole number >= 0, got {self.delay_samples!r}", field="delay_samples"
@@ -574,7 +570,7 @@ class _ContinuousPlant:
     ) -> None:
         """One plant step from time t [s]: q, q̇ and the controller's z in place; ``speed`` out."""
         z = self.controller.batch_state
-        integrate = rk4 if self.integrator == "rk4" else semi_implicit_euler
+        integrate = integrators.integrator(self.integrator).step
         new = integrate(
             lambda x: self._slopes(disturbance, alive, x), (q, v, z, np.array(t)), self.h
         )
@@ -608,9 +604,27 @@ def _why_not_compiled(
         return "a continuous-time law is integrated with the plant"
     if not isinstance(controller, ProgrammedController):
         return f"{type(controller).__name__} is a Python law (it runs in the Python loop)"
-    if sensors is not None:
-        return "non-ideal sensing runs in the Python loop"
-    return None
+    return controller.python_only()
+
+
+#: The sensors' parameters of ideal sensing (not read: the compiled loop skips the sensors).
+_IDEAL_SENSOR = (False, -1.0, np.zeros(0), np.zeros(0), False, -1.0, 1.0)
+
+
+def _sensor_blocks(
+    sensors: Sensors | None, count: int, batch: int, n: int
+) -> Iterator[tuple[int, int, tuple[Any, ...]]]:
+    """(first, stop, the compiled loop's sensing arguments) of each block of samples: one
+    block of all ``count`` samples for ideal sensors, else one per block of noise (drawn
+    when its block starts, as the Python loop draws it)."""
+    if sensors is None:
+        unused = np.zeros((batch, n))
+        yield 0, count, (False, 0, np.zeros((batch, 1, 2, n)), _IDEAL_SENSOR, *(unused,) * 4)
+        return
+    size = sensors.block
+    for first in range(0, count, size):
+        noise = sensors.noise_block(first // size)
+        yield first, min(first + size, count), (True, first, noise, *sensors.kernel_arguments())
 
 
 def _run_compiled(
@@ -625,16 +639,19 @@ def _run_compiled(
     stream: MetricsStream | None,
     outcome: tuple[np.ndarray, np.ndarray, list[str | None]],
     threads: int,
+    sensors: Sensors | None,
 ) -> None:
-    """Every sample of every run in one call of :func:`pdrbf_pin.engine.compiled.run`;
-    fills the logs (and their signals) or the stream, and the outcome, in place."""
+    """Every sample of every run in one call of :func:`pdrbf_pin.engine.compiled.run` (one
+    per block of noise samples with noisy sensors: the noise is numpy's, drawn per run as in
+    the Python loop); fills the logs (and their signals) or the stream, and the outcome, in
+    place."""
     from . import _native
     from .engine import compiled as compiled_loop
 
     law = controller.program_in_use
     batch, n = state[0].shape
     entry = _native.ENTRY_POINTS
-    gravity = controller.gravity_model
+    model = controller.nominal_rows
     count = reference[0].shape[0]
     full = logs is not None
     if full:
@@ -651,12 +668,17 @@ def _run_compiled(
         (
             entry["plant_step_row"],
             dynamics.address,
-            int(settings.integrator == "rk4"),
+            integrators.integrator(settings.integrator).code,
             float(settings.step),
             settings.substeps,
             float(settings.max_speed),
         ),
-        (entry["gravity_row"], 0 if gravity is None else gravity.address, law.gravity_offset),
+        (
+            entry["gravity_row"],
+            entry["inverse_dynamics_row"],
+            entry["regressor_row"],
+            0 if model is None else model.address,
+        ),
         (
             law.kind,
             law.ints,
@@ -664,6 +686,7 @@ def _run_compiled(
             controller.memory,
             float(settings.control_period),
             law.signal_width,
+            law.requests,
         ),
         tuple(np.ascontiguousarray(part, dtype=float) for part in reference),
         np.ascontiguousarray(disturbance, dtype=float),
@@ -671,6 +694,7 @@ def _run_compiled(
         (state[0], state[1], np.zeros((batch, n)), state[2]),
         (actuators[0], np.ascontiguousarray(actuators[1], dtype=float)),
         (delay, np.zeros((batch, delay + 1, n)), np.zeros((batch, delay + 1, n))),
+        None,  # the sensors, per block below
         (
             full,
             q_log,
@@ -682,7 +706,9 @@ def _run_compiled(
         (not full, np.arange(batch, dtype=np.int64).reshape(batch, 1), metrics.kernel_state()),
         (last, adaptation, speed_at),
     )
-    compiled_loop.run(batch, threads, arguments)
+    for first, stop, sensing in _sensor_blocks(sensors, count, batch, n):
+        parts = (*arguments[:9], sensing, *arguments[10:])
+        compiled_loop.run(batch, threads, first, stop, parts)
     for b in np.flatnonzero(speed_at >= 0.0).tolist():
         reasons[b] = _divergence_reason(float(speed_at[b]), settings.max_speed)
     if full:
@@ -878,6 +904,7 @@ def simulate(
             stream,
             (last, adaptation, reasons),
             threads,
+            sensors,
         )
 
     for k in range(count if why_not is not None or compiled is False else 0):
@@ -967,9 +994,6 @@ def simulate(
 
 # ------------------------------------------------------------------- stiff joints: the step
 
-#: h·λ bound of each integrator on a real pole -λ (a damped joint): RK4's stability interval
-#: on the negative real axis is [-2.785, 0]; semi-implicit Euler's velocity update needs hλ ≤ 2.
-STABILITY_LIMIT = {"rk4": 2.785, "semi_implicit_euler": 2.0}
 #: Fraction of that bound an automatic plant step keeps to: the poles move with the
 #: configuration (16 sampled ones are checked) and with perturbed plants (±20 % inertia).
 AUTO_MARGIN = 0.5
@@ -1033,7 +1057,7 @@ def resolve_plant_step(
     a step that works, before anything runs.
     """
     pole = damping_pole(plant, actuators, q0)
-    bound = STABILITY_LIMIT[settings.integrator]
+    bound = integrators.integrator(settings.integrator).stability_limit
     period = settings.control_period
     why = (
         f"the damping pole of joint {pole.joint!r}, λ = {pole.rate:.3g} 1/s"

@@ -78,6 +78,7 @@ def test_frozen_slotine_li_is_pd_plus_the_nominal_feedforward(paper_arm):
     """With Γ = 0 the torque is M q̈_r + C(q, q̇)q̇_r + G + B̂q̇_r + K_D s, from ArmModel."""
     kd, lam = np.array(PAPER_KD), np.array(PAPER_KP) / np.array(PAPER_KD)
     controller = SlotineLiController(paper_arm, kd, lam, gamma=0.0)
+    controller.start(1, period=1e-3)
     rng = np.random.default_rng(3)
     for _ in range(5):
         q, v = paper_arm.sample_configuration(rng), rng.normal(size=2)
@@ -97,7 +98,8 @@ def test_frozen_slotine_li_is_pd_plus_the_nominal_feedforward(paper_arm):
 
 def test_slotine_li_update_is_the_gradient_law(paper_arm):
     """θ̂ ← θ̂ + T_c Γ Yᵀ s, once per sample, after the torque."""
-    controller = SlotineLiController(paper_arm, 10.0, 2.0, period=2e-3, adapt_damping=True)
+    controller = SlotineLiController(paper_arm, 10.0, 2.0, adapt_damping=True)
+    controller.start(1, period=2e-3)  # the simulator gives the period; alone, start does
     q, v = np.array([0.3, -0.2]), np.array([0.1, 0.4])
     q_d, v_d, a_d = np.array([0.5, 0.1]), np.array([0.0, 0.2]), np.array([1.0, -1.0])
     before = controller.initial_parameters.copy()

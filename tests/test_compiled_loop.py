@@ -18,15 +18,19 @@ from pdrbf_pin import plant
 from pdrbf_pin.controllers import (
     PAPER_KD,
     PAPER_KP,
+    AdaptiveGravityController,
+    ComputedTorqueController,
     PDController,
     PDGravityController,
     PIDController,
     PIDGravityController,
     RBFNNController,
+    SlotineLiController,
 )
 from pdrbf_pin.errors import SimulationError
 from pdrbf_pin.model import ArmModel
 from pdrbf_pin.references import SinusoidReference, StepReference
+from pdrbf_pin.sensing import Sensing
 from pdrbf_pin.simulation import Actuators, SimulationSettings, StepDisturbance, simulate
 
 pytestmark = pytest.mark.skipif(not plant.NATIVE, reason=plant.native_status())
@@ -44,6 +48,12 @@ LAWS = {
     "pidg": lambda arm: PIDGravityController(
         arm, PAPER_KP, PAPER_KD, [30.0, 10.0], integral_limit=[1.0, 0.5]
     ),
+    "ctc": lambda arm: ComputedTorqueController(arm),
+    "adaptive_gravity": lambda arm: AdaptiveGravityController(arm, PAPER_KP, PAPER_KD, rate=20.0),
+    "slotine_li": lambda arm: SlotineLiController(arm, PAPER_KD, 3.0, rate=10.0),
+    "slotine_li_damping": lambda arm: SlotineLiController(
+        arm, PAPER_KD, 3.0, rate=10.0, adapt_damping=True, initial_parameters="zero"
+    ),
 }
 SETTINGS = SimulationSettings(1.0, 2e-3, plant_step=1e-3)
 CASES = {
@@ -60,6 +70,14 @@ CASES = {
         )
     },
     "diverges": {"settings": SimulationSettings(1.0, 2e-3, plant_step=1e-3, max_speed=0.3)},
+    # 2101 samples: three blocks of noise (1024 samples each), a delay on the measurements.
+    "noisy_sensors": {
+        "settings": SimulationSettings(2.1, 1e-3, delay_samples=2),
+        "sensing": Sensing(position_noise=1e-3, velocity_noise=[1e-2, 2e-2], seed=3),
+    },
+    "encoder_difference": {
+        "sensing": Sensing(counts_per_revolution=4096, velocity="difference", cutoff_hz=40.0)
+    },
 }
 
 
@@ -122,6 +140,24 @@ def test_compiled_loop_equals_python_loop(plants, law, case):
         assert np.nanmax(np.abs(compiled.tau[:, :, 1])) > 2.0  # the limit was reached
 
 
+@pytest.mark.parametrize("case", ["plain", "saturation_friction"])
+@pytest.mark.parametrize("law", sorted(LAWS))
+def test_compiled_loop_equals_the_numpy_fallback(plants, law, case):
+    """The Python loop on the numpy plant step (``pin.aba`` per row, no extension in the
+    loop) gives the compiled loop's bits too."""
+    options = dict(CASES[case])
+    settings = SimulationSettings(0.2, 2e-3, plant_step=1e-3)
+    compiled = simulate(
+        plants, LAWS[law](plants[0]), REFERENCE, settings, compiled=True, **options
+    )
+    fallback = simulate(plants, LAWS[law](plants[0]), REFERENCE, settings, native=False, **options)
+    assert not fallback.native
+    np.testing.assert_array_equal(compiled.q, fallback.q)
+    np.testing.assert_array_equal(compiled.tau, fallback.tau)
+    for name, values in fallback.signals.items():
+        np.testing.assert_array_equal(compiled.signals[name], values, err_msg=name)
+
+
 @pytest.mark.parametrize("law", ["pdg_rbfnn", "pidg"])
 def test_streamed_metrics_and_threads(plants, law):
     compiled, python = both(plants, LAWS[law], log="metrics", threads=2)
@@ -135,16 +171,29 @@ def test_streamed_metrics_and_threads(plants, law):
     assert compiled.metrics() == single  # a batch on two threads = the runs one by one
 
 
-def test_a_sinusoid_on_ur5_the_same_bits():
+@pytest.mark.parametrize("law", ["pdg_rbfnn", "ctc", "slotine_li"])
+def test_a_sinusoid_on_ur5_the_same_bits(law):
     ur5 = ArmModel.from_robot("ur5")
     reference = SinusoidReference.create(np.full(6, 0.2), np.full(6, 0.5))
     settings = SimulationSettings(0.3, 1e-3)
+    laws = {
+        "pdg_rbfnn": lambda: RBFNNController(ur5, 50.0, 10.0),
+        "ctc": lambda: ComputedTorqueController(ur5),
+        "slotine_li": lambda: SlotineLiController(ur5, 10.0, 3.0, rate=5.0),
+    }
     runs = [
-        simulate(ur5, RBFNNController(ur5, 50.0, 10.0), reference, settings, compiled=compiled)
+        simulate(ur5, laws[law](), reference, settings, compiled=compiled)
         for compiled in (True, False)
     ]
     np.testing.assert_array_equal(runs[0].q, runs[1].q)
-    np.testing.assert_array_equal(runs[0].signals["weights"], runs[1].signals["weights"])
+    for name, values in runs[1].signals.items():
+        np.testing.assert_array_equal(runs[0].signals[name], values, err_msg=name)
+
+
+def test_the_physical_projection_runs_in_the_python_loop(arm):
+    controller = SlotineLiController(arm, PAPER_KD, 3.0, rate=10.0, physical=True)
+    with pytest.raises(SimulationError, match=r"projection of θ̂ onto physical bodies"):
+        simulate(arm, controller, REFERENCE, SETTINGS, compiled=True)
 
 
 def test_a_python_law_cannot_be_compiled(arm):

@@ -21,11 +21,13 @@ import pytest
 
 from pdrbf_pin import plant
 from pdrbf_pin.errors import SimulationError
+from pdrbf_pin.integrators import INTEGRATORS as REGISTRY
 from pdrbf_pin.model import ArmModel
 from pdrbf_pin.plant import ModelBatch, PlantBatch, rk4, semi_implicit_euler
 
 PAPER_URDF = Path(__file__).resolve().parent.parent / "urdf" / "arm2dof.urdf"
-INTEGRATORS = ("rk4", "semi_implicit_euler")
+INTEGRATORS = tuple(REGISTRY)
+INTEGRATOR_CODES = {name: entry.code for name, entry in REGISTRY.items()}
 
 needs_native = pytest.mark.skipif(not plant.NATIVE, reason=plant.native_status())
 
@@ -496,7 +498,17 @@ def test_extension_checks_its_arguments_itself(paper: ArmModel) -> None:
     from pdrbf_pin import _native
 
     batch = _native.PlantBatch([paper.model] * 3, np.tile(paper.damping, (3, 1)), 1)
-    arguments = good_arguments(paper)
+    arguments = good_arguments(paper) | {"integrator": INTEGRATOR_CODES["rk4"]}
+    batch.step(**arguments)
+    # A list would become a temporary array, freed while the threads write into it.
+    for name in ("q", "applied", "speed", "disturbance"):
+        value = arguments.get(name, np.zeros((3, 2)))
+        with pytest.raises(TypeError, match=rf"^{name}: expected a numpy.ndarray, got .*list"):
+            batch.step(**(arguments | {name: np.asarray(value).tolist()}))
+    with pytest.raises(TypeError, match=r"^friction: expected a numpy.ndarray"):
+        _native.PlantBatch([paper.model], paper.damping[None], 1, 0, [[0.1, 0.1]])
+    with pytest.raises(ValueError, match=r"integrator: expected the code of pdrbf_pin.integrators"):
+        batch.step(**(arguments | {"integrator": 7}))
     with pytest.raises(
         ValueError,
         match=r"q: expected a C-contiguous float64 array of shape \(3, 2\), got shape \(2, 2\)",

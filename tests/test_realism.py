@@ -12,13 +12,13 @@ from conftest import PAPER_URDF, REPO
 from pdrbf_pin.controllers import PAPER_KD, PAPER_KP, Controller, PDGravityController
 from pdrbf_pin.errors import ConfigError, SimulationError
 from pdrbf_pin.experiments import Experiment, run_experiment
+from pdrbf_pin.integrators import INTEGRATORS
 from pdrbf_pin.model import ROBOTS, ArmModel
 from pdrbf_pin.plant import PlantBatch
 from pdrbf_pin.references import StepReference
 from pdrbf_pin.sensing import Sensing, Sensors
 from pdrbf_pin.simulation import (
     AUTO_MARGIN,
-    STABILITY_LIMIT,
     Actuators,
     SimulationSettings,
     damping_pole,
@@ -156,9 +156,9 @@ def test_auto_step_keeps_the_paper_arm_at_one_substep(paper_arm):
 def test_auto_step_makes_a_stiff_arm_stable():
     xarm = ArmModel.from_robot("xarm7")
     pole = damping_pole(xarm)
-    assert pole.rate * 1e-3 > STABILITY_LIMIT["rk4"]  # RK4 at 1 ms is unstable on it
+    assert pole.rate * 1e-3 > INTEGRATORS["rk4"].stability_limit  # RK4 at 1 ms is unstable on it
     settings, note = resolve_plant_step(xarm, SimulationSettings(0.2), "auto")
-    assert settings.step * pole.rate <= AUTO_MARGIN * STABILITY_LIMIT["rk4"]
+    assert settings.step * pole.rate <= AUTO_MARGIN * INTEGRATORS["rk4"].stability_limit
     assert pole.joint in note
     with pytest.raises(
         SimulationError,

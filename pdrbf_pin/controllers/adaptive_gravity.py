@@ -30,9 +30,12 @@ from typing import Any, Literal
 import numpy as np
 
 from ..errors import ConfigError
+from ..laws import LawProgram, ProgramBuilder
+from ..laws import adaptive as law_adaptive
+from ..laws import pd as law_pd
+from ..laws.program import LAW_ADAPTIVE_GRAVITY, SERVICE_REGRESSOR
 from ..model import ArmModel
-from .base import Controller, gain_vector
-from .pd import pd_law
+from .base import Controller, ProgrammedController, gain_vector
 from .registry import BuildContext, ControllerSettings, ControllerType, Gains
 from .regressor import (
     PARAMETERS_PER_BODY,
@@ -98,7 +101,7 @@ def adaptation_gain(
     return diagonal, kappa
 
 
-class AdaptiveGravityController(Controller):
+class AdaptiveGravityController(ProgrammedController):
     """τ = K_p e + K_d ė + Y_g(q)θ̂, θ̂ ← θ̂ + T_c Γ Y_gᵀ s (see the module docstring).
 
     Args:
@@ -107,7 +110,6 @@ class AdaptiveGravityController(Controller):
         lam: Λ [1/s] of s = ė + Λe; default K_p/K_d per joint.
         rate: κ [1/s] of the default Γ (default mean Λ); ignored when ``gamma`` is given.
         gamma: diag Γ [θ_k²/J], one number or 10·n; default from ``rate``.
-        period: T_c [s].
         initial_parameters: θ̂(0): ``"nominal"``, ``"zero"`` or 10·n numbers.
         configurations: Joint positions ``(S, n)`` [rad] the default Γ averages over
             (default: zeros).
@@ -126,7 +128,6 @@ class AdaptiveGravityController(Controller):
         lam: object = None,
         rate: float | None = None,
         gamma: object = None,
-        period: float = 1e-3,
         initial_parameters: object = "nominal",
         configurations: object = None,
         physical: bool = False,
@@ -138,9 +139,6 @@ class AdaptiveGravityController(Controller):
         self.kp = gain_vector(kp, n, "kp")
         self.kd = gain_vector(kd, n, "kd")
         self.lam = gain_vector(self.kp / self.kd if lam is None else lam, n, "lam")
-        if not (np.isfinite(period) and period > 0):
-            raise ConfigError(f"expected a period > 0 s, got {period}", field="control_period")
-        self.period = float(period)
         self._regressor = Regressor(nominal.model)
         self.p = self._regressor.p
         self.initial_parameters = initial_theta(nominal, initial_parameters, self.p)
@@ -152,35 +150,39 @@ class AdaptiveGravityController(Controller):
 
         self.gamma, self.rate = adaptation_gain(gamma, rate, self.lam, self.kd, regressors)
 
-    def _allocate(self, batch: int) -> None:
-        shape = (batch, self.n)
-        self.error, self.error_rate = np.zeros(shape), np.zeros(shape)
-        self.tau_pd = np.zeros(shape)  # K_p e + K_d ė [N·m]
-        self.tau_g = np.zeros(shape)  # Y_g θ̂ [N·m]
-        self.s = np.zeros(shape)  # ė + Λe [rad/s]
-        self.theta_hat = np.repeat(self.initial_parameters[None], batch, axis=0)  # (B, p)
-        self._y = np.zeros((batch, self.n, self.p))
-        self.batch_signals = {
-            "tau_pd": self.tau_pd,
-            "tau_g": self.tau_g,
-            "s": self.s,
-            "theta_hat": self.theta_hat,
-        }
+    def program(self) -> LawProgram:
+        n, p = self.n, self.p
+        builder = ProgramBuilder(LAW_ADAPTIVE_GRAVITY, law_adaptive.SLOTS, (n, 0))
+        builder.memory(law_pd.TAU_PD, "tau_pd", (n,), signal=True)  # K_p e + K_d ė [N·m]
+        builder.memory(law_pd.TAU_G, "tau_g", (n,), signal=True)  # Y_g θ̂ [N·m]
+        builder.memory(law_adaptive.S, "s", (n,), signal=True)  # ė + Λe [rad/s]
+        builder.memory(law_adaptive.THETA, "theta_hat", (p,), self.initial_parameters, signal=True)
+        builder.memory(law_pd.ERROR, "error", (n,))
+        builder.memory(law_pd.RATE, "error_rate", (n,))
+        builder.memory(law_adaptive.Y, "y", (n, p))  # Y_g(q)
+        builder.memory(law_adaptive.ZERO, "zero", (n,))
+        builder.real(law_pd.KP, self.kp)
+        builder.real(law_pd.KD, self.kd)
+        builder.real(law_adaptive.LAM, self.lam)
+        builder.real(law_adaptive.GAMMA, np.broadcast_to(self.gamma, (p,)))
+        builder.integer(law_adaptive.PARAMETERS, p)
+        zero = law_adaptive.ZERO
+        builder.request(SERVICE_REGRESSOR, law_adaptive.Y, v=zero, a=zero)
+        return builder.build(self.nominal, uses_period=True)
 
-    def _torque_batch(
-        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
-    ) -> np.ndarray:
-        pd_law(q, v, q_d, v_d, self.kp, self.kd, self.error, self.error_rate, self.tau_pd)
-        np.multiply(self.lam, self.error, out=self.s)
-        self.s += self.error_rate
-        gravity = self._regressor.gravity
-        for b in range(q.shape[0]):
-            gravity(q[b], self._y[b])
-        np.einsum("bnp,bp->bn", self._y, self.theta_hat, out=self.tau_g)
-        return self.tau_pd + self.tau_g
+    def _bind(self, views: dict[str, np.ndarray]) -> None:
+        self.tau_pd, self.tau_g, self.s = views["tau_pd"], views["tau_g"], views["s"]
+        self.theta_hat = views["theta_hat"]  # θ̂, (B, p)
 
     def _adapt_batch(self) -> None:
-        gradient_step(self.theta_hat, self._y, self.s, self.period * self.gamma, self.physical)
+        super()._adapt_batch()
+        if self.physical:
+            keep_physical(self.theta_hat, self.n)
+
+    def python_only(self) -> str | None:
+        if self.physical:
+            return "the projection of θ̂ onto physical bodies (physical = true) is numpy's"
+        return None
 
     def describe(self) -> dict[str, object]:
         return {
@@ -192,19 +194,6 @@ class AdaptiveGravityController(Controller):
             "physical": self.physical,
             "law": "Slotine-Li gradient restricted to gravity: dθ̂/dt = Γ Y_g(q)ᵀ s",
         }
-
-
-def gradient_step(
-    theta_hat: np.ndarray, y: np.ndarray, s: np.ndarray, gain: np.ndarray | float, physical: bool
-) -> None:
-    """One sample of the gradient law θ̂ ← θ̂ + T_c·Γ·Yᵀs, in place, for every run (shared by
-    the adaptive-gravity and Slotine–Li laws); ``physical`` projects θ̂ afterwards.
-
-    Shapes: theta_hat (B, p), y (B, n, p), s (B, n); ``gain`` = T_c·Γ, ``(p,)`` or a number.
-    """
-    theta_hat += gain * np.einsum("bnp,bn->bp", y, s)
-    if physical:
-        keep_physical(theta_hat, y.shape[1])
 
 
 def keep_physical(theta_hat: np.ndarray, n: int) -> None:
@@ -247,7 +236,6 @@ def build_adaptive_gravity(
         lam=config.lam,
         rate=config.rate,
         gamma=config.gamma,
-        period=context.control_period,
         initial_parameters=config.initial_parameters,
         configurations=np.vstack([context.q0[None], q_d]),
         physical=config.physical,

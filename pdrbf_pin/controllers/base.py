@@ -29,7 +29,8 @@ from typing import ClassVar, cast
 import numpy as np
 
 from ..errors import ConfigError, SimulationError
-from ..laws import LawProgram, torque_rows, update_rows
+from ..laws import LawProgram, prepare_rows, torque_rows, update_rows
+from ..laws.program import MEASURED, SERVICE_GRAVITY, SERVICE_INVERSE_DYNAMICS
 from ..plant import ModelBatch
 
 #: Natural frequency [rad/s] and damping ratio of the default joint gains.
@@ -311,6 +312,11 @@ class ProgrammedController(Controller):
     def _bind(self, views: dict[str, np.ndarray]) -> None:
         """Name the memory's parts on the controller (a subclass's attributes)."""
 
+    def python_only(self) -> str | None:
+        """Why this law, as configured, needs the Python loop (``None``: the compiled loop
+        runs it): a step of the adapter that is numpy's, not a kernel."""
+        return None
+
     @property
     def program_in_use(self) -> LawProgram:
         """The program the runs set up by :meth:`start` use (their memory's layout)."""
@@ -318,30 +324,51 @@ class ProgrammedController(Controller):
         return self._law
 
     @property
-    def gravity_model(self) -> ModelBatch | None:
-        """The nominal model's rows that Ĝ comes from (``None``: the law needs no Ĝ)."""
+    def nominal_rows(self) -> ModelBatch | None:
+        """The nominal model's rows the law's requests evaluate (``None``: it has none)."""
         self._ready()
-        return self._gravity
+        return self._model
 
     def _allocate(self, batch: int) -> None:
         law = self.program()
         self._law = law
         self.memory = law.memory(batch)
         self.batch_signals = law.views(self.memory)
-        self._gravity: ModelBatch | None = None
-        if law.gravity_offset >= 0:
-            self._gravity = ModelBatch(law.nominal.model, batch, threads=self.threads)
-            self._gravity_out = np.zeros((batch, self.n))
-            self._gravity_view = self.memory[:, law.gravity_offset : law.gravity_offset + self.n]
+        self._model: ModelBatch | None = None
+        if law.requests.shape[0]:
+            self._model = ModelBatch(law.nominal.model, batch, threads=self.threads)
         self._bind(self.batch_signals)
+
+    def _serve(self, q: np.ndarray, v: np.ndarray) -> None:
+        """The law's model requests for every run (the compiled loop makes the same calls)."""
+        model, memory, n = self._model, self.memory, self.n
+        assert model is not None
+        measured = {0: q, 1: v}
+
+        def part(column: int, offset: int) -> np.ndarray:
+            if offset == MEASURED:
+                return np.ascontiguousarray(measured[column])
+            return np.ascontiguousarray(memory[:, offset : offset + n])
+
+        for service, q_at, v_at, a_at, out_at in self._law.requests.tolist():
+            if service == SERVICE_GRAVITY:
+                out = np.empty((q.shape[0], n))
+                model.gravity(part(0, q_at), out)
+            elif service == SERVICE_INVERSE_DYNAMICS:
+                out = np.empty((q.shape[0], n))
+                model.inverse_dynamics(part(0, q_at), part(1, v_at), part(2, a_at), out)
+            else:
+                out = np.empty((q.shape[0], n, 10 * n))
+                model.regressor(part(0, q_at), part(1, v_at), part(2, a_at), out)
+            memory[:, out_at : out_at + out[0].size] = out.reshape(q.shape[0], -1)
 
     def _torque_batch(
         self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
     ) -> np.ndarray:
         law = self._law
-        if self._gravity is not None:
-            self._gravity.gravity(np.ascontiguousarray(q), self._gravity_out)
-            self._gravity_view[...] = self._gravity_out
+        prepare_rows(law.kind, law.ints, law.reals, self.memory, q, v, q_d, v_d, a_d)
+        if self._model is not None:
+            self._serve(q, v)
         tau = np.empty((q.shape[0], self.n))
         torque_rows(law.kind, law.ints, law.reals, self.memory, q, v, q_d, v_d, a_d, tau)
         return tau

@@ -11,10 +11,12 @@ from typing import Literal
 
 import numpy as np
 
+from ..laws import LawProgram, ProgramBuilder
+from ..laws import ctc as law_ctc
+from ..laws import pd as law_pd
+from ..laws.program import LAW_CTC, SERVICE_INVERSE_DYNAMICS
 from ..model import ArmModel
-from ..plant import ModelBatch
-from .base import Controller, gain_vector
-from .pd import pd_law
+from .base import Controller, ProgrammedController, gain_vector
 from .registry import BuildContext, ControllerSettings, ControllerType, Gains
 
 #: Default outer-loop natural frequency [rad/s] and damping ratio.
@@ -22,7 +24,7 @@ DEFAULT_OMEGA = 10.0
 DEFAULT_ZETA = 1.0
 
 
-class ComputedTorqueController(Controller):
+class ComputedTorqueController(ProgrammedController):
     """Computed torque on the nominal model (see the module docstring).
 
     Args:
@@ -40,22 +42,21 @@ class ComputedTorqueController(Controller):
         self.kd = gain_vector(2 * DEFAULT_ZETA * DEFAULT_OMEGA if kd is None else kd, n, "kd")
         self.nominal = nominal
 
-    def _allocate(self, batch: int) -> None:
-        shape = (batch, self.n)
-        self.error, self.error_rate = np.zeros(shape), np.zeros(shape)
-        self.a_cmd = np.zeros(shape)  # commanded acceleration [rad/s²]
-        self.tau_model = np.zeros(shape)  # [N·m]
-        self._model = ModelBatch(self.nominal.model, batch, threads=self.threads)
-        self.batch_signals = {"a_cmd": self.a_cmd, "tau_model": self.tau_model}
+    def program(self) -> LawProgram:
+        n = self.n
+        builder = ProgramBuilder(LAW_CTC, law_ctc.SLOTS, (n, 0))
+        builder.memory(law_pd.TAU_PD, "a_cmd", (n,), signal=True)  # [rad/s²]
+        builder.memory(law_ctc.TAU_MODEL, "tau_model", (n,), signal=True)  # [N·m]
+        builder.memory(law_pd.ERROR, "error", (n,))
+        builder.memory(law_pd.RATE, "error_rate", (n,))
+        builder.real(law_pd.KP, self.kp)
+        builder.real(law_pd.KD, self.kd)
+        builder.real(law_ctc.DAMPING, self.nominal.damping)  # B̂ [N·m·s/rad]
+        builder.request(SERVICE_INVERSE_DYNAMICS, law_ctc.TAU_MODEL, a=law_pd.TAU_PD)
+        return builder.build(self.nominal)
 
-    def _torque_batch(
-        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
-    ) -> np.ndarray:
-        pd_law(q, v, q_d, v_d, self.kp, self.kd, self.error, self.error_rate, self.a_cmd)
-        self.a_cmd += a_d
-        self._model.inverse_dynamics(q, v, self.a_cmd, self.tau_model)
-        self.tau_model += self.nominal.damping * v  # RNEA + B̂q̇
-        return self.tau_model.copy()
+    def _bind(self, views: dict[str, np.ndarray]) -> None:
+        self.a_cmd, self.tau_model = views["a_cmd"], views["tau_model"]
 
     def describe(self) -> dict[str, object]:
         return {"kind": self.kind, "kp": self.kp.tolist(), "kd": self.kd.tolist()}

@@ -10,7 +10,7 @@ import numpy as np
 from ..laws import LawProgram, ProgramBuilder
 from ..laws import pd as law_pd
 from ..laws.pd import pd_law
-from ..laws.program import LAW_PD, LAW_PDG
+from ..laws.program import LAW_PD, LAW_PDG, SERVICE_GRAVITY
 from ..model import ArmModel
 from .base import Controller, ProgrammedController, gain_vector
 from .registry import BuildContext, ControllerSettings, ControllerType, Gains
@@ -78,10 +78,11 @@ class PDGravityController(PDController):
     def _builder(self, code: int, slots: int, neurons: int = 0) -> ProgramBuilder:
         builder = super()._builder(code, slots, neurons)
         builder.memory(law_pd.TAU_G, "tau_g", (self.n,), signal=True)  # Ĝ(q) [N·m]
+        builder.request(SERVICE_GRAVITY, law_pd.TAU_G)
         return builder
 
     def program(self) -> LawProgram:
-        return self._builder(LAW_PDG, law_pd.EXTRA).build(self.nominal, law_pd.TAU_G)
+        return self._builder(LAW_PDG, law_pd.EXTRA).build(self.nominal)
 
     def _bind(self, views: dict[str, np.ndarray]) -> None:
         super()._bind(views)

@@ -27,7 +27,7 @@ from ..errors import ConfigError
 from ..laws import LawProgram, ProgramBuilder
 from ..laws import pd as law_pd
 from ..laws import pid as law_pid
-from ..laws.program import LAW_PID, LAW_PIDG
+from ..laws.program import LAW_PID, LAW_PIDG, SERVICE_GRAVITY
 from ..model import ArmModel
 from .base import Controller, gain_vector
 from .pd import PDController
@@ -106,11 +106,12 @@ class PIDGravityController(PIDController):
     def _builder(self, code: int, slots: int, neurons: int = 0) -> ProgramBuilder:
         builder = super()._builder(code, slots, neurons)
         builder.memory(law_pd.TAU_G, "tau_g", (self.n,), signal=True)  # Ĝ(q) [N·m]
+        builder.request(SERVICE_GRAVITY, law_pd.TAU_G)
         return builder
 
     def program(self) -> LawProgram:
         builder = self._builder(LAW_PIDG, law_pid.SLOTS)
-        return builder.build(self.nominal, law_pd.TAU_G, uses_period=True)
+        return builder.build(self.nominal, uses_period=True)
 
     def _bind(self, views: dict[str, np.ndarray]) -> None:
         super()._bind(views)

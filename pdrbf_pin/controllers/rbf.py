@@ -32,7 +32,6 @@ from pydantic import Field, field_validator
 
 from ..errors import ConfigError
 from ..laws import LawProgram
-from ..laws import pd as law_pd
 from ..laws import rbf as law_rbf
 from ..laws.program import LAW_RBF_PER_JOINT, LAW_RBF_STACKED
 from ..laws.rbf import per_joint_network_row, stacked_network_row
@@ -182,7 +181,7 @@ class RBFNNController(PDGravityController):
         builder.real(law_rbf.GAMMA, self._gamma)
         builder.real(law_rbf.ALPHA, self.alpha)
         builder.real(law_rbf.LEAKAGE, self.leakage)
-        return builder.build(self.nominal, law_pd.TAU_G)
+        return builder.build(self.nominal)
 
     def _bind(self, views: dict[str, np.ndarray]) -> None:
         super()._bind(views)

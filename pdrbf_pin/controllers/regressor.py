@@ -31,6 +31,8 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from ..laws.adaptive import slotine_li_combine
+
 #: Dynamic parameters per body, in Pinocchio's order.
 PARAMETERS_PER_BODY = 10
 #: Names of the 10 parameters of a body (``Inertia.toDynamicParameters``).
@@ -109,11 +111,17 @@ class Regressor:
         """Y_SL(q, q̇, q̇_r, q̈_r), ``(n, 10·n)``: Y_SL θ = M(q) q̈_r + C(q, q̇) q̇_r + G(q),
         by polarisation of the Christoffel term (see the module docstring)."""
         model, data, zero = self.model, self.data, self._zero
+        parts = [
+            np.array(pin.computeJointTorqueRegressor(model, data, q, velocity, acceleration))
+            for velocity, acceleration in ((zero, a_r), (v + v_r, zero), (v - v_r, zero))
+        ]
+        combined = np.empty((self.n, self.p))
+        acceleration, plus, minus = (part.reshape(-1) for part in parts)
+        combine: Any = slotine_li_combine
+        combine(acceleration, plus, minus, combined.reshape(-1), self.n, self.p)
         if out is None:
-            out = np.empty((self.n, self.p))
-        out[...] = pin.computeJointTorqueRegressor(model, data, q, zero, a_r)
-        out += 0.25 * pin.computeJointTorqueRegressor(model, data, q, v + v_r, zero)
-        out -= 0.25 * pin.computeJointTorqueRegressor(model, data, q, v - v_r, zero)
+            return combined
+        out[...] = combined
         return out
 
 

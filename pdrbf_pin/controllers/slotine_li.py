@@ -36,16 +36,19 @@ from typing import Literal
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..laws import LawProgram, ProgramBuilder
+from ..laws import adaptive as law_adaptive
+from ..laws import pd as law_pd
+from ..laws.program import LAW_SLOTINE_LI, SERVICE_REGRESSOR
 from ..model import ArmModel
 from .adaptive_gravity import (
     Initial,
     adaptation_gain,
     adaptive_tunable,
-    gradient_step,
     initial_theta,
+    keep_physical,
 )
-from .base import Controller, filtered_error_gains, gain_vector
+from .base import Controller, ProgrammedController, filtered_error_gains, gain_vector
 from .registry import BuildContext, ControllerSettings, ControllerType, Gains
 from .regressor import Regressor, parameter_scales, reference_states
 
@@ -53,7 +56,7 @@ from .regressor import Regressor, parameter_scales, reference_states
 DAMPING_SCALE = 0.05
 
 
-class SlotineLiController(Controller):
+class SlotineLiController(ProgrammedController):
     """The Slotine–Li adaptive law (see the module docstring).
 
     Args:
@@ -62,7 +65,6 @@ class SlotineLiController(Controller):
         lam: Λ [1/s], ``(n,)`` or one number.
         rate: κ [1/s] of the default Γ (default mean Λ); ignored when ``gamma`` is given.
         gamma: diag Γ [θ_k²/J], one number or one per parameter; default from ``rate``.
-        period: T_c [s].
         adapt_damping: Adapt the joints' viscous damping too (θ̂ gets n more entries).
         initial_parameters: θ̂(0): ``"nominal"``, ``"zero"`` or the numbers.
         states: (q, q̇, q̈) ``(S, n)`` each, the reference states the default Γ averages
@@ -81,7 +83,6 @@ class SlotineLiController(Controller):
         *,
         rate: float | None = None,
         gamma: object = None,
-        period: float = 1e-3,
         adapt_damping: bool = False,
         initial_parameters: object = "nominal",
         states: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
@@ -93,9 +94,6 @@ class SlotineLiController(Controller):
         self.nominal = nominal
         self.kd = gain_vector(kd, n, "kd")
         self.lam = gain_vector(lam, n, "lam")
-        if not (np.isfinite(period) and period > 0):
-            raise ConfigError(f"expected a period > 0 s, got {period}", field="control_period")
-        self.period = float(period)
         self.adapt_damping = bool(adapt_damping)
         self._regressor = Regressor(nominal.model)
         self.inertial = self._regressor.p  # 10·n
@@ -135,40 +133,55 @@ class SlotineLiController(Controller):
         self._fill(out, *(np.asarray(x, dtype=float) for x in (q, v, v_r, a_r)))
         return out
 
-    def _allocate(self, batch: int) -> None:
-        shape = (batch, self.n)
-        self.s = np.zeros(shape)  # ė + Λe [rad/s]
-        self.v_r, self.a_r = np.zeros(shape), np.zeros(shape)
-        self.tau_fb = np.zeros(shape)  # K_D s [N·m]
-        self.tau_model = np.zeros(shape)  # Y θ̂ (+ B̂ q̇_r) [N·m]
-        self.theta_hat = np.repeat(self.initial_parameters[None], batch, axis=0)  # (B, p)
-        self._y = np.zeros((batch, self.n, self.p))
-        self.batch_signals = {
-            "tau_fb": self.tau_fb,
-            "tau_model": self.tau_model,
-            "s": self.s,
-            "theta_hat": self.theta_hat,
-        }
+    def program(self) -> LawProgram:
+        n, p = self.n, self.p
+        width = 10 * n
+        builder = ProgramBuilder(LAW_SLOTINE_LI, law_adaptive.SLOTS, (n, 0))
+        builder.memory(law_adaptive.TAU_FB, "tau_fb", (n,), signal=True)  # K_D s [N·m]
+        # Y θ̂ (+ B̂ q̇_r) [N·m]
+        builder.memory(law_adaptive.TAU_MODEL, "tau_model", (n,), signal=True)
+        builder.memory(law_adaptive.S, "s", (n,), signal=True)  # ė + Λe [rad/s]
+        builder.memory(law_adaptive.THETA, "theta_hat", (p,), self.initial_parameters, signal=True)
+        for slot, name in (
+            (law_adaptive.V_R, "v_r"),  # q̇_r [rad/s]
+            (law_adaptive.A_R, "a_r"),  # q̈_r [rad/s²]
+            (law_adaptive.V_PLUS, "v_plus"),  # q̇ + q̇_r
+            (law_adaptive.V_MINUS, "v_minus"),  # q̇ − q̇_r
+            (law_adaptive.ZERO, "zero"),
+        ):
+            builder.memory(slot, name, (n,))
+        builder.memory(law_adaptive.Y, "y", (n, p))  # Y_SL, damping columns included
+        for slot, name in (
+            (law_adaptive.Y_ACCELERATION, "y_acceleration"),  # Y(q, 0, q̈_r)
+            (law_adaptive.Y_PLUS, "y_plus"),  # Y(q, q̇ + q̇_r, 0)
+            (law_adaptive.Y_MINUS, "y_minus"),  # Y(q, q̇ − q̇_r, 0)
+        ):
+            builder.memory(slot, name, (n, width))
+        builder.real(law_pd.KD, self.kd)
+        builder.real(law_adaptive.LAM, self.lam)
+        builder.real(law_adaptive.GAMMA, np.broadcast_to(self.gamma, (p,)))
+        builder.real(law_adaptive.DAMPING, self.nominal.damping)  # B̂ [N·m·s/rad]
+        builder.integer(law_adaptive.PARAMETERS, p)
+        builder.integer(law_adaptive.ADAPT_DAMPING, int(self.adapt_damping))
+        zero = law_adaptive.ZERO
+        builder.request(SERVICE_REGRESSOR, law_adaptive.Y_ACCELERATION, v=zero, a=law_adaptive.A_R)
+        builder.request(SERVICE_REGRESSOR, law_adaptive.Y_PLUS, v=law_adaptive.V_PLUS, a=zero)
+        builder.request(SERVICE_REGRESSOR, law_adaptive.Y_MINUS, v=law_adaptive.V_MINUS, a=zero)
+        return builder.build(self.nominal, uses_period=True)
 
-    def _torque_batch(
-        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
-    ) -> np.ndarray:
-        error = q_d - q
-        np.multiply(self.lam, error, out=self.v_r)
-        self.v_r += v_d  # q̇_r = q̇_d + Λe
-        np.multiply(self.lam, v_d - v, out=self.a_r)
-        self.a_r += a_d  # q̈_r = q̈_d + Λė
-        np.subtract(self.v_r, v, out=self.s)  # s = q̇_r − q̇
-        for b in range(q.shape[0]):
-            self._fill(self._y[b], q[b], v[b], self.v_r[b], self.a_r[b])
-        np.einsum("bnp,bp->bn", self._y, self.theta_hat, out=self.tau_model)
-        if not self.adapt_damping:
-            self.tau_model += self.nominal.damping * self.v_r
-        np.multiply(self.kd, self.s, out=self.tau_fb)
-        return self.tau_model + self.tau_fb
+    def _bind(self, views: dict[str, np.ndarray]) -> None:
+        self.tau_fb, self.tau_model, self.s = views["tau_fb"], views["tau_model"], views["s"]
+        self.theta_hat = views["theta_hat"]  # θ̂, (B, p)
 
     def _adapt_batch(self) -> None:
-        gradient_step(self.theta_hat, self._y, self.s, self.period * self.gamma, self.physical)
+        super()._adapt_batch()
+        if self.physical:
+            keep_physical(self.theta_hat, self.n)
+
+    def python_only(self) -> str | None:
+        if self.physical:
+            return "the projection of θ̂ onto physical bodies (physical = true) is numpy's"
+        return None
 
     def describe(self) -> dict[str, object]:
         return {
@@ -214,7 +227,6 @@ def build_slotine_li(
         lam,
         rate=config.rate,
         gamma=config.gamma,
-        period=context.control_period,
         adapt_damping=config.adapt_damping,
         initial_parameters=config.initial_parameters,
         states=states,

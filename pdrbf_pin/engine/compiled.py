@@ -6,8 +6,9 @@ threads, started on first use), so the threads share no per-step barrier. Per ru
 in this order (the stages of the Python loop in :mod:`pdrbf_pin.simulation`, the same
 functions where a stage is a kernel):
 
-    log q, q̇ → delay → nominal terms (Ĝ(q_m), Pinocchio through a C entry point)
-    → law torque (:func:`pdrbf_pin.laws.law_torque`) → actuators (saturation)
+    log q, q̇ → delay → law prepare → the law's model requests (Ĝ, RNEA, regressor:
+    Pinocchio through C entry points) → law torque (:func:`pdrbf_pin.laws.law_torque`)
+    → actuators (saturation)
     → log τ, signals / stream the metrics (:func:`pdrbf_pin.metrics.stream_sample`)
     → law update (:func:`pdrbf_pin.laws.law_update`)
     → plant sub-steps (RK4 or semi-implicit Euler, Pinocchio's ABA in the extension)
@@ -27,16 +28,20 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ..laws import law_torque, law_update
+from ..laws import law_prepare, law_torque, law_update
+from ..laws.program import MEASURED, SERVICE_GRAVITY, SERVICE_INVERSE_DYNAMICS
 from ..metrics import stream_sample
-from .native_calls import gravity_row, plant_step_row
+from ..sensing import sense_row
+from .native_calls import gravity_row, plant_step_row, state_row
 
 
 @njit(cache=True)
 def _run_row(
     b: int,
+    first: int,
+    stop: int,
     plant: tuple[Any, ...],
-    gravity: tuple[int, int, int],
+    services: tuple[int, int, int, int],
     law: tuple[Any, ...],
     reference: tuple[np.ndarray, ...],
     disturbance: np.ndarray,
@@ -44,14 +49,15 @@ def _run_row(
     state: tuple[np.ndarray, ...],
     actuators: tuple[bool, np.ndarray],
     delayed: tuple[Any, ...],
+    sensing: tuple[Any, ...],
     logs: tuple[Any, ...],
     stream: tuple[Any, ...],
     outcome: tuple[np.ndarray, ...],
 ) -> None:
-    """Run b from t = 0 to the end (or its divergence); see the module docstring."""
+    """Samples first … stop - 1 of run b (all of them: 0 … N, unless the sensors' noise comes
+    in blocks), or up to its divergence; see the module docstring."""
     step_address, plant_address, rk4, h, substeps, max_speed = plant
-    gravity_address, nominal_address, gravity_offset = gravity
-    kind, ints, reals, memory, period, signal_width = law
+    kind, ints, reals, memory, period, signal_width, requests = law
     q_d, v_d, a_d, times = reference
     q, v, tau, applied = state
     saturating, limits = actuators
@@ -59,31 +65,42 @@ def _run_row(
     full, q_log, v_log, _, _, _ = logs
     streaming, rows, stream_state = stream
     last, adaptation, speed_at = outcome
+    sensed, noise_start, noise, sensor, previous_q, estimate, measured_q, measured_v = sensing
+    if speed_at[b] >= 0.0:  # stopped (diverged) in an earlier block
+        return
     n = q.shape[1]
     samples = q_d.shape[0] - 1
     q_b, v_b, tau_b, applied_b, memory_b = q[b], v[b], tau[b], applied[b], memory[b]
-    for k in range(samples + 1):
+    for k in range(first, stop):
         if full:
             for i in range(n):
                 q_log[b, k, i] = q_b[i]
                 v_log[b, k, i] = v_b[i]
-        # The sensor (ideal) and the delay: the law sees the state of sample k - delay.
+        # The sensors, then the delay: the law sees the measurement of sample k - delay.
         q_m, v_m = q_b, v_b
+        if sensed:
+            sense_row(
+                k,
+                q_b,
+                v_b,
+                sensor,
+                previous_q[b],
+                estimate[b],
+                noise[b, k - noise_start],
+                measured_q[b],
+                measured_v[b],
+            )
+            q_m, v_m = measured_q[b], measured_v[b]
         if delay > 0:
             slot = k % (delay + 1)
             for i in range(n):
-                history_q[b, slot, i] = q_b[i]
-                history_v[b, slot, i] = v_b[i]
+                history_q[b, slot, i] = q_m[i]
+                history_v[b, slot, i] = v_m[i]
             seen = (k - delay) % (delay + 1) if k >= delay else 0
             q_m, v_m = history_q[b, seen], history_v[b, seen]
-        if gravity_offset >= 0:
-            gravity_row(
-                gravity_address,
-                nominal_address,
-                b,
-                q_m,
-                memory_b[gravity_offset : gravity_offset + n],
-            )
+        law_prepare(kind, ints, reals, memory_b, q_m, v_m, q_d[k], v_d[k], a_d[k])
+        if requests.shape[0]:
+            _serve(b, services, requests, memory_b, q_m, v_m)
         law_torque(kind, ints, reals, memory_b, q_m, v_m, q_d[k], v_d[k], a_d[k], tau_b)
         if saturating:  # what the plant receives, as std::min(std::max(τ, -τ̄), τ̄) there
             for i in range(n):
@@ -130,6 +147,35 @@ def _run_row(
 
 
 @njit(cache=True, inline="always")
+def _serve(
+    b: int,
+    services: tuple[int, int, int, int],
+    requests: np.ndarray,
+    memory_b: np.ndarray,
+    q_m: np.ndarray,
+    v_m: np.ndarray,
+) -> None:
+    """Run b's model requests (see :mod:`pdrbf_pin.laws.program`), each one C call into the
+    nominal model's row b: Ĝ, RNEA or the regressor."""
+    gravity_address, rnea_address, regressor_address, model = services
+    n = q_m.shape[0]
+    for r in range(requests.shape[0]):
+        service, q_at, v_at = requests[r, 0], requests[r, 1], requests[r, 2]
+        a_at, out_at = requests[r, 3], requests[r, 4]
+        q_in = q_m if q_at == MEASURED else memory_b[q_at : q_at + n]
+        if service == SERVICE_GRAVITY:
+            gravity_row(gravity_address, model, b, q_in, memory_b[out_at : out_at + n])
+            continue
+        v_in = v_m if v_at == MEASURED else memory_b[v_at : v_at + n]
+        a_in = memory_b[a_at : a_at + n]
+        if service == SERVICE_INVERSE_DYNAMICS:
+            state_row(rnea_address, model, b, q_in, v_in, a_in, memory_b[out_at : out_at + n])
+        else:
+            out = memory_b[out_at : out_at + 10 * n * n]
+            state_row(regressor_address, model, b, q_in, v_in, a_in, out)
+
+
+@njit(cache=True, inline="always")
 def _log_controls(
     b: int,
     k: int,
@@ -151,10 +197,11 @@ def _log_controls(
 
 
 @njit(cache=True, nogil=True)
-def _run_rows(begin: int, end: int, *arguments: Any) -> None:
-    """Runs begin … end - 1, one after the other, without the GIL."""
+def _run_rows(begin: int, end: int, first: int, stop: int, *arguments: Any) -> None:
+    """Samples first … stop - 1 of runs begin … end - 1, one run after the other, without
+    the GIL."""
     for b in range(begin, end):
-        _run_row(b, *arguments)
+        _run_row(b, first, stop, *arguments)
 
 
 class _Pool:
@@ -192,17 +239,19 @@ def chunks(batch: int, threads: int) -> list[tuple[int, int]]:
     return bounds
 
 
-def run(batch: int, threads: int, arguments: tuple[Any, ...]) -> None:
-    """Run the loop for ``batch`` runs, each thread taking whole runs (results do not depend
-    on ``threads``: each run's arithmetic is its own)."""
+def run(batch: int, threads: int, first: int, stop: int, arguments: tuple[Any, ...]) -> None:
+    """Samples first … stop - 1 of ``batch`` runs, each thread taking whole runs (results do
+    not depend on ``threads``: each run's arithmetic is its own)."""
     ranges = chunks(batch, threads)
     if len(ranges) == 1:
-        _run_rows(0, batch, *arguments)
+        _run_rows(0, batch, first, stop, *arguments)
         return
     pool = _POOL.executor(len(ranges) - 1)
-    futures = [pool.submit(_run_rows, begin, end, *arguments) for begin, end in ranges[1:]]
-    try:
-        _run_rows(*ranges[0], *arguments)  # the calling thread takes the first range
+    futures = [
+        pool.submit(_run_rows, begin, end, first, stop, *arguments) for begin, end in ranges[1:]
+    ]
+    try:  # the calling thread takes the first range
+        _run_rows(ranges[0][0], ranges[0][1], first, stop, *arguments)
     finally:
         for future in futures:
             future.result()

@@ -131,10 +131,11 @@ def _gravity_row(typingctx: Any, function: Any, model: Any, row: Any, q: Any, ou
     return signature, codegen
 
 
-def _inverse_dynamics_row(
+def _state_row(
     typingctx: Any, function: Any, model: Any, row: Any, q: Any, v: Any, a: Any, out: Any
 ) -> Any:
-    """``pdrbf_inverse_dynamics_row``: out (n,) = RNEA(q, v, a) of the model's row ``row``."""
+    """An entry point of (q, v, a) of the model's row ``row``: ``pdrbf_inverse_dynamics_row``
+    (out (n,) = RNEA(q, v, a)) or ``pdrbf_regressor_row`` (out (n·10n,) = Y(q, v, a))."""
     signature = types.void(types.int64, types.int64, types.int64, q, v, a, out)
 
     def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
@@ -168,5 +169,5 @@ plant_step_row: Any = intrinsic(_plant_step_row)
 gravity_row: Any = intrinsic(_gravity_row)
 
 
-#: The intrinsic (callable from numba only); see :func:`_inverse_dynamics_row`.
-inverse_dynamics_row: Any = intrinsic(_inverse_dynamics_row)
+#: The intrinsic (callable from numba only); see :func:`_state_row`.
+state_row: Any = intrinsic(_state_row)

@@ -44,7 +44,7 @@ import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
 import tomli_w
@@ -58,6 +58,7 @@ from pydantic import (
     model_validator,
 )
 
+from .. import integrators
 from ..controllers import Controller, registry
 from ..controllers.custom import resolve_class_path, resolve_table_paths
 from ..controllers.registry import BuildContext, ControllerSettings
@@ -75,6 +76,11 @@ from ..simulation import (
 )
 from ..urdf_tools import Perturbation
 from ._messages import did_you_mean, explain
+
+if TYPE_CHECKING:
+    IntegratorName = str
+else:  # the choices of the registry (pdrbf_pin.integrators), generated
+    IntegratorName = Literal[integrators.NAMES]
 
 Number = float | int
 Vector = list[float]
@@ -192,7 +198,7 @@ class ExperimentConfig(_Strict):
     duration: float  # [s]
     control_period: float = 1e-3  # [s]
     plant_step: float | Literal["auto"] | None = "auto"  # [s]; None: = control_period
-    integrator: Literal["rk4", "semi_implicit_euler"] = "rk4"
+    integrator: IntegratorName = integrators.DEFAULT
     max_speed: float = 100.0  # [rad/s]
     delay_samples: int = 0
     aggregation: Literal["sum", "mean", "norm"] = "sum"

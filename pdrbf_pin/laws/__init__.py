@@ -14,15 +14,25 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .adaptive import (
+    adaptive_gravity_torque,
+    gradient_update,
+    slotine_li_prepare,
+    slotine_li_torque,
+)
+from .ctc import ctc_prepare, ctc_torque
 from .pd import pd_torque
 from .pid import pid_torque, pid_update
 from .program import (
+    LAW_ADAPTIVE_GRAVITY,
+    LAW_CTC,
     LAW_PD,
     LAW_PDG,
     LAW_PID,
     LAW_PIDG,
     LAW_RBF_PER_JOINT,
     LAW_RBF_STACKED,
+    LAW_SLOTINE_LI,
     LawProgram,
     ProgramBuilder,
     Signal,
@@ -33,8 +43,10 @@ __all__ = [
     "LawProgram",
     "ProgramBuilder",
     "Signal",
+    "law_prepare",
     "law_torque",
     "law_update",
+    "prepare_rows",
     "torque_rows",
     "update_rows",
 ]
@@ -61,6 +73,32 @@ def law_torque(
         rbf_torque(ints, reals, memory, q, v, q_d, v_d, tau, kind == LAW_RBF_STACKED)
     elif kind in (LAW_PID, LAW_PIDG):
         pid_torque(ints, reals, memory, q, v, q_d, v_d, tau)
+    elif kind == LAW_CTC:
+        ctc_torque(ints, reals, memory, v, tau)
+    elif kind == LAW_ADAPTIVE_GRAVITY:
+        adaptive_gravity_torque(ints, reals, memory, q, v, q_d, v_d, tau)
+    elif kind == LAW_SLOTINE_LI:
+        slotine_li_torque(ints, reals, memory, tau)
+
+
+@njit(cache=True, inline="always")
+def law_prepare(
+    kind: int,
+    ints: np.ndarray,
+    reals: np.ndarray,
+    memory: np.ndarray,
+    q: np.ndarray,
+    v: np.ndarray,
+    q_d: np.ndarray,
+    v_d: np.ndarray,
+    a_d: np.ndarray,
+) -> None:
+    """One run's inputs of its model requests (laws without requests on computed inputs do
+    nothing here)."""
+    if kind == LAW_CTC:
+        ctc_prepare(ints, reals, memory, q, v, q_d, v_d, a_d)
+    elif kind == LAW_SLOTINE_LI:
+        slotine_li_prepare(ints, reals, memory, q, v, q_d, v_d, a_d)
 
 
 @njit(cache=True, inline="always")
@@ -72,6 +110,8 @@ def law_update(
         rbf_update(ints, reals, memory, kind == LAW_RBF_STACKED)
     elif kind in (LAW_PID, LAW_PIDG):
         pid_update(ints, reals, memory, period)
+    elif kind in (LAW_ADAPTIVE_GRAVITY, LAW_SLOTINE_LI):
+        gradient_update(ints, reals, memory, period)
 
 
 @njit(cache=True, inline="always")
@@ -90,6 +130,23 @@ def torque_rows(
     """:func:`law_torque` for each run: memory (B, w), q, v, tau (B, n); the reference (n,)."""
     for b in range(q.shape[0]):
         law_torque(kind, ints, reals, memory[b], q[b], v[b], q_d, v_d, a_d, tau[b])
+
+
+@njit(cache=True, inline="always")
+def prepare_rows(
+    kind: int,
+    ints: np.ndarray,
+    reals: np.ndarray,
+    memory: np.ndarray,
+    q: np.ndarray,
+    v: np.ndarray,
+    q_d: np.ndarray,
+    v_d: np.ndarray,
+    a_d: np.ndarray,
+) -> None:
+    """:func:`law_prepare` for each run: memory (B, w), q, v (B, n); the reference (n,)."""
+    for b in range(q.shape[0]):
+        law_prepare(kind, ints, reals, memory[b], q[b], v[b], q_d, v_d, a_d)
 
 
 @njit(cache=True, inline="always")

@@ -4,17 +4,22 @@ A law is three pure functions over explicit arrays (see :mod:`pdrbf_pin.laws`):
 
 * ``init``: :attr:`LawProgram.initial`, one run's memory at t = 0 (the engine repeats it for
   B runs: ``memory (B, w)``);
+* ``prepare(ints, reals, memory[b], q_m, v_m, q_d, v_d, a_d)`` (optional): the inputs of the
+  law's model requests (below) from the measurement and the reference;
 * ``torque(ints, reals, memory[b], q_m, v_m, q_d, v_d, a_d, tau)``: the torque of this sample
   from the measurement and the reference; writes its signals into ``memory[b]``;
 * ``update(ints, reals, memory[b], period)``: the adaptation after the sample, with the
   engine's control period T_c [s].
 
 ``memory[b]`` is laid out as [signals | state | scratch]: its first :attr:`signal_width`
-entries are the logged signals (τ_PD, Ĝ, τ_NN, W, ...), named by :attr:`signals`. A law that
-needs the nominal gravity Ĝ(q_m) names where in the memory the engine writes it before the
-torque (:attr:`gravity_offset`); the engine computes it with Pinocchio (one C call per run in
-the compiled loop, :class:`~pdrbf_pin.plant.ModelBatch` in the Python loop), so the law itself
-stays pure arithmetic.
+entries are the logged signals (τ_PD, Ĝ, τ_NN, W, ...), named by :attr:`signals`.
+
+Model requests. A law that needs its nominal model (Ĝ(q), RNEA, the regressor Y) lists
+requests (:attr:`LawProgram.requests`): which Pinocchio function, on which inputs (the
+measurement, or parts of the memory that ``prepare`` wrote), into which part of the memory.
+The engine evaluates them between ``prepare`` and ``torque`` (one C call per run and request
+in the compiled loop, :class:`~pdrbf_pin.plant.ModelBatch` in the Python loop), so the law's
+kernels stay pure arithmetic and the dynamics stay Pinocchio's.
 """
 
 from __future__ import annotations
@@ -31,6 +36,19 @@ LAW_RBF_PER_JOINT = 2
 LAW_RBF_STACKED = 3
 LAW_PID = 4
 LAW_PIDG = 5
+LAW_CTC = 6
+LAW_ADAPTIVE_GRAVITY = 7
+LAW_SLOTINE_LI = 8
+
+#: The model services of a request: Ĝ(q) (n,), RNEA(q, v, a) (n,), regressor Y(q, v, a)
+#: (n·10n,), all of the nominal model, without damping.
+SERVICE_GRAVITY = 0
+SERVICE_INVERSE_DYNAMICS = 1
+SERVICE_REGRESSOR = 2
+#: A request's input that is the measurement (q_m or v_m) rather than a memory part.
+MEASURED = -1
+#: The columns of :attr:`LawProgram.requests`.
+REQUEST_COLUMNS = ("service", "q", "v", "a", "out")
 
 
 @dataclass(frozen=True)
@@ -56,9 +74,10 @@ class LawProgram:
         reals: Parameters, ``(r,)`` float64 (gains, centres, widths, ...), in the law's units.
         initial: One run's memory at t = 0, ``(w,)`` float64.
         signals: The logged signals, in order, laid out from offset 0.
-        gravity_offset: Where the engine writes Ĝ(q_m) [N·m] ``(n,)`` before the torque;
-            -1: the law needs no gravity.
-        nominal: The model Ĝ comes from (``ArmModel``), when ``gravity_offset >= 0``.
+        requests: The model requests, ``(R, 5)`` int64 rows of :data:`REQUEST_COLUMNS`:
+            service, then the memory offsets of q, v, a (:data:`MEASURED`: the measurement;
+            -1 for a that is not used) and of the output.
+        nominal: The model the requests evaluate (``ArmModel``), when there are any.
         uses_period: Whether the update steps by the control period T_c.
     """
 
@@ -67,7 +86,7 @@ class LawProgram:
     reals: np.ndarray
     initial: np.ndarray
     signals: tuple[Signal, ...]
-    gravity_offset: int = -1
+    requests: np.ndarray
     nominal: Any = None
     uses_period: bool = False
 
@@ -112,6 +131,7 @@ class ProgramBuilder:
         self._reals: list[np.ndarray] = []
         self._real_size = 0
         self._parts: list[tuple[int, str, tuple[int, ...], np.ndarray | None, bool]] = []
+        self._requests: list[tuple[int, int | None, int | None, int | None, int]] = []
 
     def real(self, slot: int, values: object) -> None:
         """Parameters (any shape, flattened C-order) at ``ints[slot]``."""
@@ -119,6 +139,10 @@ class ProgramBuilder:
         self._ints[slot] = self._real_size
         self._reals.append(array)
         self._real_size += array.shape[0]
+
+    def integer(self, slot: int, value: int) -> None:
+        """An integer parameter (a size, a switch) at ``ints[slot]``."""
+        self._ints[slot] = int(value)
 
     def memory(
         self,
@@ -133,11 +157,24 @@ class ProgramBuilder:
         values = None if initial is None else np.asarray(initial, dtype=float)
         self._parts.append((slot, name, shape, values, signal))
 
-    def build(
-        self, nominal: Any = None, gravity_slot: int | None = None, *, uses_period: bool = False
-    ) -> LawProgram:
-        """The program; ``gravity_slot`` names the memory part the engine fills with Ĝ;
-        ``uses_period``: the update steps by T_c."""
+    def request(
+        self,
+        service: int,
+        out: int,
+        q: int | None = None,
+        v: int | None = None,
+        a: int | None = None,
+    ) -> None:
+        """A model request into the memory part at slot ``out``; its inputs are memory parts
+        at slots ``q``, ``v``, ``a`` (``None``: the measured q_m, v_m; a is unused by Ĝ and
+        required by the others)."""
+        if service != SERVICE_GRAVITY and a is None:
+            raise ValueError("RNEA and the regressor need an acceleration part (a)")
+        self._requests.append((service, q, v, a, out))
+
+    def build(self, nominal: Any = None, *, uses_period: bool = False) -> LawProgram:
+        """The program; ``nominal``: the model of its requests; ``uses_period``: the update
+        steps by T_c."""
         ordered = [part for part in self._parts if part[4]]
         ordered += [part for part in self._parts if not part[4]]
         chunks, signals, offset = [], [], 0
@@ -148,14 +185,22 @@ class ProgramBuilder:
             if is_signal:
                 signals.append(Signal(name, shape, offset))
             offset += size
-        gravity = -1 if gravity_slot is None else int(self._ints[gravity_slot])
+        ints = self._ints
+
+        def at(slot: int | None) -> int:
+            return MEASURED if slot is None else int(ints[slot])
+
+        requests = np.array(
+            [(service, at(q), at(v), at(a), at(out)) for service, q, v, a, out in self._requests],
+            dtype=np.int64,
+        ).reshape(-1, len(REQUEST_COLUMNS))
         return LawProgram(
             kind=self.kind,
             ints=self._ints.copy(),
             reals=np.concatenate(self._reals) if self._reals else np.zeros(0),
             initial=np.concatenate(chunks) if chunks else np.zeros(0),
             signals=tuple(signals),
-            gravity_offset=gravity,
+            requests=requests,
             nominal=nominal,
             uses_period=uses_period,
         )
