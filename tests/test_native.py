@@ -507,7 +507,9 @@ def test_extension_checks_its_arguments_itself(paper: ArmModel) -> None:
             batch.step(**(arguments | {name: np.asarray(value).tolist()}))
     with pytest.raises(TypeError, match=r"^friction: expected a numpy.ndarray"):
         _native.PlantBatch([paper.model], paper.damping[None], 1, 0, [[0.1, 0.1]])
-    with pytest.raises(ValueError, match=r"integrator: expected the code of pdrbf_pin.integrators"):
+    with pytest.raises(
+        ValueError, match=r"integrator: expected the code of pdrbf_pin.integrators"
+    ):
         batch.step(**(arguments | {"integrator": 7}))
     with pytest.raises(
         ValueError,
