@@ -37,6 +37,21 @@ SANITIZED = os.environ.get("PDRBF_SANITIZED_NATIVE")
 # Under .ci/sanitize the extension must be there (a skip would pass the check vacuously).
 pytestmark = pytest.mark.skipif(not plant.NATIVE and not SANITIZED, reason=plant.native_status())
 
+
+def _integrators() -> dict[str, object]:
+    """What PlantBatch.step takes as ``integrator``: the code of pdrbf_pin.integrators
+    (``kSemiImplicitEuler = 0``, ``kRk4 = 1`` in _native.cpp), or, from a build that still
+    takes names, the name."""
+    try:
+        from pdrbf_pin import _native
+    except ImportError:
+        return {}
+    if "integrator: str" in (_native.PlantBatch.step.__doc__ or ""):
+        return {"rk4": "rk4", "semi_implicit_euler": "semi_implicit_euler"}
+    return {"semi_implicit_euler": 0, "rk4": 1}
+
+
+INTEGRATOR = _integrators()
 STEP_ARRAYS = ("q", "v", "tau", "alive", "speed", "disturbance", "applied")
 STEP_OUTPUTS = ("q", "v", "speed", "applied")  # written: must be writable, may not overlap
 SUBSTEPS = 3
@@ -87,7 +102,7 @@ def step_arguments(arm: ArmModel, batch: int, seed: int) -> dict[str, object]:
         "disturbance": rng.uniform(-1.0, 1.0, (SUBSTEPS, n)),
         "h": 1e-3,
         "substeps": SUBSTEPS,
-        "integrator": "rk4",
+        "integrator": INTEGRATOR["rk4"],
         "alive": np.ones(batch, dtype=bool),
         "speed": np.full(batch, -1.0),
         "max_speed": np.inf,
@@ -376,11 +391,10 @@ def test_step_checks_its_scalars(native, paper: ArmModel) -> None:
     batch = plant_batch(native, paper, 2)
     arguments = step_arguments(paper, 2, seed=9)
     before = snapshot(arguments)
+    names = isinstance(INTEGRATOR["rk4"], str)
     cases = [
-        (
-            {"integrator": "euler"},
-            r"^integrator: expected 'rk4' or 'semi_implicit_euler', got 'euler'$",
-        ),
+        ({"integrator": "euler" if names else 2}, r"^integrator: expected .*, got '?(euler|2)'?$"),
+        ({"integrator": "" if names else -1}, r"^integrator: expected "),
         ({"h": 0.0}, r"^h: expected a finite step > 0$"),
         ({"h": np.nan}, r"^h: expected a finite step > 0$"),
         ({"h": -np.inf}, r"^h: expected a finite step > 0$"),
@@ -661,7 +675,7 @@ def test_1100_rows_on_two_threads_equal_one_thread(native, paper: ArmModel) -> N
         arguments["v"][11] = 1e6  # diverges
         arguments["max_speed"] = 50.0
     for call in range(4):
-        integrator = "rk4" if call % 2 == 0 else "semi_implicit_euler"
+        integrator = INTEGRATOR["rk4" if call % 2 == 0 else "semi_implicit_euler"]
         disturbance = None if call == 2 else runs[0]["disturbance"]
         fast = [
             batch.step(**dict(arguments, integrator=integrator, disturbance=disturbance))
@@ -762,7 +776,7 @@ def test_entry_points_called_directly(native, arm: ArmModel) -> None:
         direct = copied(arguments)
         if not use_disturbance:
             arguments["disturbance"] = direct["disturbance"] = None
-        arguments["integrator"] = "rk4" if rk4 else "semi_implicit_euler"
+        arguments["integrator"] = INTEGRATOR["rk4" if rk4 else "semi_implicit_euler"]
         batch.step(**arguments)
         for b in range(rows):
             speed = step_row(

@@ -131,10 +131,19 @@ def test_saturation_clips_the_applied_torque_and_logs_both(paper_arm):
     assert np.abs(saturated.tau_applied).max() == pytest.approx(200.0, abs=0)
     np.testing.assert_array_equal(np.clip(saturated.tau, -200.0, 200.0), saturated.tau_applied)
     free = simulate(
-        paper_arm, PDGravityController(paper_arm, PAPER_KP, PAPER_KD), reference, settings
+        paper_arm,
+        PDGravityController(paper_arm, PAPER_KP, PAPER_KD),
+        reference,
+        settings,
+        actuators=Actuators(saturation=False),
     )[0]
     assert free.tau_applied is None
     assert not np.allclose(free.q, saturated.q)
+    # One default, the experiment files' too: the actuators saturate unless told not to.
+    default = simulate(
+        paper_arm, PDGravityController(paper_arm, PAPER_KP, PAPER_KD), reference, settings
+    )[0]
+    np.testing.assert_array_equal(default.tau_applied, saturated.tau_applied)
 
 
 def test_effort_limits_given_in_the_file_override_the_urdf(paper_arm):

@@ -15,6 +15,7 @@ from pdrbf_pin.errors import ResultsError, SimulationError
 from pdrbf_pin.model import ArmModel
 from pdrbf_pin.references import StepReference
 from pdrbf_pin.simulation import (
+    Actuators,
     FunctionDisturbance,
     RunResult,
     SimulationSettings,
@@ -174,7 +175,11 @@ def test_divergence_is_detected_and_kept(paper_arm):
     controller = PDGravityController(paper_arm, PAPER_KP, PAPER_KD)
     settings = SimulationSettings(5.0, control_period=0.01, plant_step=0.001, max_speed=50.0)
     result = simulate(
-        paper_arm, controller, StepReference.create([0.5, 0.3], [0.0, 0.0]), settings
+        paper_arm,
+        controller,
+        StepReference.create([0.5, 0.3], [0.0, 0.0]),
+        settings,
+        actuators=Actuators(saturation=False),  # the effort limits would bound the growth
     )[0]
     assert result.diverged
     assert result.diverged_at is not None

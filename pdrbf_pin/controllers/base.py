@@ -90,6 +90,9 @@ class Controller:
         n: Number of joints.
         batch: Runs the controller is set up for (:meth:`start`); 0 before the first use.
         samples: Control samples taken since the last :meth:`reset` (= adaptation steps).
+        control_period: T_c [s], given by the simulator when it starts the runs
+            (:meth:`start`); a law that steps by time reads it (no law has a period of its
+            own). ``None`` until then.
         batch_signals: Name → current value of each logged internal signal, ``(B, ...)``.
         signals: The same for one run, ``(...)``: a per-run law fills it; for a batched law it
             is the first run's view of :attr:`batch_signals`.
@@ -99,8 +102,7 @@ class Controller:
 
     def __init__(self, n: int):
         self.n = n
-        #: T_c [s], given by the simulator (:meth:`start`); ``None`` until then.
-        self.period: float | None = None
+        self.control_period: float | None = None
         self.samples = 0
         self.batch = 0
         self.threads = 1
@@ -145,7 +147,7 @@ class Controller:
                 raise SimulationError(
                     f"expected a control period > 0 s, got {period}", field="control_period"
                 )
-            self.period = float(period)
+            self.control_period = float(period)
         self.batch, self.threads = batch, threads
         self._batched = self.is_batched()
         self.samples = 0
@@ -211,7 +213,7 @@ class Controller:
         own overrides this (calling ``super().reset()``); :meth:`start` calls it before copying.
         """
         if self.is_batched():
-            self.start(self.batch or 1, self.threads, self.period)
+            self.start(self.batch or 1, self.threads, self.control_period)
         else:
             self.samples = 0
 
@@ -284,13 +286,13 @@ class Controller:
 
 def required_period(controller: Controller) -> float:
     """The controller's T_c [s], or a SimulationError saying how to give it."""
-    if controller.period is None:
+    if controller.control_period is None:
         raise SimulationError(
             f"{type(controller).__name__} steps by the control period, which is not set: run "
             "it through simulate (which gives it) or call start(batch, period=T_c) first",
             field="control_period",
         )
-    return controller.period
+    return controller.control_period
 
 
 class ProgrammedController(Controller):

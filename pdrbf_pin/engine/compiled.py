@@ -1,38 +1,44 @@
-"""The whole closed loop in compiled code: one call runs every control sample of B runs.
+"""The whole closed loop in compiled code: no Python per control sample.
 
-As MuJoCo's ``rollout``: one call for B runs × N samples, the GIL released once; each thread
-owns a contiguous range of whole runs from t = 0 to the end (a persistent pool of worker
-threads, started on first use), so the threads share no per-step barrier. Per run and sample,
-in this order (the stages of the Python loop in :mod:`pdrbf_pin.simulation`, the same
-functions where a stage is a kernel):
+As MuJoCo's ``rollout``: B runs × N samples in one call (or a few: a call covers at least
+:data:`RUN_STEPS_PER_CALL` run-steps, so that Ctrl-C is seen between calls, and noisy sensors
+take their noise in blocks of 1024 samples), the GIL released; each thread owns a contiguous
+range of whole runs (a persistent pool of worker threads, started on first use), so the
+threads share no per-step barrier. Per run and sample, in this order (the stages of
+:mod:`pdrbf_pin.engine.run`, the same functions as the Python loop where a stage is a kernel):
 
-    log q, q̇ → delay → law prepare → the law's model requests (Ĝ, RNEA, regressor:
-    Pinocchio through C entry points) → law torque (:func:`pdrbf_pin.laws.law_torque`)
-    → actuators (saturation)
+    log q, q̇ → sensors (:func:`pdrbf_pin.sensing.sense_row`) → delay → law prepare
+    → the law's model requests (Ĝ, RNEA, regressor: Pinocchio through C entry points)
+    → law torque (:func:`pdrbf_pin.laws.law_torque`) → actuators (saturation)
     → log τ, signals / stream the metrics (:func:`pdrbf_pin.metrics.stream_sample`)
     → law update (:func:`pdrbf_pin.laws.law_update`)
     → plant sub-steps (RK4 or semi-implicit Euler, Pinocchio's ABA in the extension)
     → monitor (divergence: the run stops there, its last sample logged)
 
-The plant and Ĝ are Pinocchio's, called through the extension's C entry points
-(:mod:`pdrbf_pin.engine.native_calls`); nothing here holds the GIL. Every array is allocated
-by the caller (:func:`run`), so the numba functions are cached on disk once per signature.
+The plant and the model requests are Pinocchio's, called through the extension's C entry
+points (:mod:`pdrbf_pin.engine.native_calls`). Every array is allocated by the caller
+(:func:`run_compiled`), so the numba functions compile once per signature and are cached on
+disk.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
 from numba import njit
 
+from .. import integrators
+from ..controllers.base import ProgrammedController
 from ..laws import law_prepare, law_torque, law_update
 from ..laws.program import MEASURED, SERVICE_GRAVITY, SERVICE_INVERSE_DYNAMICS
-from ..metrics import stream_sample
-from ..sensing import sense_row
+from ..metrics import MetricsStream, stream_sample
+from ..sensing import Sensors, sense_row
 from .native_calls import gravity_row, plant_step_row, state_row
+from .run import Run, divergence_reason
 
 
 @njit(cache=True)
@@ -239,7 +245,9 @@ def chunks(batch: int, threads: int) -> list[tuple[int, int]]:
     return bounds
 
 
-def run(batch: int, threads: int, first: int, stop: int, arguments: tuple[Any, ...]) -> None:
+def run_blocks(
+    batch: int, threads: int, first: int, stop: int, arguments: tuple[Any, ...]
+) -> None:
     """Samples first … stop - 1 of ``batch`` runs, each thread taking whole runs (results do
     not depend on ``threads``: each run's arithmetic is its own)."""
     ranges = chunks(batch, threads)
@@ -255,3 +263,103 @@ def run(batch: int, threads: int, first: int, stop: int, arguments: tuple[Any, .
     finally:
         for future in futures:
             future.result()
+
+
+#: The sensors' parameters of ideal sensing (not read: the compiled loop skips the sensors).
+_IDEAL_SENSOR = (False, -1.0, np.zeros(0), np.zeros(0), False, -1.0, 1.0)
+
+
+#: Run-steps (runs × samples) per call of the compiled loop, about a second or two: the loop
+#: returns to Python between calls, where Ctrl-C is seen (a call cannot be interrupted).
+RUN_STEPS_PER_CALL = 1_000_000
+
+
+def _sensor_blocks(
+    sensors: Sensors | None, count: int, batch: int, n: int
+) -> Iterator[tuple[int, int, tuple[Any, ...]]]:
+    """(first, stop, the loop's sensing arguments) of each block of samples: blocks of at
+    least :data:`RUN_STEPS_PER_CALL` run-steps for ideal sensors (all ``count`` samples of a
+    single run in one), else one per block of noise (drawn when its block starts, by numpy,
+    as the Python loop draws it)."""
+    if sensors is None:
+        unused = np.zeros((batch, n))
+        sensing = (False, 0, np.zeros((batch, 1, 2, n)), _IDEAL_SENSOR, *(unused,) * 4)
+        span = max(Sensors.block, -(-RUN_STEPS_PER_CALL // batch))
+        for first in range(0, count, span):
+            yield first, min(first + span, count), sensing
+        return
+    size = sensors.block
+    for first in range(0, count, size):
+        noise = sensors.noise_block(first // size)
+        yield first, min(first + size, count), (True, first, noise, *sensors.kernel_arguments())
+
+
+def run_compiled(run: Run) -> None:
+    """Every sample of every run of ``run``, in one call of the compiled loop per block of
+    samples (one block: all of them, unless the sensors are noisy); fills ``run``'s logs (with
+    the law's signals) or its stream, and its outcome, in place."""
+    from .. import _native
+
+    controller = run.controller
+    assert isinstance(controller, ProgrammedController)
+    law = controller.program_in_use
+    batch, n, count, settings = run.batch, run.n, run.count, run.settings
+    entry = _native.ENTRY_POINTS
+    model = controller.nominal_rows
+    logs = run.logs
+    if logs is not None:
+        signal_log = np.full((batch, count, law.signal_width), np.nan)
+        q_log, v_log, tau_log = logs.q, logs.v, logs.tau
+        applied_log = np.zeros((batch, 0, n)) if logs.applied is None else logs.applied
+    else:
+        q_log = v_log = tau_log = applied_log = np.zeros((batch, 0, n))
+        signal_log = np.zeros((batch, 0, law.signal_width))
+    # The loop takes a stream's accumulators either way (one compiled signature).
+    stream = run.stream or MetricsStream(run.times[:1], run.q_d[:1], run.q, batch, None)
+    delay = settings.delay_samples
+    speed_at = np.full(batch, -1.0)  # the speed that stopped a run; < 0: none did
+    arguments = (
+        (
+            entry["plant_step_row"],
+            run.plant.address,
+            integrators.integrator(settings.integrator).code,
+            float(settings.step),
+            settings.substeps,
+            float(settings.max_speed),
+        ),
+        (
+            entry["gravity_row"],
+            entry["inverse_dynamics_row"],
+            entry["regressor_row"],
+            0 if model is None else model.address,
+        ),
+        (
+            law.kind,
+            law.ints,
+            law.reals,
+            controller.memory,
+            float(settings.control_period),
+            law.signal_width,
+            law.requests,
+        ),
+        tuple(
+            np.ascontiguousarray(part, dtype=float)
+            for part in (run.q_d, run.v_d, run.a_d, run.times)
+        ),
+        np.ascontiguousarray(run.disturbance if run.has_disturbance else np.zeros((0, n))),
+        run.has_disturbance,
+        (run.q, run.v, np.zeros((batch, n)), run.applied),
+        (run.saturation, np.ascontiguousarray(run.limits, dtype=float)),
+        (delay, np.zeros((batch, delay + 1, n)), np.zeros((batch, delay + 1, n))),
+    )
+    rest = (
+        (logs is not None, q_log, v_log, tau_log, applied_log, signal_log),
+        (logs is None, np.arange(batch, dtype=np.int64).reshape(batch, 1), stream.kernel_state()),
+        (run.last, run.adaptation, speed_at),
+    )
+    for first, stop, sensing in _sensor_blocks(run.sensors, count, batch, n):
+        run_blocks(batch, run.threads, first, stop, (*arguments, sensing, *rest))
+    for b in np.flatnonzero(speed_at >= 0.0).tolist():
+        run.reasons[b] = divergence_reason(float(speed_at[b]), settings.max_speed)
+    if logs is not None:
+        logs.signals = law.views(signal_log)

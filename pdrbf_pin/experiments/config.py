@@ -72,10 +72,17 @@ from ..simulation import (
     SimulationSettings,
     SinusoidDisturbance,
     StepDisturbance,
+    field_defaults,
     resolve_plant_step,
 )
 from ..urdf_tools import Perturbation
 from ._messages import did_you_mean, explain
+
+#: The engine's defaults (one copy, in pdrbf_pin.engine.settings and pdrbf_pin.sensing): the
+#: schema below takes them.
+_SETTINGS = field_defaults(SimulationSettings)
+_ACTUATORS = field_defaults(Actuators)
+_SENSING = field_defaults(Sensing)
 
 if TYPE_CHECKING:
     IntegratorName = str
@@ -172,21 +179,28 @@ class SinusoidDisturbanceConfig(_Strict):
 class ActuatorsConfig(_Strict):
     """``[actuators]``: what the plant's joints do beyond the rigid-body dynamics."""
 
-    saturation: bool = True  # clip the applied torque to the effort limits
+    saturation: bool = _ACTUATORS["saturation"]  # clip the applied torque to the effort limits
     effort_limit: Vector | float | None = None  # [N·m]; default: the URDF's <limit effort>
-    friction: bool = False  # the URDF's <dynamics friction> f [N·m] as f·tanh(q̇ / v_s)
-    friction_velocity: float = 1e-2  # v_s [rad/s]
+    #: the URDF's <dynamics friction> f [N·m] as f·tanh(q̇ / v_s)
+    friction: bool = _ACTUATORS["friction"]
+    friction_velocity: float = _ACTUATORS["friction_velocity"]  # v_s [rad/s]
 
 
 class SensingConfig(_Strict):
     """``[sensing]``: what the controller measures (default: the true state)."""
 
-    position_noise: Vector | float = 0.0  # σ_q [rad], Gaussian, per sample
-    velocity_noise: Vector | float = 0.0  # σ_q̇ [rad/s] of a measured velocity
-    counts_per_revolution: int | None = None  # encoder resolution [counts/rev]
-    velocity: Literal["measured", "difference"] = "measured"  # or the position's difference
-    cutoff_hz: float | None = None  # [Hz] first-order low-pass of the differenced velocity
-    seed: int = 0  # noise seed (run b of a sweep: child b of SeedSequence(seed))
+    #: σ_q [rad], Gaussian, per sample
+    position_noise: Vector | float = _SENSING["position_noise"]
+    #: σ_q̇ [rad/s] of a measured velocity
+    velocity_noise: Vector | float = _SENSING["velocity_noise"]
+    #: encoder resolution [counts/rev]
+    counts_per_revolution: int | None = _SENSING["counts_per_revolution"]
+    #: or the position's difference
+    velocity: Literal["measured", "difference"] = _SENSING["velocity"]
+    #: [Hz] first-order low-pass of the differenced velocity
+    cutoff_hz: float | None = _SENSING["cutoff_hz"]
+    #: noise seed (run b of a sweep: child b of SeedSequence(seed))
+    seed: int = _SENSING["seed"]
 
 
 class ExperimentConfig(_Strict):
@@ -196,11 +210,12 @@ class ExperimentConfig(_Strict):
     title: str = ""
     description: str = ""
     duration: float  # [s]
-    control_period: float = 1e-3  # [s]
-    plant_step: float | Literal["auto"] | None = "auto"  # [s]; None: = control_period
-    integrator: IntegratorName = integrators.DEFAULT
-    max_speed: float = 100.0  # [rad/s]
-    delay_samples: int = 0
+    control_period: float = _SETTINGS["control_period"]  # [s]
+    #: [s]; None: = control_period
+    plant_step: float | Literal["auto"] | None = _SETTINGS["plant_step"]
+    integrator: IntegratorName = _SETTINGS["integrator"]
+    max_speed: float = _SETTINGS["max_speed"]  # [rad/s]
+    delay_samples: int = _SETTINGS["delay_samples"]
     aggregation: Literal["sum", "mean", "norm"] = "sum"
     plant: ModelSourceConfig
     nominal: ModelSourceConfig
@@ -388,7 +403,7 @@ class Experiment:
             lambda: SimulationSettings(
                 duration=c.duration,
                 control_period=c.control_period,
-                plant_step=None if c.plant_step == "auto" else c.plant_step,
+                plant_step=c.plant_step,
                 integrator=c.integrator,
                 max_speed=c.max_speed,
                 delay_samples=c.delay_samples,

@@ -1,0 +1,123 @@
+"""One simulation's stages and buffers, as :func:`~pdrbf_pin.simulation.simulate` builds them
+and either loop runs them (:mod:`~pdrbf_pin.engine.compiled`, the whole loop in compiled
+code; :mod:`~pdrbf_pin.engine.python_loop`, for laws written in Python).
+
+The stages of a sample, in order: sensor → delay → law (its model requests, torque, signals)
+→ actuator (saturation) → logger / metrics stream → law update → plant sub-steps → monitor
+(divergence).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..controllers.base import ContinuousController, Controller, ProgrammedController
+from ..metrics import MetricsStream
+from ..plant import PlantBatch
+from ..references import Reference
+from ..sensing import Sensors
+from .settings import SimulationSettings
+
+
+@dataclass
+class Logs:
+    """The full log of B runs at the control rate: each ``(B, K, ...)``, NaN after a run's
+    last sample.
+
+    Attributes:
+        q, v: Plant positions [rad] and velocities [rad/s].
+        tau: The controller's torque [N·m]; ``applied``: what the plant received (with
+            saturation; else ``None``).
+        signals: The law's signals by name (the loop that runs fills it).
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    tau: np.ndarray
+    applied: np.ndarray | None
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @classmethod
+    def empty(cls, batch: int, count: int, n: int, saturation: bool) -> Logs:
+        q = np.full((batch, count, n), np.nan)
+        applied = np.full_like(q, np.nan) if saturation else None
+        return cls(q, np.full_like(q, np.nan), np.full_like(q, np.nan), applied)
+
+
+@dataclass
+class Run:
+    """Everything the loops share (see the module docstring); arrays are written in place.
+
+    Attributes:
+        settings: Timing (with the plant step resolved), integrator, divergence, delay.
+        controller: The law, set up for the B runs with the engine's control period.
+        plant: The B plants' compiled (or numpy) step.
+        sensors: What the law measures (``None``: the true state).
+        reference: The desired trajectory; ``times`` [s] ``(K,)`` and ``q_d``, ``v_d``,
+            ``a_d`` ``(K, n)`` its samples.
+        disturbance: τ_dist at every plant sub-step [N·m] ``(N·m + 1, n)``;
+            ``has_disturbance``: whether any is non-zero.
+        q, v: The plants' state [rad], [rad/s] ``(B, n)``; ``applied``: the saturated torque.
+        saturation: Whether the actuators clip to ``limits`` [N·m] ``(B, n)``.
+        logs: The full log, or ``None`` (metrics only, into ``stream``).
+        last, adaptation: Each run's last sample and adaptation count ``(B,)``;
+            ``reasons``: why a run diverged (``None``: it did not).
+        threads: Threads the loop may use (results do not depend on it).
+    """
+
+    settings: SimulationSettings
+    controller: Controller
+    plant: PlantBatch
+    sensors: Sensors | None
+    reference: Reference
+    times: np.ndarray
+    q_d: np.ndarray
+    v_d: np.ndarray
+    a_d: np.ndarray
+    disturbance: np.ndarray
+    has_disturbance: bool
+    q: np.ndarray
+    v: np.ndarray
+    applied: np.ndarray
+    saturation: bool
+    limits: np.ndarray
+    logs: Logs | None
+    stream: MetricsStream | None
+    last: np.ndarray
+    adaptation: np.ndarray
+    reasons: list[str | None]
+    threads: int
+
+    @property
+    def batch(self) -> int:
+        return int(self.q.shape[0])
+
+    @property
+    def n(self) -> int:
+        return int(self.q.shape[1])
+
+    @property
+    def count(self) -> int:
+        """K = N + 1 samples."""
+        return int(self.times.shape[0])
+
+
+def divergence_reason(speed: float, max_speed: float) -> str:
+    """Why a run stopped, from its speed after the step (+inf: a non-finite state)."""
+    if math.isfinite(speed):
+        return f"|q̇| = {speed:.3g} rad/s exceeds max_speed {max_speed:g} rad/s"
+    return "the state is not finite"
+
+
+def why_not_compiled(run: Run) -> str | None:
+    """Why the compiled loop cannot run ``run`` (``None``: it can)."""
+    if not run.plant.native:
+        return "the plant step is the numpy fallback (see pdrbf_pin.plant.native_status())"
+    if isinstance(run.controller, ContinuousController):
+        return "a continuous-time law is integrated with the plant"
+    if not isinstance(run.controller, ProgrammedController):
+        return f"{type(run.controller).__name__} is a Python law (it runs in the Python loop)"
+    return run.controller.python_only()
