@@ -29,7 +29,10 @@ unit: $(STAMP)
 
 test: lint typecheck unit
 
+# Speed: the compiled loop against its floor (JSON lines of ratios), then the engine against
+# a naive numpy loop.
 bench: $(STAMP)
+	$(BIN)/python benchmarks/loop.py
 	$(BIN)/python benchmarks/single_run.py
 	$(BIN)/python benchmarks/batch.py
 

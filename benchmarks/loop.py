@@ -21,11 +21,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from native_step import best_of
 
 from pdrbf_pin.controllers import PAPER_KD, PAPER_KP, RBFNNController, default_joint_gains
 from pdrbf_pin.model import ArmModel
@@ -35,15 +34,6 @@ from pdrbf_pin.simulation import SimulationSettings, simulate
 
 URDF = Path(__file__).resolve().parent.parent / "urdf" / "arm2dof.urdf"
 PERIOD = 1e-3  # [s]
-
-
-def best_of(function: Callable[[], object], repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def floor_us(arm: ArmModel, batch: int, steps: int, repeat: int) -> float:

@@ -784,31 +784,7 @@ public:
   void inverse_dynamics(
     const py::object & q, const py::object & v, const py::object & a, const py::object & out)
   {
-    const View qv = checked_f64(ndarray(q, "q"), "q", {batch_, nq()});
-    const View vv = checked_f64(ndarray(v, "v"), "v", {batch_, n()});
-    const View av = checked_f64(ndarray(a, "a"), "a", {batch_, n()});
-    const View ov = checked_f64(ndarray(out, "out"), "out", {batch_, n()}, true);
-    check_no_overlap({qv, vv, av, ov});
-    const double * q_data = reinterpret_cast<const double *>(qv.data);
-    const double * v_data = reinterpret_cast<const double *>(vv.data);
-    const double * a_data = reinterpret_cast<const double *>(av.data);
-    double * out_data = reinterpret_cast<double *>(ov.data);
-    const std::size_t nq_ = static_cast<std::size_t>(nq()), nv = static_cast<std::size_t>(n());
-
-    py::gil_scoped_release release;
-    std::lock_guard<std::mutex> lock(mutex_);
-    parallel_rows(
-      static_cast<std::size_t>(batch_), threads_, evaluation_rows_,
-      [&](std::size_t, std::size_t begin, std::size_t end) {
-        for (std::size_t b = begin; b < end; ++b)
-        {
-          const ConstMap q_row(q_data + b * nq_, model_->nq);
-          const ConstMap v_row(v_data + b * nv, model_->nv), a_row(a_data + b * nv, model_->nv);
-          const Vector & tau = pinocchio::rnea(
-            *model_, *datas_[b], ConstRef(q_row), ConstRef(v_row), ConstRef(a_row));
-          std::copy(tau.data(), tau.data() + nv, out_data + b * nv);
-        }
-      });
+    state_rows(q, v, a, out, 1, &ModelBatch::inverse_dynamics_one);
   }
 
   /// Row b: out (nv,) = G(q) (nq,). Row b's Data: never two calls on one row at once.
@@ -849,11 +825,34 @@ public:
   void regressor(
     const py::object & q, const py::object & v, const py::object & a, const py::object & out)
   {
-    const py::ssize_t width = 10 * n();
+    state_rows(q, v, a, out, 10 * n(), &ModelBatch::regressor_one);
+  }
+
+  std::uintptr_t address() const
+  {
+    return reinterpret_cast<std::uintptr_t>(this);
+  }
+
+private:
+  using RowFunction =
+    void (ModelBatch::*)(std::size_t, const double *, const double *, const double *, double *);
+
+  /// out[b] = one(b, q[b], v[b], a[b]) for every row: q (B, nq), v, a (B, nv), out (B, nv)
+  /// or, with `width` > 1, (B, nv, width), all checked first.
+  void state_rows(
+    const py::object & q,
+    const py::object & v,
+    const py::object & a,
+    const py::object & out,
+    py::ssize_t width,
+    RowFunction one)
+  {
     const View qv = checked_f64(ndarray(q, "q"), "q", {batch_, nq()});
     const View vv = checked_f64(ndarray(v, "v"), "v", {batch_, n()});
     const View av = checked_f64(ndarray(a, "a"), "a", {batch_, n()});
-    const View ov = checked_f64(ndarray(out, "out"), "out", {batch_, n(), width}, true);
+    const View ov = width == 1
+                      ? checked_f64(ndarray(out, "out"), "out", {batch_, n()}, true)
+                      : checked_f64(ndarray(out, "out"), "out", {batch_, n(), width}, true);
     check_no_overlap({qv, vv, av, ov});
     const double * q_data = reinterpret_cast<const double *>(qv.data);
     const double * v_data = reinterpret_cast<const double *>(vv.data);
@@ -869,18 +868,11 @@ public:
       [&](std::size_t, std::size_t begin, std::size_t end) {
         for (std::size_t b = begin; b < end; ++b)
         {
-          regressor_one(
-            b, q_data + b * nq_, v_data + b * nv, a_data + b * nv, out_data + b * block);
+          (this->*one)(b, q_data + b * nq_, v_data + b * nv, a_data + b * nv, out_data + b * block);
         }
       });
   }
 
-  std::uintptr_t address() const
-  {
-    return reinterpret_cast<std::uintptr_t>(this);
-  }
-
-private:
   std::size_t threads_;
   std::size_t step_rows_ = kStepRowsPerThread;
   std::size_t evaluation_rows_ = kEvaluationRowsPerThread;

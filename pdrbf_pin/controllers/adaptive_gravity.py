@@ -101,7 +101,26 @@ def adaptation_gain(
     return diagonal, kappa
 
 
-class AdaptiveGravityController(ProgrammedController):
+class GradientAdapter(ProgrammedController):
+    """The adapter of a law adapting θ̂ by the gradient step (:mod:`pdrbf_pin.laws.adaptive`),
+    with the optional projection of θ̂ onto physical bodies after each update (numpy's: a
+    projecting law runs in the Python loop)."""
+
+    physical: bool
+    theta_hat: np.ndarray
+
+    def _adapt_batch(self) -> None:
+        super()._adapt_batch()
+        if self.physical:
+            keep_physical(self.theta_hat, self.n)
+
+    def python_only(self) -> str | None:
+        if self.physical:
+            return "the projection of θ̂ onto physical bodies (physical = true) is numpy's"
+        return None
+
+
+class AdaptiveGravityController(GradientAdapter):
     """τ = K_p e + K_d ė + Y_g(q)θ̂, θ̂ ← θ̂ + T_c Γ Y_gᵀ s (see the module docstring).
 
     Args:
@@ -173,16 +192,6 @@ class AdaptiveGravityController(ProgrammedController):
     def _bind(self, views: dict[str, np.ndarray]) -> None:
         self.tau_pd, self.tau_g, self.s = views["tau_pd"], views["tau_g"], views["s"]
         self.theta_hat = views["theta_hat"]  # θ̂, (B, p)
-
-    def _adapt_batch(self) -> None:
-        super()._adapt_batch()
-        if self.physical:
-            keep_physical(self.theta_hat, self.n)
-
-    def python_only(self) -> str | None:
-        if self.physical:
-            return "the projection of θ̂ onto physical bodies (physical = true) is numpy's"
-        return None
 
     def describe(self) -> dict[str, object]:
         return {

@@ -20,6 +20,14 @@ PAPER_KP = (49.8072, 18.4379)  # [N·m/rad]
 PAPER_KD = (16.0914, 19.6671)  # [N·m·s/rad]
 
 
+def with_gravity(builder: ProgramBuilder, n: int) -> ProgramBuilder:
+    """A PD-family program with Ĝ(q_m) [N·m] added to its torque: the signal ``tau_g``,
+    filled by a gravity request of the engine."""
+    builder.memory(law_pd.TAU_G, "tau_g", (n,), signal=True)
+    builder.request(SERVICE_GRAVITY, law_pd.TAU_G)
+    return builder
+
+
 class PDController(ProgrammedController):
     """τ = K_p e + K_d ė with e = q_d - q, ė = q̇_d - q̇ (eq. 6); K_p, K_d diagonal.
 
@@ -76,10 +84,7 @@ class PDGravityController(PDController):
         self.nominal = nominal
 
     def _builder(self, code: int, slots: int, neurons: int = 0) -> ProgramBuilder:
-        builder = super()._builder(code, slots, neurons)
-        builder.memory(law_pd.TAU_G, "tau_g", (self.n,), signal=True)  # Ĝ(q) [N·m]
-        builder.request(SERVICE_GRAVITY, law_pd.TAU_G)
-        return builder
+        return with_gravity(super()._builder(code, slots, neurons), self.n)
 
     def program(self) -> LawProgram:
         return self._builder(LAW_PDG, law_pd.EXTRA).build(self.nominal)

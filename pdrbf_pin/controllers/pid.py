@@ -25,12 +25,11 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..laws import LawProgram, ProgramBuilder
-from ..laws import pd as law_pd
 from ..laws import pid as law_pid
-from ..laws.program import LAW_PID, LAW_PIDG, SERVICE_GRAVITY
+from ..laws.program import LAW_PID, LAW_PIDG
 from ..model import ArmModel
 from .base import Controller, gain_vector
-from .pd import PDController
+from .pd import PDController, with_gravity
 from .registry import BuildContext, ControllerSettings, ControllerType, Gains
 from .regressor import reference_states
 
@@ -104,10 +103,7 @@ class PIDGravityController(PIDController):
         self.nominal = nominal
 
     def _builder(self, code: int, slots: int, neurons: int = 0) -> ProgramBuilder:
-        builder = super()._builder(code, slots, neurons)
-        builder.memory(law_pd.TAU_G, "tau_g", (self.n,), signal=True)  # Ĝ(q) [N·m]
-        builder.request(SERVICE_GRAVITY, law_pd.TAU_G)
-        return builder
+        return with_gravity(super()._builder(code, slots, neurons), self.n)
 
     def program(self) -> LawProgram:
         builder = self._builder(LAW_PIDG, law_pid.SLOTS)

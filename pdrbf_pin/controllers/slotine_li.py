@@ -42,13 +42,13 @@ from ..laws import pd as law_pd
 from ..laws.program import LAW_SLOTINE_LI, SERVICE_REGRESSOR
 from ..model import ArmModel
 from .adaptive_gravity import (
+    GradientAdapter,
     Initial,
     adaptation_gain,
     adaptive_tunable,
     initial_theta,
-    keep_physical,
 )
-from .base import Controller, ProgrammedController, filtered_error_gains, gain_vector
+from .base import Controller, filtered_error_gains, gain_vector
 from .registry import BuildContext, ControllerSettings, ControllerType, Gains
 from .regressor import Regressor, parameter_scales, reference_states
 
@@ -56,7 +56,7 @@ from .regressor import Regressor, parameter_scales, reference_states
 DAMPING_SCALE = 0.05
 
 
-class SlotineLiController(ProgrammedController):
+class SlotineLiController(GradientAdapter):
     """The Slotine–Li adaptive law (see the module docstring).
 
     Args:
@@ -172,16 +172,6 @@ class SlotineLiController(ProgrammedController):
     def _bind(self, views: dict[str, np.ndarray]) -> None:
         self.tau_fb, self.tau_model, self.s = views["tau_fb"], views["tau_model"], views["s"]
         self.theta_hat = views["theta_hat"]  # θ̂, (B, p)
-
-    def _adapt_batch(self) -> None:
-        super()._adapt_batch()
-        if self.physical:
-            keep_physical(self.theta_hat, self.n)
-
-    def python_only(self) -> str | None:
-        if self.physical:
-            return "the projection of θ̂ onto physical bodies (physical = true) is numpy's"
-        return None
 
     def describe(self) -> dict[str, object]:
         return {
