@@ -110,9 +110,16 @@ def native_extension() -> Pybind11Extension | None:
 
 
 class BuildExt(build_ext):
-    """An editable install leaves the extension in the source tree: also point its rpath at
-    the target environment's cmeel prefix (pip builds in an isolated environment, but with
-    the target's interpreter, so sysconfig names the target's site-packages)."""
+    """Always rebuilds (never reuses a leftover object). An editable install leaves the
+    extension in the source tree: also point its rpath at the target environment's cmeel
+    prefix (pip builds in an isolated environment, but with the target's interpreter, so
+    sysconfig names the target's site-packages)."""
+
+    def initialize_options(self) -> None:
+        super().initialize_options()
+        # Always compile: a stale object in a leftover build/ folder (say, from before the
+        # compiler was removed, or for another Pinocchio) must never be installed silently.
+        self.force = True
 
     def build_extension(self, ext: Any) -> None:
         if self.inplace or getattr(self, "editable_mode", False):

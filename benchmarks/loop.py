@@ -5,16 +5,19 @@ control sample), staggered steps:
 
 * **floor**: µs per run-step of the compiled plant step alone (``PlantBatch.step`` with all
   the horizon's sub-steps in one call, torque held: 4 ABA calls and the RK4 arithmetic per
-  run-step, no law, no Python per step), on 1 thread, for B = 1, 64 and 1024;
+  run-step, no law, no Python per step), on 1 thread, for B = 1, 64 and 1024; also, as
+  ``benchmarks/native_step.py`` measures it (one ``PlantBatch.step`` call from Python per
+  step: the floor the issue that asked for this loop quoted), ``native_step_us``;
 * **loop**: µs per run-step of ``simulate`` (the whole loop compiled: law, adaptation, Ĝ,
   plant, monitor, streamed metrics), for a single run (``log="full"``) and for B = 64 and
   B = 1024 (``log="metrics"``, as sweeps run) on 1 thread, and B = 1024 on 2 threads.
 
 Prints one JSON line per arm: ``single_over_floor``, ``batch64_1thread_over_floor``,
-``batch1024_1thread_over_floor`` (loop / floor at the same B), ``batch1024_2thread_speedup``
+``batch1024_1thread_over_floor`` (loop / floor at the same B), the same three over
+``native_step.py``'s figure (``..._over_native_step``), ``batch1024_2thread_speedup``
 (1-thread time / 2-thread time), UR5's keys prefixed ``ur5_``; best of ``--repeat``.
 
-    python benchmarks/loop.py [--repeat 3] [--seconds 5] [--batch-seconds 0.5]
+    python benchmarks/loop.py [--repeat 3] [--seconds 20] [--batch-seconds 0.5]
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from native_step import best_of
+from native_step import best_of, step_us
 
 from pdrbf_pin.controllers import PAPER_KD, PAPER_KP, RBFNNController, default_joint_gains
 from pdrbf_pin.model import ArmModel
@@ -82,6 +85,7 @@ def measure(
         batch: floor_us(arm, batch, steps if batch == 1 else batch_steps, args.repeat)
         for batch in (1, 64, 1024)
     }
+    per_call = {batch: step_us(arm, batch, True, 1, 20000, args.repeat) for batch in (1, 64, 1024)}
     single = loop_us(arm, gains, 1, args.seconds, 1, args.repeat)
     b64 = loop_us(arm, gains, 64, args.batch_seconds, 1, args.repeat)
     b1024 = loop_us(arm, gains, 1024, args.batch_seconds, 1, args.repeat)
@@ -94,6 +98,10 @@ def measure(
         "single_over_floor": single / floor[1],
         "batch64_1thread_over_floor": b64 / floor[64],
         "batch1024_1thread_over_floor": b1024 / floor[1024],
+        "native_step_us": per_call[1],
+        "single_over_native_step": single / per_call[1],
+        "batch64_1thread_over_native_step": b64 / per_call[64],
+        "batch1024_1thread_over_native_step": b1024 / per_call[1024],
         "batch1024_2thread_speedup": b1024 / b1024_2,
     }
     return {key: round(value, 4) for key, value in figures.items()}
@@ -102,7 +110,7 @@ def measure(
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--seconds", type=float, default=5.0, help="single run [s]")
+    parser.add_argument("--seconds", type=float, default=20.0, help="single run [s]")
     parser.add_argument("--batch-seconds", type=float, default=0.5, help="batched runs [s]")
     args = parser.parse_args()
     print(f"plant step: {native_status()}")

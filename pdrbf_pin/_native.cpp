@@ -31,6 +31,7 @@
 #include <pybind11/pybind11.h>
 
 #include <boost/python/extract.hpp>
+#include <boost/version.hpp>
 #include <boost/python/handle.hpp>
 #include <boost/python/object.hpp>
 
@@ -975,6 +976,17 @@ PYBIND11_MODULE(_native, m)
   m.doc() = "Pinocchio's ABA/RNEA on batches of rows (see pdrbf_pin.plant, the public API).";
   m.attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
   m.attr("EIGEN_VERSION") = kEigenVersion;
+  // What the layout of the pinocchio.Model objects read here depends on, recorded at build
+  // time (pdrbf_pin.plant compares each with the installed libraries before any use): Eigen's
+  // vectorisation (its alignment), Boost's version (the Python converters) and the build's
+  // collision support.
+  m.attr("EIGEN_SIMD") = Eigen::SimdInstructionSetsInUse();
+  m.attr("BOOST_VERSION") = BOOST_VERSION;
+#ifdef PINOCCHIO_WITH_COLLISION
+  m.attr("WITH_COLLISION") = true;
+#else
+  m.attr("WITH_COLLISION") = false;
+#endif
   py::dict entry_points;
   entry_points["plant_step_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_plant_step_row);
   entry_points["gravity_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_gravity_row);

@@ -7,6 +7,9 @@ import pinocchio as pin
 
 PINOCCHIO_VERSION: str
 EIGEN_VERSION: str
+EIGEN_SIMD: str
+BOOST_VERSION: int
+WITH_COLLISION: bool
 #: Addresses of the C entry points the compiled loop calls (pdrbf_pin.engine.native_calls).
 ENTRY_POINTS: dict[str, int]
 

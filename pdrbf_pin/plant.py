@@ -50,6 +50,49 @@ __all__ = [
 # ------------------------------------------------------------------------- the extension
 
 
+def installed_abi() -> dict[str, object]:
+    """What the installed libraries give the layout of ``pinocchio.Model`` objects: Pinocchio's
+    version, Eigen's vectorisation (as eigenpy reports it) and version (the ``cmeel-eigen``
+    distribution, when installed), Boost's version (``cmeel-boost``) and collision support."""
+    import importlib.metadata
+
+    import eigenpy
+
+    def distribution(name: str) -> str | None:
+        try:
+            return importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            return None
+
+    boost = distribution("cmeel-boost")
+    return {
+        "Pinocchio": pin.__version__,
+        "Eigen SIMD": str(eigenpy.SimdInstructionSetsInUse()),
+        "Eigen": distribution("cmeel-eigen"),
+        "Boost": None if boost is None else ".".join(boost.split(".")[:2]),
+        "collision": bool(pin.WITH_COLLISION),
+    }
+
+
+def abi_mismatch(extension: object, installed: dict[str, object] | None = None) -> str | None:
+    """``"<what> X, but Y is installed"`` for the first build-time record of ``extension``
+    (``pdrbf_pin._native``) that the installed libraries contradict, or ``None``."""
+    installed = installed_abi() if installed is None else installed
+    boost = int(getattr(extension, "BOOST_VERSION", 0))
+    built = {
+        "Pinocchio": getattr(extension, "PINOCCHIO_VERSION", None),
+        "Eigen SIMD": getattr(extension, "EIGEN_SIMD", None),
+        "Eigen": getattr(extension, "EIGEN_VERSION", None),
+        "Boost": f"{boost // 100000}.{boost // 100 % 1000}" if boost else None,
+        "collision": getattr(extension, "WITH_COLLISION", None),
+    }
+    for key, value in built.items():
+        have = installed.get(key)
+        if value is not None and have is not None and value != have:
+            return f"{key} {value}, but {have} is installed"
+    return None
+
+
 def _probe_native() -> str | None:
     """Why the compiled extension cannot be used, or ``None`` when it can."""
     if os.environ.get("PDRBF_NATIVE", "").strip() == "0":
@@ -60,11 +103,9 @@ def _probe_native() -> str | None:
         from . import _native
     except ImportError as exc:
         return f"pdrbf_pin._native cannot be loaded ({' '.join(str(exc).split())})"
-    if pin.__version__ != _native.PINOCCHIO_VERSION:
-        return (
-            f"pdrbf_pin._native was built for Pinocchio {_native.PINOCCHIO_VERSION}, "
-            f"but Pinocchio {pin.__version__} is installed"
-        )
+    mismatch = abi_mismatch(_native)
+    if mismatch is not None:
+        return f"pdrbf_pin._native was built for {mismatch}: reinstall pdrbf-pin"
     try:  # the extension reads pinocchio.Model objects through Pinocchio's own converters
         _native.ModelBatch(pin.Model(), 1, 1)
     except (TypeError, ValueError) as exc:
@@ -380,7 +421,7 @@ class PlantBatch:
                     max_speed,
                     applied,
                 )
-            except (ValueError, TypeError) as exc:
+            except (ValueError, TypeError, RuntimeError) as exc:  # RuntimeError: C++
                 self._check_step_arguments(
                     q, v, tau, disturbance, h, substeps, integrator, alive, speed
                 )
@@ -434,7 +475,7 @@ class PlantBatch:
             try:
                 self._compiled.accelerations(q, v, tau, alive, out)
                 return
-            except (ValueError, TypeError) as exc:
+            except (ValueError, TypeError, RuntimeError) as exc:  # RuntimeError: C++
                 shape = (self.batch, self.n)
                 _check(q, "q", shape)
                 _check(v, "v", shape)
@@ -532,7 +573,7 @@ class ModelBatch:
             try:
                 self._compiled.gravity(q, out)
                 return
-            except (ValueError, TypeError) as exc:
+            except (ValueError, TypeError, RuntimeError) as exc:  # RuntimeError: C++
                 _check(q, "q", (self.batch, self.nq))
                 _check(out, "out", (self.batch, self.n), writable=True)
                 raise SimulationError(str(exc)) from None
@@ -550,7 +591,7 @@ class ModelBatch:
             try:
                 self._compiled.inverse_dynamics(q, v, a, out)
                 return
-            except (ValueError, TypeError) as exc:
+            except (ValueError, TypeError, RuntimeError) as exc:  # RuntimeError: C++
                 _check(q, "q", (self.batch, self.nq))
                 _check(v, "v", (self.batch, self.n))
                 _check(a, "a", (self.batch, self.n))
@@ -572,7 +613,7 @@ class ModelBatch:
             try:
                 self._compiled.regressor(q, v, a, out)
                 return
-            except (ValueError, TypeError) as exc:
+            except (ValueError, TypeError, RuntimeError) as exc:  # RuntimeError: C++
                 _check(q, "q", (self.batch, self.nq))
                 _check(v, "v", shape)
                 _check(a, "a", shape)

@@ -152,6 +152,13 @@ def transposed(array: np.ndarray) -> np.ndarray:
     return view
 
 
+_P = ctypes.POINTER(ctypes.c_double)
+
+
+def pointer(array: np.ndarray | None):
+    return None if array is None else array.ctypes.data_as(_P)
+
+
 # ----------------------------------------------------------------------------- the module
 
 
@@ -651,6 +658,83 @@ def test_model_batch_arguments(native, arm: ArmModel, method: str) -> None:
             assert np.array_equal(same["out"][b], want)
 
 
+def test_model_batch_regressor(native, arm: ArmModel) -> None:
+    """ModelBatch.regressor (where the build has it): out (B, n, 10 n), checked like the rest;
+    two threads on 1100 rows, and the regressor_row entry point, give the same bits."""
+    if not hasattr(native.ModelBatch, "regressor"):
+        pytest.skip("this build has no ModelBatch.regressor")
+    rows, n = 4, arm.n
+    batch = native.ModelBatch(arm.model, rows)
+    good = model_arguments(arm, rows, seed=25)
+    good["out"] = np.full((rows, n, 10 * n), 7.0)
+    batch.regressor(**good)
+    data = arm.model.createData()
+    for b in range(rows):
+        want = pin.computeJointTorqueRegressor(
+            arm.model, data, good["q"][b], good["v"][b], good["a"][b]
+        )
+        assert np.array_equal(good["out"][b], want)
+    good["out"][...] = 7.0
+    before = snapshot(good)
+    for name in good:
+        value = good[name]
+        shape = shape_text(value.shape)
+        with pytest.raises(
+            TypeError, match=rf"^{name}: expected a numpy\.ndarray, got <class 'list'>$"
+        ):
+            batch.regressor(**dict(good, **{name: value.tolist()}))
+        for dtype in (np.float32, np.int64, np.bool_):
+            with pytest.raises(
+                TypeError,
+                match=rf"^{name}: expected a C-contiguous float64 array of shape {shape}, got dtype ",
+            ):
+                batch.regressor(**dict(good, **{name: value.astype(dtype)}))
+        for view in (
+            strided(value),
+            np.swapaxes(np.ascontiguousarray(np.swapaxes(value, 0, 1)), 0, 1),
+        ):
+            with pytest.raises(ValueError, match=rf"^{name}: .* got a strided view$"):
+                batch.regressor(**dict(good, **{name: view}))
+        with pytest.raises(ValueError, match=rf"^{name}: .* got shape "):
+            batch.regressor(
+                **dict(good, **{name: np.zeros((*value.shape[:-1], value.shape[-1] + 1))})
+            )
+    for name in ("q", "v", "a"):
+        with pytest.raises(
+            ValueError, match=rf"^{name} and out share memory; pass separate arrays$"
+        ):
+            batch.regressor(**overlapping(good, name, "out"))
+    with pytest.raises(ValueError, match=r"^out: .* got shape "):
+        batch.regressor(**dict(good, out=np.zeros((rows, n, 10 * n - 1))))
+    readonly = good["out"].copy()
+    readonly.setflags(write=False)
+    with pytest.raises(ValueError, match=r"^out: expected a writable array, got a read-only one$"):
+        batch.regressor(**dict(good, out=readonly))
+    assert unchanged(good, before)
+
+    if "regressor_row" in native.ENTRY_POINTS:
+        row = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int64, _P, _P, _P, _P)(
+            native.ENTRY_POINTS["regressor_row"]
+        )
+        got = np.full_like(good["out"], np.nan)
+        for b in range(rows):
+            row(batch.address, b, *(pointer(good[k][b]) for k in ("q", "v", "a")), pointer(got[b]))
+        batch.regressor(**good)
+        assert np.array_equal(got, good["out"])
+
+    rows = 1100
+    values = model_arguments(arm, rows, seed=26)
+    results = []
+    for threads in (1, 2):
+        out = np.full((rows, n, 10 * n), np.nan)
+        native.ModelBatch(arm.model, rows, threads).regressor(
+            values["q"], values["v"], values["a"], out
+        )
+        results.append(out)
+    assert np.array_equal(results[0], results[1])
+    assert np.isfinite(results[0]).all()
+
+
 # ------------------------------------------------------------------------------- threads
 
 
@@ -731,12 +815,6 @@ def test_small_batches_on_many_threads(native, ur5: ArmModel, threads: int) -> N
 
 
 # ------------------------------------------------------------- the C entry points (ctypes)
-
-_P = ctypes.POINTER(ctypes.c_double)
-
-
-def pointer(array: np.ndarray | None):
-    return None if array is None else array.ctypes.data_as(_P)
 
 
 def test_entry_points_called_directly(native, arm: ArmModel) -> None:

@@ -596,3 +596,25 @@ def test_public_flag_names_the_path_in_use():
 
     assert pdrbf_pin.native.HAVE_NATIVE is NATIVE
     assert pdrbf_pin.native.native_status() == native_status()
+
+
+@needs_native
+def test_the_abi_guard_compares_every_build_record() -> None:
+    """The extension records what the Model layout depends on; any disagreement with the
+    installed libraries disables it, naming what differs."""
+    from pdrbf_pin import _native
+
+    installed = plant.installed_abi()
+    assert plant.abi_mismatch(_native, installed) is None
+    for key, other in (
+        ("Pinocchio", "9.9.9"),
+        ("Eigen SIMD", "SSE, SSE2, AVX, AVX2"),
+        ("Eigen", "3.3.7"),
+        ("Boost", "1.83"),
+        ("collision", not installed["collision"]),
+    ):
+        message = plant.abi_mismatch(_native, installed | {key: other})
+        assert message is not None
+        assert message.startswith(f"{key} ")
+        assert message.endswith(f"but {other} is installed")
+    assert plant.abi_mismatch(_native, installed | {"Eigen": None}) is None  # unknown: skipped
