@@ -300,7 +300,7 @@ def _joints(
 _INTEGRALS = ("itae", "ise", "iae")
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _add(
     total: np.ndarray, compensation: np.ndarray, index: tuple[int, ...], value: float
 ) -> None:
@@ -313,7 +313,7 @@ def _add(
     total[index] = t
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def stream_sample(
     k: int,
     t_k: float,
@@ -323,27 +323,31 @@ def stream_sample(
     tau: np.ndarray,
     limits: np.ndarray,
     rows: np.ndarray,
-    previous: np.ndarray,
-    previous_norm: np.ndarray,
-    totals: np.ndarray,
-    compensations: np.ndarray,
-    norm_totals: np.ndarray,
-    norm_compensations: np.ndarray,
-    first: np.ndarray,
-    end: np.ndarray,
-    target: np.ndarray,
-    band: np.ndarray,
-    sign: np.ndarray,
-    seen: np.ndarray,
-    any_outside: np.ndarray,
-    last_outside: np.ndarray,
-    last_is_outside: np.ndarray,
-    peak: np.ndarray,
-    torque_previous: np.ndarray,
-    torque_totals: np.ndarray,
-    torque_compensations: np.ndarray,
+    state: tuple[np.ndarray, ...],
 ) -> None:
-    """Add sample k (time t_k, dt = t_k - t_(k-1)) of the rows listed in ``rows``."""
+    """Add sample k (time t_k, dt = t_k - t_(k-1)) of the rows listed in ``rows``; ``state``
+    is :meth:`MetricsStream.kernel_state`."""
+    (
+        previous,
+        previous_norm,
+        totals,
+        compensations,
+        norm_totals,
+        norm_compensations,
+        first,
+        end,
+        target,
+        band,
+        sign,
+        seen,
+        any_outside,
+        last_outside,
+        last_is_outside,
+        peak,
+        torque_previous,
+        torque_totals,
+        torque_compensations,
+    ) = state
     n = q.shape[1]
     for r in range(rows.shape[0]):
         b = rows[r]
@@ -489,7 +493,7 @@ class MetricsStream:
             tau,
             self._limits,
             self._all_rows if rows is None else rows,
-            *self.kernel_state(),
+            self.kernel_state(),
         )
 
     def kernel_state(self) -> tuple[np.ndarray, ...]:

@@ -117,7 +117,7 @@ def _run_row(
             _log_controls(b, k, tau_b, applied_b, memory_b, signal_width, saturating, logs)
         if streaming:
             dt = times[k] - times[k - 1] if k > 0 else 0.0
-            stream_sample(k, times[k], dt, q, q_d[k], tau, limits, rows[b], *stream_state)
+            stream_sample(k, times[k], dt, q, q_d[k], tau, limits, rows[b], stream_state)
         law_update(kind, ints, reals, memory_b, period)
         if k == samples:
             break
@@ -147,7 +147,7 @@ def _run_row(
             if streaming:
                 dt = times[k + 1] - times[k]
                 stream_sample(
-                    k + 1, times[k + 1], dt, q, q_d[k + 1], tau, limits, rows[b], *stream_state
+                    k + 1, times[k + 1], dt, q, q_d[k + 1], tau, limits, rows[b], stream_state
                 )
             return
 

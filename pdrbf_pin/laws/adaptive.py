@@ -52,7 +52,7 @@ def regressor_torque(y: np.ndarray, theta: np.ndarray, out: np.ndarray) -> None:
         out[i] = total
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def gradient_row(
     theta: np.ndarray, y: np.ndarray, s: np.ndarray, gamma: np.ndarray, period: float
 ) -> None:
@@ -66,7 +66,7 @@ def gradient_row(
         theta[k] = theta[k] + (period * gamma[k]) * total
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def slotine_li_combine(
     y_acceleration: np.ndarray,
     y_plus: np.ndarray,
