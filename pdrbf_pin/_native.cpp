@@ -123,7 +123,9 @@ View checked(
   }
   const bool same_dtype = array.dtype().equal(py::dtype::of<T>());
   const bool contiguous = (array.flags() & py::array::c_style) != 0;
-  if (same_shape && same_dtype && contiguous && (array.writeable() || !writable))
+  // A contiguous view at an odd byte offset is read as T*: undefined behaviour.
+  const bool aligned = reinterpret_cast<std::uintptr_t>(array.data()) % alignof(T) == 0;
+  if (same_shape && same_dtype && contiguous && aligned && (array.writeable() || !writable))
   {
     return View{
       name, static_cast<char *>(const_cast<void *>(array.data())),
@@ -146,6 +148,10 @@ View checked(
   if (!contiguous)
   {
     throw py::value_error(expected + "a strided view");
+  }
+  if (!aligned)
+  {
+    throw py::value_error(expected + "an unaligned array");
   }
   throw py::value_error(std::string(name) + ": expected a writable array, got a read-only one");
 }
@@ -367,7 +373,10 @@ public:
     }
     for (std::size_t b = 0; b < batch; ++b)
     {
-      const Model & model = extract_model(models[b]);
+      // Held for the whole iteration: extract_model's reference points into this object (a
+      // sequence may make a new pinocchio.Model on each access).
+      const py::object item = models[b];
+      const Model & model = extract_model(item);
       if (b == 0)
       {
         n_ = model.nv;

@@ -207,6 +207,7 @@ def _check(
         and (array.dtype is dtype or array.dtype == dtype)
         and array.shape == shape
         and array.flags.c_contiguous
+        and array.flags.aligned
         and (array.flags.writeable or not writable)
     ):
         return
@@ -217,6 +218,8 @@ def _check(
         got = f"a {array.dtype.name} array of shape {_shape_text(array.shape)}"
     elif not array.flags.c_contiguous:
         got = "a non-contiguous (strided) view"
+    elif not array.flags.aligned:
+        got = "an unaligned one"
     else:
         expected, got = "a writable array", "a read-only one"
     raise SimulationError(f"expected {expected}, got {got}", field=name)
