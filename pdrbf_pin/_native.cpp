@@ -44,6 +44,7 @@
 #include <memory>
 #include <mutex>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <thread>
 #include <utility>
@@ -909,17 +910,25 @@ double pdrbf_plant_step_row(
   const double * disturbance,
   double h,
   std::int64_t substeps,
-  std::int64_t rk4,
+  std::int64_t integrator,
   double * applied) noexcept
 {
+  auto * batch = static_cast<PlantBatch *>(plant);
   try
   {
-    return static_cast<PlantBatch *>(plant)->step_one(
+    if (integrator != kSemiImplicitEuler && integrator != kRk4)
+    {
+      throw std::invalid_argument("unknown integrator code");
+    }
+    return batch->step_one(
       static_cast<std::size_t>(row), q, v, tau, disturbance, h, static_cast<int>(substeps),
-      rk4 != 0, applied);
+      integrator == kRk4, applied);
   }
   catch (...)
   {
+    // The run's state becomes NaN: it is marked "the state is not finite" and stops there.
+    std::fill(q, q + batch->n(), std::numeric_limits<double>::quiet_NaN());
+    std::fill(v, v + batch->n(), std::numeric_limits<double>::quiet_NaN());
     return std::numeric_limits<double>::infinity();
   }
 }

@@ -521,11 +521,6 @@ class MetricsStream:
             self._torque_compensations,
         )
 
-    @property
-    def limits(self) -> np.ndarray:
-        """Each run's effort limits [N·m] ``(B, n)`` of the torque excess."""
-        return self._limits
-
     def finish(
         self, last: np.ndarray, reasons: Sequence[str | None] | None = None
     ) -> list[Metrics]:

@@ -147,7 +147,8 @@ def simulate(
         aggregation: For ``log="metrics"``: see :func:`~pdrbf_pin.metrics.aggregate_indices`.
         step_instants: For ``log="metrics"``: steps for settling time and overshoot
             (default: the reference's own, :meth:`Reference.step_instants`).
-        threads: Threads of the compiled plant step (results do not depend on it).
+        threads: Threads the loop may use: the compiled loop splits the runs between them
+            (the Python loop's plant step too); results do not depend on it.
         native: ``False`` forces the numpy fallback of the plant step; default: compiled
             when available (see :mod:`pdrbf_pin.plant`).
         actuators: Saturation and friction (default: :class:`Actuators`: saturation at the

@@ -9,6 +9,8 @@ the same Pinocchio functions of the extension; only who drives the samples diffe
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from conftest import PAPER_URDF
@@ -223,3 +225,80 @@ def test_a_law_stepped_alone_needs_a_period(arm):
     controller.start(1, period=1e-3)
     controller.step(np.zeros(2), np.zeros(2), np.ones(2), np.zeros(2), np.zeros(2))
     np.testing.assert_allclose(controller.integral[0], 1e-3, rtol=1e-15)
+
+
+def test_a_user_subclass_that_overrides_the_sample_runs_in_python(arm):
+    class Louder(PDGravityController):
+        def _torque_batch(self, q, v, q_d, v_d, a_d):
+            return 2.0 * super()._torque_batch(q, v, q_d, v_d, a_d)
+
+    with pytest.raises(SimulationError, match=r"Louder overrides _torque_batch in Python"):
+        simulate(arm, Louder(arm, PAPER_KP, PAPER_KD), REFERENCE, SETTINGS, compiled=True)
+    loud = simulate(arm, Louder(arm, PAPER_KP, PAPER_KD), REFERENCE, SETTINGS)
+    plain = simulate(arm, PDGravityController(arm, PAPER_KP, PAPER_KD), REFERENCE, SETTINGS)
+    np.testing.assert_array_equal(loud.tau[0, 0], 2.0 * plain.tau[0, 0])  # the override ran
+
+
+def test_divergence_streamed_and_the_controller_state_agree(plants):
+    settings = CASES["diverges"]["settings"]
+    controllers = [LAWS["pdg_rbfnn"](plants[0]) for _ in range(2)]
+    runs = [
+        simulate(plants, controller, REFERENCE, settings, log="metrics", compiled=compiled)
+        for controller, compiled in zip(controllers, (True, False), strict=True)
+    ]
+    assert runs[0].diverged.any()
+    assert runs[0].reasons == runs[1].reasons
+    np.testing.assert_array_equal(runs[0].last, runs[1].last)
+    assert runs[0].metrics() == runs[1].metrics()
+    assert controllers[0].samples == controllers[1].samples > 0
+    alive = ~runs[0].diverged  # a diverged run's memory stops there in the compiled loop
+    np.testing.assert_array_equal(controllers[0].memory[alive], controllers[1].memory[alive])
+
+
+def test_the_other_threads_finish_before_an_error_is_raised(monkeypatch):
+    """Ctrl-C (or any error) in the calling thread's share waits for the worker threads:
+    none runs on into memory the caller has let go."""
+    import threading
+    import time
+
+    from pdrbf_pin.engine import compiled as loop
+
+    finished = []
+
+    def rows(begin, end, first, stop, *arguments):
+        if threading.current_thread() is threading.main_thread():
+            raise KeyboardInterrupt
+        time.sleep(0.3)
+        finished.append((begin, end))
+
+    monkeypatch.setattr(loop, "_run_rows", rows)
+    with pytest.raises(KeyboardInterrupt):
+        loop.run_blocks(4, 2, 0, 1, ())
+    assert finished == [(2, 4)]
+
+
+def test_stale_kernels_are_flushed_when_a_source_changes(monkeypatch):
+    from pdrbf_pin.engine import numba_cache
+
+    monkeypatch.setattr(numba_cache, "_fresh", False)
+    monkeypatch.setattr(numba_cache, "digest", lambda: "a different source")
+    flushed = []
+    functions = numba_cache._cached_functions()
+    assert len(functions) > 20
+    for function in functions:
+        monkeypatch.setattr(
+            function._cache, "flush", lambda name=function.__name__: flushed.append(name)
+        )
+    stamps = [Path(function._cache.cache_path) / numba_cache.STAMP for function in functions]
+    saved = {stamp: stamp.read_text() if stamp.is_file() else None for stamp in stamps}
+    try:
+        assert numba_cache.ensure_fresh()
+        assert {"_run_row", "law_torque", "rbf_torque", "stream_sample"} <= set(flushed)
+        assert all(stamp.read_text() == "a different source" for stamp in stamps)
+        assert not numba_cache.ensure_fresh()  # once per process
+    finally:  # the real digest back (or none, as before)
+        for stamp, text in saved.items():
+            if text is None:
+                stamp.unlink(missing_ok=True)
+            else:
+                stamp.write_text(text)

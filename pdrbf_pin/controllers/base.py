@@ -28,6 +28,7 @@ from typing import ClassVar, cast
 
 import numpy as np
 
+from ..engine import numba_cache
 from ..errors import ConfigError, SimulationError
 from ..laws import LawProgram, prepare_rows, torque_rows, update_rows
 from ..laws.program import MEASURED, SERVICE_GRAVITY, SERVICE_INVERSE_DYNAMICS
@@ -332,6 +333,7 @@ class ProgrammedController(Controller):
         return self._model
 
     def _allocate(self, batch: int) -> None:
+        numba_cache.ensure_fresh()  # the kernels inline one another's code: see there
         law = self.program()
         self._law = law
         self.memory = law.memory(batch)

@@ -9,7 +9,6 @@ import numpy as np
 
 from ..laws import LawProgram, ProgramBuilder
 from ..laws import pd as law_pd
-from ..laws.pd import pd_law
 from ..laws.program import LAW_PD, LAW_PDG, SERVICE_GRAVITY
 from ..model import ArmModel
 from .base import Controller, ProgrammedController, gain_vector
@@ -114,7 +113,7 @@ def build_pd(config: PDConfig, nominal: ArmModel, context: BuildContext) -> Cont
     return PDController(nominal.n, kp, kd)
 
 
-__all__ = ["PAPER_KD", "PAPER_KP", "PDController", "PDGravityController", "pd_law"]
+__all__ = ["PAPER_KD", "PAPER_KP", "PDController", "PDGravityController", "with_gravity"]
 
 #: Registered by :mod:`~pdrbf_pin.controllers.registry`, in this order.
 CONTROLLER_TYPES = (

@@ -1,3 +1,5 @@
-"""The simulation engine's compiled parts: the whole closed loop in one call
-(:mod:`~pdrbf_pin.engine.compiled`) and its calls into the extension
-(:mod:`~pdrbf_pin.engine.native_calls`). :func:`pdrbf_pin.simulation.simulate` is the entry."""
+"""The simulation engine's rooms (:func:`pdrbf_pin.simulation.simulate` is the entry):
+``settings`` (timing, actuators, the defaults), ``disturbances``, ``stiffness`` (the automatic
+plant step), ``run`` (the stages' shared state), ``compiled`` (the whole loop in numba) with
+``native_calls`` (its calls into the extension) and ``numba_cache`` (its cache kept in step with
+the sources it inlines), ``python_loop`` (for laws written in Python) and ``results``."""

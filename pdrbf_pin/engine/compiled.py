@@ -24,8 +24,9 @@ disk.
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from typing import Any
 
 import numpy as np
@@ -37,6 +38,7 @@ from ..laws import law_prepare, law_torque, law_update
 from ..laws.program import MEASURED, SERVICE_GRAVITY, SERVICE_INVERSE_DYNAMICS
 from ..metrics import MetricsStream, stream_sample
 from ..sensing import Sensors, sense_row
+from . import numba_cache
 from .native_calls import gravity_row, plant_step_row, state_row
 from .run import Run, divergence_reason
 
@@ -62,7 +64,7 @@ def _run_row(
 ) -> None:
     """Samples first … stop - 1 of run b (all of them: 0 … N, unless the sensors' noise comes
     in blocks), or up to its divergence; see the module docstring."""
-    step_address, plant_address, rk4, h, substeps, max_speed = plant
+    step_address, plant_address, integrator, h, substeps, max_speed = plant
     kind, ints, reals, memory, period, signal_width, requests = law
     q_d, v_d, a_d, times = reference
     q, v, tau, applied = state
@@ -133,7 +135,7 @@ def _run_row(
             has_disturbance,
             h,
             substeps,
-            rk4,
+            integrator,
             applied_b,
             False,
         )
@@ -211,23 +213,27 @@ def _run_rows(begin: int, end: int, first: int, stop: int, *arguments: Any) -> N
 
 
 class _Pool:
-    """The worker threads, started once per process and kept (a fork gets a new pool)."""
+    """The worker threads, started once per process and kept (a fork gets a new pool).
+
+    Thread-safe: several Python threads may run simulations at once. A pool that must grow is
+    replaced, never shut down under a caller that still submits to it (its idle threads stay).
+    """
 
     def __init__(self) -> None:
         self._executor: ThreadPoolExecutor | None = None
         self._size = 0
+        self._lock = threading.Lock()
         os.register_at_fork(after_in_child=self._forget)
 
     def _forget(self) -> None:
-        self._executor, self._size = None, 0
+        self._executor, self._size, self._lock = None, 0, threading.Lock()
 
     def executor(self, size: int) -> ThreadPoolExecutor:
-        if self._executor is None or self._size < size:
-            if self._executor is not None:
-                self._executor.shutdown(wait=True)
-            self._executor = ThreadPoolExecutor(size, thread_name_prefix="pdrbf-loop")
-            self._size = size
-        return self._executor
+        with self._lock:
+            if self._executor is None or self._size < size:
+                self._executor = ThreadPoolExecutor(size, thread_name_prefix="pdrbf-loop")
+                self._size = size
+            return self._executor
 
 
 _POOL = _Pool()
@@ -246,23 +252,47 @@ def chunks(batch: int, threads: int) -> list[tuple[int, int]]:
 
 
 def run_blocks(
-    batch: int, threads: int, first: int, stop: int, arguments: tuple[Any, ...]
+    batch: int,
+    threads: int,
+    first: int,
+    stop: int,
+    arguments: tuple[Any, ...],
+    owners: tuple[object, ...] = (),
 ) -> None:
     """Samples first … stop - 1 of ``batch`` runs, each thread taking whole runs (results do
-    not depend on ``threads``: each run's arithmetic is its own)."""
+    not depend on ``threads``: each run's arithmetic is its own).
+
+    ``owners`` are the objects whose addresses ``arguments`` hold (the plants' and the nominal
+    model's compiled rows): the worker threads keep them alive. This returns only when every
+    thread is done, also on an error or Ctrl-C (raised then, after the others finished): no
+    thread ever runs on into memory the caller has let go.
+    """
     ranges = chunks(batch, threads)
     if len(ranges) == 1:
         _run_rows(0, batch, first, stop, *arguments)
         return
+
+    def work(begin: int, end: int, keep: tuple[object, ...] = owners) -> None:
+        _run_rows(begin, end, first, stop, *arguments)
+
     pool = _POOL.executor(len(ranges) - 1)
-    futures = [
-        pool.submit(_run_rows, begin, end, first, stop, *arguments) for begin, end in ranges[1:]
-    ]
+    futures = [pool.submit(work, begin, end) for begin, end in ranges[1:]]
+    error: BaseException | None = None
     try:  # the calling thread takes the first range
         _run_rows(ranges[0][0], ranges[0][1], first, stop, *arguments)
-    finally:
-        for future in futures:
-            future.result()
+    except BaseException as exc:  # re-raised below, once the other threads are done
+        error = exc
+    pending = set(futures)
+    while pending:
+        try:
+            _, pending = wait(pending)
+        except BaseException as exc:  # a Ctrl-C while waiting: keep waiting, then raise it
+            error = error or exc
+    for future in futures:
+        if error is None and future.exception() is not None:
+            error = future.exception()
+    if error is not None:
+        raise error
 
 
 #: The sensors' parameters of ideal sensing (not read: the compiled loop skips the sensors).
@@ -300,6 +330,7 @@ def run_compiled(run: Run) -> None:
     the law's signals) or its stream, and its outcome, in place."""
     from .. import _native
 
+    numba_cache.ensure_fresh()
     controller = run.controller
     assert isinstance(controller, ProgrammedController)
     law = controller.program_in_use
@@ -346,7 +377,9 @@ def run_compiled(run: Run) -> None:
             np.ascontiguousarray(part, dtype=float)
             for part in (run.q_d, run.v_d, run.a_d, run.times)
         ),
-        np.ascontiguousarray(run.disturbance if run.has_disturbance else np.zeros((0, n))),
+        np.ascontiguousarray(
+            run.disturbance if run.has_disturbance else np.zeros((0, n)), dtype=np.float64
+        ),
         run.has_disturbance,
         (run.q, run.v, np.zeros((batch, n)), run.applied),
         (run.saturation, np.ascontiguousarray(run.limits, dtype=float)),
@@ -357,8 +390,10 @@ def run_compiled(run: Run) -> None:
         (logs is None, np.arange(batch, dtype=np.int64).reshape(batch, 1), stream.kernel_state()),
         (run.last, run.adaptation, speed_at),
     )
+    owners = (run.plant, model)
     for first, stop, sensing in _sensor_blocks(run.sensors, count, batch, n):
-        run_blocks(batch, run.threads, first, stop, (*arguments, sensing, *rest))
+        run_blocks(batch, run.threads, first, stop, (*arguments, sensing, *rest), owners)
+    controller.samples = int(run.adaptation.max())  # as the Python loop's commits count
     for b in np.flatnonzero(speed_at >= 0.0).tolist():
         run.reasons[b] = divergence_reason(float(speed_at[b]), settings.max_speed)
     if logs is not None:

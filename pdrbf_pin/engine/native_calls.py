@@ -14,12 +14,23 @@ from typing import Any
 from llvmlite import ir  # type: ignore[import-untyped]
 from numba import types
 from numba.core import cgutils
+from numba.core.errors import TypingError
 from numba.extending import intrinsic
 
 _DOUBLE = ir.DoubleType()
 _INT64 = ir.IntType(64)
 _POINTER = ir.IntType(8).as_pointer()
 _DOUBLE_POINTER = _DOUBLE.as_pointer()
+
+
+def _contiguous_float64(**arrays: Any) -> None:
+    """Refuse, at compile time, an argument that is not a C-contiguous float64 array: only its
+    data pointer reaches the C entry point, which reads it as ``double*`` of that extent."""
+    for name, array in arrays.items():
+        if not (
+            isinstance(array, types.Array) and array.dtype == types.float64 and array.layout == "C"
+        ):
+            raise TypingError(f"{name}: expected a C-contiguous float64 array, got {array}")
 
 
 def _data(context: Any, builder: Any, array_type: Any, value: Any) -> Any:
@@ -40,13 +51,14 @@ def _plant_step_row(
     use_disturbance: Any,
     h: Any,
     substeps: Any,
-    rk4: Any,
+    integrator: Any,
     applied: Any,
     use_applied: Any,
 ) -> Any:
     """``pdrbf_plant_step_row``: q, v (n,) of row ``row`` advanced in place; returns the speed
     (max |q̇|, +inf when not finite). ``disturbance`` (substeps, n) and ``applied`` (n,) are
     passed only when their flag is true (else a null pointer)."""
+    _contiguous_float64(q=q, v=v, tau=tau, disturbance=disturbance, applied=applied)
     signature = types.float64(
         types.int64,
         types.int64,
@@ -65,7 +77,7 @@ def _plant_step_row(
 
     def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
         (address, plant_address, row_index, q_v, v_v, tau_v, dist_v, dist_on) = args[:8]
-        h_v, substeps_v, rk4_v, applied_v, applied_on = args[8:]
+        h_v, substeps_v, integrator_v, applied_v, applied_on = args[8:]
         arrays = sig.args
         null = ir.Constant(_DOUBLE_POINTER, None)
         dist_pointer = builder.select(dist_on, _data(context, builder, arrays[6], dist_v), null)
@@ -99,7 +111,7 @@ def _plant_step_row(
                 dist_pointer,
                 h_v,
                 substeps_v,
-                rk4_v,
+                integrator_v,
                 applied_pointer,
             ],
         )
@@ -109,6 +121,7 @@ def _plant_step_row(
 
 def _gravity_row(typingctx: Any, function: Any, model: Any, row: Any, q: Any, out: Any) -> Any:
     """``pdrbf_gravity_row``: out (n,) = Ĝ(q) of the model's row ``row``."""
+    _contiguous_float64(q=q, out=out)
     signature = types.void(types.int64, types.int64, types.int64, q, out)
 
     def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
@@ -136,6 +149,7 @@ def _state_row(
 ) -> Any:
     """An entry point of (q, v, a) of the model's row ``row``: ``pdrbf_inverse_dynamics_row``
     (out (n,) = RNEA(q, v, a)) or ``pdrbf_regressor_row`` (out (n·10n,) = Y(q, v, a))."""
+    _contiguous_float64(q=q, v=v, a=a, out=out)
     signature = types.void(types.int64, types.int64, types.int64, q, v, a, out)
 
     def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:

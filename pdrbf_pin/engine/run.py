@@ -120,4 +120,22 @@ def why_not_compiled(run: Run) -> str | None:
         return "a continuous-time law is integrated with the plant"
     if not isinstance(run.controller, ProgrammedController):
         return f"{type(run.controller).__name__} is a Python law (it runs in the Python loop)"
+    overridden = _overridden_outside_the_toolkit(type(run.controller))
+    if overridden:
+        return f"{type(run.controller).__name__} overrides {', '.join(overridden)} in Python"
     return run.controller.python_only()
+
+
+#: The sample's methods a built-in law's adapter may not have replaced by a user's subclass
+#: for the compiled loop to run it (it runs the law's kernels, not these methods).
+_SAMPLE_METHODS = ("compute", "commit", "step", "_torque_batch", "_adapt_batch", "_torque")
+
+
+def _overridden_outside_the_toolkit(cls: type) -> list[str]:
+    """The sample methods of ``cls`` defined by a class outside ``pdrbf_pin``."""
+    names = []
+    for name in _SAMPLE_METHODS:
+        owner = next(klass for klass in cls.__mro__ if name in vars(klass))
+        if not owner.__module__.startswith("pdrbf_pin."):
+            names.append(name)
+    return names

@@ -1,7 +1,7 @@
 """The built-in laws as pure functions over explicit arrays: the one copy of each law's maths.
 
 Each law is a :class:`~pdrbf_pin.laws.program.LawProgram` (its parameters and its per-run
-memory, flat) and two kernels of one run, ``torque`` and ``update`` (see
+memory, flat) and the kernels of one run, ``prepare``, ``torque`` and ``update`` (see
 :mod:`pdrbf_pin.laws.program`). :func:`law_torque` and :func:`law_update` dispatch on the
 program's code: the compiled loop (:mod:`pdrbf_pin.engine.compiled`) calls them for its run
 at every sample; the Python loop calls :func:`torque_rows` / :func:`update_rows`, which call

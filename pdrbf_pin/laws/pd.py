@@ -35,24 +35,6 @@ def pd_row(
 
 
 @njit(cache=True, inline="always")
-def pd_law(
-    q: np.ndarray,
-    v: np.ndarray,
-    q_d: np.ndarray,
-    v_d: np.ndarray,
-    kp: np.ndarray,
-    kd: np.ndarray,
-    error: np.ndarray,
-    error_rate: np.ndarray,
-    tau_pd: np.ndarray,
-) -> None:
-    """:func:`pd_row` for each run b. Shapes: q, v, error, error_rate, tau_pd ``(B, n)``;
-    q_d, v_d, kp, kd ``(n,)``."""
-    for b in range(q.shape[0]):
-        pd_row(q[b], v[b], q_d, v_d, kp, kd, error[b], error_rate[b], tau_pd[b])
-
-
-@njit(cache=True, inline="always")
 def pd_part(
     ints: np.ndarray,
     reals: np.ndarray,

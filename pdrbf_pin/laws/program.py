@@ -1,6 +1,6 @@
 """A built-in law as data: its parameters and its per-run memory, laid out flat.
 
-A law is three pure functions over explicit arrays (see :mod:`pdrbf_pin.laws`):
+A law is pure functions over explicit arrays (see :mod:`pdrbf_pin.laws`):
 
 * ``init``: :attr:`LawProgram.initial`, one run's memory at t = 0 (the engine repeats it for
   B runs: ``memory (B, w)``);
@@ -76,7 +76,7 @@ class LawProgram:
         signals: The logged signals, in order, laid out from offset 0.
         requests: The model requests, ``(R, 5)`` int64 rows of :data:`REQUEST_COLUMNS`:
             service, then the memory offsets of q, v, a (:data:`MEASURED`: the measurement;
-            -1 for a that is not used) and of the output.
+            :data:`MEASURED` (-1) also where Ĝ has no v or a) and of the output.
         nominal: The model the requests evaluate (``ArmModel``), when there are any.
         uses_period: Whether the update steps by the control period T_c.
     """
@@ -119,9 +119,9 @@ class ProgramBuilder:
     """Lays out a law's parameters and memory, and records each part's offset in ``ints``.
 
     ``ints[slot]`` is the offset of the part named by that slot (in ``reals`` or in the
-    memory; -1 when the law has no such part), so that the kernels read every offset from
-    ``ints`` and the layout exists once, here. Signals come first in the memory, in the order
-    they are added.
+    memory; -1 when the law has no such part), or an integer parameter (:meth:`integer`), so
+    that the kernels read every offset from ``ints`` and the layout exists once, here. Signals
+    come first in the memory, in the order they are added.
     """
 
     def __init__(self, kind: int, slots: int, sizes: tuple[int, ...]):
@@ -155,6 +155,8 @@ class ProgramBuilder:
     ) -> None:
         """A part of each run's memory (zeros unless ``initial``) at ``ints[slot]``."""
         values = None if initial is None else np.asarray(initial, dtype=float)
+        if values is not None and values.size != int(np.prod(shape)):
+            raise ValueError(f"{name}: {values.size} initial values for shape {shape}")
         self._parts.append((slot, name, shape, values, signal))
 
     def request(
