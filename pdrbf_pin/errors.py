@@ -18,6 +18,8 @@ catch them the usual way: bad values are :class:`ValueError` (:class:`ConfigErro
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -113,3 +115,12 @@ class MissingResultsError(ResultsError, FileNotFoundError):
 
 class VerificationError(PdrbfError, ValueError):
     """A verification was asked for with invalid settings (not a failed check)."""
+
+
+def did_you_mean(word: object, choices: Iterable[str]) -> str:
+    """``" (did you mean 'x'?)"`` for the choice closest to ``word``, or ``""`` (for every
+    error line that names a wrong key, type or name)."""
+    if not isinstance(word, str):
+        return ""
+    close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""

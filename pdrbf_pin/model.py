@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .errors import ModelError, PerturbationError, UnknownRobotError, UrdfError
+from .errors import ModelError, PerturbationError, UnknownRobotError, UrdfError, did_you_mean
 
 FloatArray = np.ndarray
 
@@ -132,7 +132,8 @@ def robot_source(name: str) -> tuple[RobotSource, RobotEntry]:
     entry = ROBOTS.get(name)
     if entry is None:
         raise UnknownRobotError(
-            f"unknown robot {name!r}; expected one of {', '.join(sorted(ROBOTS))}",
+            f"unknown robot {name!r}{did_you_mean(name, ROBOTS)}; expected one of "
+            f"{', '.join(sorted(ROBOTS))}",
             field="robot",
         )
     import example_robot_data as erd

@@ -76,7 +76,7 @@ def test_overrides_parse_toml_and_bare_words():
         (["initial.q=[0.0]"], r"initial.q: expected 2 values \(one per joint\), got \[0.0\]"),
         (
             ["reference.amplitude=[0.1, 0.2, 0.3]", "reference.step_time=[0, 1, 2]"],
-            r"reference.amplitude: the reference has 3 joints, the arm 2",
+            r"reference.amplitude: expected 2 values \(one per joint\), got 3: \[0.1, 0.2, 0.3\]",
         ),
         (["duration"], r"overrides: expected KEY=VALUE, got 'duration'"),
     ],

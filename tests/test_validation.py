@@ -140,3 +140,27 @@ def test_unknown_robot():
 def test_load_requires_exactly_one_source():
     with pytest.raises(ModelError, match="exactly one"):
         ArmModel.load()
+
+
+def test_a_misspelt_robot_gets_a_did_you_mean():
+    with pytest.raises(
+        UnknownRobotError, match=r"unknown robot 'ur55' \(did you mean 'ur5'\?\); expected"
+    ):
+        ArmModel.from_robot("ur55")
+
+
+def test_a_wrong_count_blames_the_field_that_has_it():
+    from pdrbf_pin.errors import ConfigError
+    from pdrbf_pin.experiments import Experiment
+
+    step = Path(__file__).resolve().parent.parent / "experiments" / "paper" / "step.toml"
+    with pytest.raises(
+        ConfigError,
+        match=r"step\.toml: reference\.amplitude: expected 2 values \(one per joint\), got 3: \[0\.1, 0\.2, 0\.3\]",
+    ):
+        Experiment.load(step, ["reference.amplitude=[0.1, 0.2, 0.3]"]).build()
+    with pytest.raises(
+        ConfigError,
+        match=r"nominal: the plant \(robot 'ur5'\) has 6 joints but the nominal model \(urdf '.*arm2dof\.urdf'\) has 2: .* set nominal\.robot \(or nominal\.urdf\) to the plant's too",
+    ):
+        Experiment.load(step, ['plant.robot="ur5"']).build()

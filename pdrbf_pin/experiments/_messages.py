@@ -13,9 +13,8 @@ to the registry) are described without changes here.
 
 from __future__ import annotations
 
-import difflib
 import types
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
@@ -23,7 +22,7 @@ from pydantic import BaseModel, ValidationError
 
 from ..controllers import registry
 from ..controllers.registry import ControllerSettings
-from ..errors import ConfigError
+from ..errors import ConfigError, did_you_mean
 
 #: Pydantic error types that mean "a value of the wrong type": their message is what the
 #: field expects (described from its annotation) and what was given.
@@ -48,14 +47,6 @@ TYPE_ERRORS = frozenset(
     }
 )
 _MISSING = object()
-
-
-def did_you_mean(word: object, choices: Iterable[str]) -> str:
-    """``" (did you mean 'x'?)"`` for the choice closest to ``word``, or ``""``."""
-    if not isinstance(word, str):
-        return ""
-    close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
-    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def describe(annotation: Any) -> str:

@@ -426,8 +426,14 @@ class Experiment:
             loaded.append(cache[key])
         plant, nominal = loaded
         if plant.n != nominal.n:
+            described = [
+                f"robot {c.robot!r}" if c.robot is not None else f"urdf {c.urdf!r}"
+                for c in (self.config.plant, self.config.nominal)
+            ]
             raise ConfigError(
-                f"the plant has {plant.n} joints but the nominal model {nominal.n}",
+                f"the plant ({described[0]}) has {plant.n} joints but the nominal model "
+                f"({described[1]}) has {nominal.n}: the controller's model must be of the same "
+                "arm: set nominal.robot (or nominal.urdf) to the plant's too",
                 source=self.source,
                 field="nominal",
             )
@@ -448,6 +454,14 @@ class Experiment:
 
         def per_joint(value: Any) -> Any:
             return [float(value)] * n if isinstance(value, int | float) else value
+
+        for key, value in r.model_dump().items():  # the field whose count is off, by name
+            if isinstance(value, list) and len(value) != n:
+                raise ConfigError(
+                    f"expected {n} values (one per joint), got {len(value)}: {value}",
+                    source=self.source,
+                    field=f"reference.{key}",
+                )
 
         if isinstance(r, StepReferenceConfig):
             return _wrap(
