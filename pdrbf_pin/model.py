@@ -290,7 +290,7 @@ def validate_urdf(root: ET.Element, path: Path, locked_joints: Sequence[str] = (
             moved.add(str(child_name))
             if links[child_name].find("inertial") is None:
                 raise UrdfError(
-                    f"link {child_name!r}, moved by joint {name!r}, has no <inertial>",
+                    f"moved by joint {name!r}, it has no <inertial>",
                     source=path,
                     field=f"link {child_name!r}",
                 )

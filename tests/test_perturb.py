@@ -168,3 +168,15 @@ def test_random_refuses_a_directory_it_did_not_write(tmp_path):
     )
     assert (tmp_path / rows[0]["file"]).is_file()
     assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def test_an_invalid_perturbation_names_the_input_not_the_output(tmp_path):
+    """The values given for the input are what is wrong: the line names the input file."""
+    from pdrbf_pin.urdf_tools import Perturbation, perturb_urdf
+
+    out = tmp_path / "out.urdf"
+    with pytest.raises(
+        UrdfError, match=r"^.*arm2dof\.urdf: link 'link2' <inertial> <mass>: mass must be > 0"
+    ):
+        perturb_urdf(PAPER_URDF, out, Perturbation({"link2.mass": -1.0}, {}))
+    assert not out.exists()

@@ -102,7 +102,7 @@ def test_moving_link_without_inertial(tmp_path):
     path = tmp_path / "noinertial.urdf"
     path.write_text(text[:start] + text[end:])
     with pytest.raises(
-        UrdfError, match=r"link 'link2', moved by joint 'joint2', has no <inertial>"
+        UrdfError, match=r": link 'link2': moved by joint 'joint2', it has no <inertial>$"
     ):
         ArmModel.from_urdf(path)
 
