@@ -7,7 +7,8 @@ control sample), staggered steps:
   the horizon's sub-steps in one call, torque held: 4 ABA calls and the RK4 arithmetic per
   run-step, no law, no Python per step), on 1 thread, for B = 1, 64 and 1024; also, as
   ``benchmarks/native_step.py`` measures it (one ``PlantBatch.step`` call from Python per
-  step: the floor the issue that asked for this loop quoted), ``native_step_us``;
+  step: the per-call floor, Python's call included), ``native_step_us``;
+* **Ĝ**: µs per row of the nominal gravity (``gravity_us``), a Pinocchio call of PD+G's law;
 * **loop**: µs per run-step of ``simulate`` (the whole loop compiled: law, adaptation, Ĝ,
   plant, monitor, streamed metrics), for a single run (``log="full"``) and for B = 64 and
   B = 1024 (``log="metrics"``, as sweeps run) on 1 thread, and B = 1024 on 2 threads.
@@ -31,7 +32,7 @@ from native_step import best_of, step_us
 
 from pdrbf_pin.controllers import PAPER_KD, PAPER_KP, RBFNNController, default_joint_gains
 from pdrbf_pin.model import ArmModel
-from pdrbf_pin.plant import PlantBatch, native_status
+from pdrbf_pin.plant import ModelBatch, PlantBatch, native_status
 from pdrbf_pin.references import StepReference
 from pdrbf_pin.simulation import SimulationSettings, simulate
 
@@ -76,6 +77,21 @@ def loop_us(
     return best_of(run, repeat) / (batch * settings.samples) * 1e6
 
 
+def gravity_us(arm: ArmModel, repeat: int, batch: int = 1024, calls: int = 50) -> float:
+    """µs per row of Ĝ(q) (``ModelBatch.gravity``, one call for ``batch`` rows): the part of
+    PD+G's work that is a Pinocchio call."""
+    model = ModelBatch(arm.model, batch)
+    q = np.random.default_rng(2).uniform(-1.0, 1.0, (batch, arm.n))
+    out = np.empty((batch, arm.n))
+
+    def run() -> None:
+        for _ in range(calls):
+            model.gravity(q, out)
+
+    run()
+    return best_of(run, repeat) / (calls * batch) * 1e6
+
+
 def measure(
     arm: ArmModel, gains: tuple[np.ndarray, np.ndarray], args: argparse.Namespace
 ) -> dict[str, float]:
@@ -99,6 +115,7 @@ def measure(
         "batch64_1thread_over_floor": b64 / floor[64],
         "batch1024_1thread_over_floor": b1024 / floor[1024],
         "native_step_us": per_call[1],
+        "gravity_us": gravity_us(arm, args.repeat),
         "single_over_native_step": single / per_call[1],
         "batch64_1thread_over_native_step": b64 / per_call[64],
         "batch1024_1thread_over_native_step": b1024 / per_call[1024],

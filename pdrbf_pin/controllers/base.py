@@ -315,6 +315,11 @@ class ProgrammedController(Controller):
     def _bind(self, views: dict[str, np.ndarray]) -> None:
         """Name the memory's parts on the controller (a subclass's attributes)."""
 
+    def _part(self, slot: int, shape: tuple[int, ...]) -> np.ndarray:
+        """The memory part at ``ints[slot]`` of every run, as a ``(B, *shape)`` view."""
+        offset, size = int(self._law.ints[slot]), int(np.prod(shape))
+        return self.memory[:, offset : offset + size].reshape(-1, *shape)
+
     def python_only(self) -> str | None:
         """Why this law, as configured, needs the Python loop (``None``: the compiled loop
         runs it): a step of the adapter that is numpy's, not a kernel."""

@@ -58,10 +58,8 @@ class PDController(ProgrammedController):
         return self._builder(LAW_PD, law_pd.EXTRA).build()
 
     def _bind(self, views: dict[str, np.ndarray]) -> None:
-        offsets = self._law.ints
-        n, memory = self.n, self.memory
-        self.error = memory[:, offsets[law_pd.ERROR] : offsets[law_pd.ERROR] + n]  # e [rad]
-        self.error_rate = memory[:, offsets[law_pd.RATE] : offsets[law_pd.RATE] + n]  # [rad/s]
+        self.error = self._part(law_pd.ERROR, (self.n,))  # e [rad]
+        self.error_rate = self._part(law_pd.RATE, (self.n,))  # ė [rad/s]
         self.tau_pd = views["tau_pd"]  # [N·m]
 
     def describe(self) -> dict[str, object]:

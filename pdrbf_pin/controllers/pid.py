@@ -76,8 +76,7 @@ class PIDController(PDController):
     def _bind(self, views: dict[str, np.ndarray]) -> None:
         super()._bind(views)
         self.tau_i = views["tau_i"]
-        offset = int(self._law.ints[law_pid.INTEGRAL])
-        self.integral = self.memory[:, offset : offset + self.n]
+        self.integral = self._part(law_pid.INTEGRAL, (self.n,))  # z [rad·s]
 
     def describe(self) -> dict[str, object]:
         return {

@@ -187,8 +187,7 @@ class RBFNNController(PDGravityController):
         super()._bind(views)
         self.tau_nn = views["tau_nn"]
         self.batch_weights = views["weights"]  # W [N·m], (B, n, M) or (B, M, n)
-        offset, size = int(self._law.ints[law_rbf.PHI]), int(np.prod(self.centres.shape[:-1]))
-        self.phi = self.memory[:, offset : offset + size].reshape(-1, *self.centres.shape[:-1])
+        self.phi = self._part(law_rbf.PHI, self.centres.shape[:-1])  # φ(x)
 
     @property
     def weights(self) -> np.ndarray:

@@ -70,8 +70,8 @@ def _run_row(
     q, v, tau, applied = state
     saturating, limits = actuators
     delay, history_q, history_v = delayed
-    full, q_log, v_log, _, _, _ = logs
-    streaming, rows, stream_state = stream
+    full = logs[0]
+    streaming = stream[0]
     last, adaptation, speed_at = outcome
     sensed, noise_start, noise, sensor, previous_q, estimate, measured_q, measured_v = sensing
     if speed_at[b] >= 0.0:  # stopped (diverged) in an earlier block
@@ -81,9 +81,7 @@ def _run_row(
     q_b, v_b, tau_b, applied_b, memory_b = q[b], v[b], tau[b], applied[b], memory[b]
     for k in range(first, stop):
         if full:
-            for i in range(n):
-                q_log[b, k, i] = q_b[i]
-                v_log[b, k, i] = v_b[i]
+            _log_state(b, k, q_b, v_b, logs)
         # The sensors, then the delay: the law sees the measurement of sample k - delay.
         q_m, v_m = q_b, v_b
         if sensed:
@@ -118,8 +116,7 @@ def _run_row(
         if full:
             _log_controls(b, k, tau_b, applied_b, memory_b, signal_width, saturating, logs)
         if streaming:
-            dt = times[k] - times[k - 1] if k > 0 else 0.0
-            stream_sample(k, times[k], dt, q, q_d[k], tau, limits, rows[b], stream_state)
+            _stream(b, k, times, q, q_d, tau, limits, stream)
         law_update(kind, ints, reals, memory_b, period)
         if k == samples:
             break
@@ -142,15 +139,10 @@ def _run_row(
         if speed > max_speed:  # +inf when the state is not finite
             last[b], adaptation[b], speed_at[b] = k + 1, k + 1, speed
             if full:  # the diverged state, with the controls and signals it ran with
-                for i in range(n):
-                    q_log[b, k + 1, i] = q_b[i]
-                    v_log[b, k + 1, i] = v_b[i]
+                _log_state(b, k + 1, q_b, v_b, logs)
                 _log_controls(b, k + 1, tau_b, applied_b, memory_b, signal_width, saturating, logs)
             if streaming:
-                dt = times[k + 1] - times[k]
-                stream_sample(
-                    k + 1, times[k + 1], dt, q, q_d[k + 1], tau, limits, rows[b], stream_state
-                )
+                _stream(b, k + 1, times, q, q_d, tau, limits, stream)
             return
 
 
@@ -181,6 +173,32 @@ def _serve(
         else:
             out = memory_b[out_at : out_at + 10 * n * n]
             state_row(regressor_address, model, b, q_in, v_in, a_in, out)
+
+
+@njit(cache=True, inline="always")
+def _log_state(b: int, k: int, q_b: np.ndarray, v_b: np.ndarray, logs: tuple[Any, ...]) -> None:
+    """Sample k of run b's state into the full logs."""
+    q_log, v_log = logs[1], logs[2]
+    for i in range(q_b.shape[0]):
+        q_log[b, k, i] = q_b[i]
+        v_log[b, k, i] = v_b[i]
+
+
+@njit(cache=True, inline="always")
+def _stream(
+    b: int,
+    k: int,
+    times: np.ndarray,
+    q: np.ndarray,
+    q_d: np.ndarray,
+    tau: np.ndarray,
+    limits: np.ndarray,
+    stream: tuple[Any, ...],
+) -> None:
+    """Sample k of run b into the streamed metrics (the torque held from it)."""
+    _, rows, state = stream
+    dt = times[k] - times[k - 1] if k > 0 else 0.0
+    stream_sample(k, times[k], dt, q, q_d[k], tau, limits, rows[b], state)
 
 
 @njit(cache=True, inline="always")

@@ -554,13 +554,7 @@ class Experiment:
         cache = {} if models is None else models
         settings = self.settings()
         plant, nominal = self.models(cache)
-        reference = self.reference(plant.n)
-        if reference.n != plant.n:
-            raise ConfigError(
-                f"the reference has {reference.n} joints, the arm {plant.n}",
-                source=self.source,
-                field="reference.amplitude",
-            )
+        reference = self.reference(plant.n)  # checks each per-joint field's count
         disturbance = self.disturbance()
         if disturbance is not None:
             _wrap(self.source, "", lambda: disturbance.sample(np.zeros(1), plant.n))

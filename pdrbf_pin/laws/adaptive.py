@@ -163,9 +163,7 @@ def slotine_li_torque(
         for i in range(n):
             y[i * p + width + i] = v_r[i]
     model = memory[ints[TAU_MODEL] : ints[TAU_MODEL] + n]
-    regressor_torque(
-        memory[ints[Y] : ints[Y] + n * p], memory[ints[THETA] : ints[THETA] + p], model
-    )
+    regressor_torque(y, memory[ints[THETA] : ints[THETA] + p], model)
     if not ints[ADAPT_DAMPING]:
         damping = reals[ints[DAMPING] : ints[DAMPING] + n]
         for i in range(n):

@@ -91,11 +91,6 @@ class LawProgram:
     uses_period: bool = False
 
     @property
-    def width(self) -> int:
-        """w, the memory per run."""
-        return int(self.initial.shape[0])
-
-    @property
     def signal_width(self) -> int:
         """The first entries of a run's memory that hold its signals."""
         return sum(signal.size for signal in self.signals)
