@@ -327,9 +327,41 @@ struct Scratch
   , a2(n)
   , a3(n)
   , applied(n)
+  , law_tau(n)
   {
   }
-  Vector u, tau_eff, q_stage, v2, v3, v4, a1, a2, a3, applied;
+  Vector u, tau_eff, q_stage, v2, v3, v4, a1, a2, a3, applied, law_tau;
+};
+
+/// A continuous-time law at one integrator stage (a numba cfunc of
+/// pdrbf_pin.engine.compiled): τ (n,) [N·m] and ż (p,) at the stage's state (q, v, z).
+/// `stage` = kStageNodes·sub-step + node, the node the index of the stage's time in
+/// integrators.STAGE_NODES (t, t + h/2, t + h); `context` is the law's, passed through.
+using StageLaw = void (*)(
+  void * context, std::int64_t stage, const double * q, const double * v, const double * z,
+  double * tau, double * z_rate);
+
+/// The distinct stage times of a step, as fractions of h (integrators.STAGE_NODES).
+constexpr int kStageNodes = 3;
+
+/// What drives the joints over a plant step. The torque a discrete law holds (zero-order
+/// hold, already through the actuators) ...
+struct HeldTorque
+{
+  static constexpr bool kVaries = false;
+  const double * tau;
+};
+
+/// ... or a continuous-time law, evaluated at every stage, whose state z (p,) is integrated
+/// with the plant's; `work` holds 5p doubles (the stage z and its four slopes).
+struct LawAtStages
+{
+  static constexpr bool kVaries = true;
+  StageLaw law;
+  void * context;
+  double * z;
+  std::size_t p;
+  double * work;
 };
 
 /// Running max of |v|, forced to +inf by a non-finite q or v (as _kernels._speed).
@@ -527,6 +559,21 @@ public:
     return fast;
   }
 
+  /// The actuators of every row: out (B, n) = tau (B, n) clipped to the effort limits
+  /// (out may be tau).
+  void actuate_rows(const py::object & tau, const py::object & out) const
+  {
+    const View tv = checked_f64(ndarray(tau, "tau"), "tau", {batch_, n_});
+    const View ov = checked_f64(ndarray(out, "out"), "out", {batch_, n_}, true);
+    const double * tau_data = reinterpret_cast<const double *>(tv.data);
+    double * out_data = reinterpret_cast<double *>(ov.data);
+    for (py::ssize_t b = 0; b < batch_; ++b)
+    {
+      const std::size_t offset = static_cast<std::size_t>(b) * static_cast<std::size_t>(n_);
+      actuate(offset, tau_data + offset, out_data + offset);
+    }
+  }
+
   void accelerations(
     const py::object & q,
     const py::object & v,
@@ -590,15 +637,41 @@ public:
     if (saturates_ || applied)
     {
       double * clipped = applied ? applied : scratch.applied.data();
-      const double * limit = limit_.data() + offset;
-      for (Eigen::Index i = 0; i < n_; ++i)
-      {
-        clipped[i] = std::min(std::max(tau[i], -limit[i]), limit[i]);
-      }
+      actuate(offset, tau, clipped);
       torque = clipped;
     }
-    step_row(*models_[b], *datas_[b], offset, q_row, v_row, torque, disturbance, h, substeps, rk4, scratch);
+    step_row(
+      *models_[b], *datas_[b], offset, q_row, v_row, disturbance, h, substeps, rk4, scratch,
+      HeldTorque{torque});
     return row_speed(q_row, v_row, n_);
+  }
+
+  /// Row b under a continuous-time law: `substeps` plant steps of q, v (n,) and the law's
+  /// state z (p,) together, the law evaluated (then the actuators applied) at every stage.
+  /// Returns as step_one, +inf also for a non-finite z.
+  double step_law_one(
+    std::size_t b,
+    double * q_row,
+    double * v_row,
+    const LawAtStages & law,
+    const double * disturbance,
+    double h,
+    int substeps,
+    bool rk4)
+  {
+    const std::size_t offset = b * static_cast<std::size_t>(n_);
+    step_row(
+      *models_[b], *datas_[b], offset, q_row, v_row, disturbance, h, substeps, rk4, scratch_[b],
+      law);
+    const double speed = row_speed(q_row, v_row, n_);
+    for (std::size_t j = 0; j < law.p; ++j)
+    {
+      if (!std::isfinite(law.z[j]))
+      {
+        return std::numeric_limits<double>::infinity();
+      }
+    }
+    return speed;
   }
 
   /// The address of this object, for the compiled loop's calls of pdrbf_plant_step_row.
@@ -607,9 +680,13 @@ public:
     return reinterpret_cast<std::uintptr_t>(this);
   }
 
+  /// Row b's actuators: out (n,) = tau (n,) clipped to the row's effort limits.
+  void actuate_one(std::size_t b, const double * tau, double * out) const
+  {
+    actuate(b * static_cast<std::size_t>(n_), tau, out);
+  }
+
 private:
-  /// `substeps` plant steps of one row, in place (the arithmetic of plant.rk4 and
-  /// plant.semi_implicit_euler, in the same order).
   /// te = u - b ⊙ v - f ⊙ tanh(v / v_s): the joints' viscous damping and (regularised)
   /// Coulomb friction; the friction term only where f ≠ 0, so a frictionless joint's
   /// arithmetic is exactly u - b v.
@@ -633,18 +710,33 @@ private:
     }
   }
 
+  /// The actuators of row offset / n: out = min(max(τ, -τ̄), τ̄) per joint, the one copy of
+  /// the saturation (the numpy fallback's aside); out may be tau.
+  void actuate(std::size_t offset, const double * tau, double * out) const
+  {
+    const double * limit = limit_.data() + offset;
+    for (Eigen::Index i = 0; i < n_; ++i)
+    {
+      out[i] = std::min(std::max(tau[i], -limit[i]), limit[i]);
+    }
+  }
+
+  /// `substeps` plant steps of one row, in place (the arithmetic of integrators.rk4 and
+  /// integrators.semi_implicit_euler, in the same order), driven by a held torque or by a
+  /// continuous-time law at every stage (then z advances with q, v by the same rule).
+  template <class Drive>
   void step_row(
     const Model & model,
     Data & data,
     std::size_t offset,
     double * q,
     double * v,
-    const double * tau,
     const double * disturbance,
     double h,
     int substeps,
     bool rk4,
-    Scratch & s) const
+    Scratch & s,
+    const Drive & drive) const
   {
     const Eigen::Index n = n_;
     const double half = 0.5 * h;
@@ -658,21 +750,63 @@ private:
     double * a1 = s.a1.data();
     double * a2 = s.a2.data();
     double * a3 = s.a3.data();
+    // The law's state and its slopes (none for a held torque: p = 0).
+    std::size_t p = 0;
+    double * z = nullptr;
+    double * zs = nullptr;
+    double * k1 = nullptr;
+    double * k2 = nullptr;
+    double * k3 = nullptr;
+    double * k4 = nullptr;
+    if constexpr (Drive::kVaries)
+    {
+      p = drive.p;
+      z = drive.z;
+      zs = drive.work;
+      k1 = zs + p;
+      k2 = k1 + p;
+      k3 = k2 + p;
+      k4 = k3 + p;
+    }
     for (int sub = 0; sub < substeps; ++sub)
     {
-      if (disturbance)
-      {
-        const double * d = disturbance + static_cast<std::size_t>(sub) * n;
-        for (Eigen::Index i = 0; i < n; ++i)
+      const double * d =
+        disturbance ? disturbance + static_cast<std::size_t>(sub) * static_cast<std::size_t>(n) : nullptr;
+      // u = the actuated torque + the disturbance at a stage (node: its time), then the
+      // effective joint torque te at the stage's velocity vs; a law's ż into z_rate.
+      auto input = [&](int node, const double * q_at, const double * vs, const double * z_at, double * z_rate) {
+        const double * torque = nullptr;
+        if constexpr (Drive::kVaries)
         {
-          u[i] = tau[i] + d[i];
+          double * law_tau = s.law_tau.data();
+          drive.law(drive.context, std::int64_t(kStageNodes * sub + node), q_at, vs, z_at, law_tau, z_rate);
+          if (saturates_)
+          {
+            actuate(offset, law_tau, law_tau);
+          }
+          torque = law_tau;
         }
-      }
-      else
-      {
-        std::copy(tau, tau + n, u);
-      }
-      effective_torque(offset, u, v, te);
+        else
+        {
+          torque = drive.tau;
+        }
+        if (Drive::kVaries || node == 0)
+        {
+          if (d)
+          {
+            for (Eigen::Index i = 0; i < n; ++i)
+            {
+              u[i] = torque[i] + d[i];
+            }
+          }
+          else
+          {
+            std::copy(torque, torque + n, u);
+          }
+        }
+        effective_torque(offset, u, vs, te);
+      };
+      input(0, q, v, z, k1);
       if (!rk4)
       {
         const Vector & a = aba(model, data, q, v, te);
@@ -681,20 +815,31 @@ private:
           v[i] += h * a[i];
           q[i] += h * v[i];
         }
+        for (std::size_t j = 0; j < p; ++j)
+        {
+          z[j] += h * k1[j];
+        }
         continue;
       }
       {
         const Vector & a = aba(model, data, q, v, te);
         std::copy(a.data(), a.data() + n, a1);
       }
-      // Stage k of RK4: qs = q + c·dq, vs = v + c·dv, te = u - damping ⊙ vs, out = ABA(...).
-      auto stage = [&](double c, const double * dq, const double * dv, double * vs, double * out) {
+      // Stage of RK4: qs = q + c·dq, vs = v + c·dv, zs = z + c·dz, the input there, then
+      // out = ABA(qs, vs, te) and the law's slope z_rate.
+      auto stage = [&](
+                     double c, int node, const double * dq, const double * dv, const double * dz,
+                     double * vs, double * out, double * z_rate) {
         for (Eigen::Index i = 0; i < n; ++i)
         {
           qs[i] = q[i] + c * dq[i];
           vs[i] = v[i] + c * dv[i];
         }
-        effective_torque(offset, u, vs, te);
+        for (std::size_t j = 0; j < p; ++j)
+        {
+          zs[j] = z[j] + c * dz[j];
+        }
+        input(node, qs, vs, zs, z_rate);
         const Vector & a = aba(model, data, qs, vs, te);
         if (out)
         {
@@ -702,13 +847,17 @@ private:
         }
         return a.data();
       };
-      stage(half, v, a1, v2, a2);
-      stage(half, v2, a2, v3, a3);
-      const double * a4 = stage(h, v3, a3, v4, nullptr);
+      stage(half, 1, v, a1, k1, v2, a2, k2);
+      stage(half, 1, v2, a2, k2, v3, a3, k3);
+      const double * a4 = stage(h, 2, v3, a3, k3, v4, nullptr, k4);
       for (Eigen::Index i = 0; i < n; ++i)
       {
         q[i] += sixth * (v[i] + 2.0 * (v2[i] + v3[i]) + v4[i]);
         v[i] += sixth * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]);
+      }
+      for (std::size_t j = 0; j < p; ++j)
+      {
+        z[j] += sixth * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]);
       }
     }
   }
@@ -933,6 +1082,46 @@ double pdrbf_plant_step_row(
   }
 }
 
+double pdrbf_plant_step_law_row(
+  void * plant,
+  std::int64_t row,
+  double * q,
+  double * v,
+  double * z,
+  std::int64_t z_size,
+  double * work,
+  const double * disturbance,
+  double h,
+  std::int64_t substeps,
+  std::int64_t integrator,
+  StageLaw law,
+  void * context) noexcept
+{
+  auto * batch = static_cast<PlantBatch *>(plant);
+  try
+  {
+    if (integrator != kSemiImplicitEuler && integrator != kRk4)
+    {
+      throw std::invalid_argument("unknown integrator code");
+    }
+    const LawAtStages drive{law, context, z, static_cast<std::size_t>(z_size), work};
+    return batch->step_law_one(
+      static_cast<std::size_t>(row), q, v, drive, disturbance, h, static_cast<int>(substeps),
+      integrator == kRk4);
+  }
+  catch (...)
+  {
+    std::fill(q, q + batch->n(), std::numeric_limits<double>::quiet_NaN());
+    std::fill(v, v + batch->n(), std::numeric_limits<double>::quiet_NaN());
+    return std::numeric_limits<double>::infinity();
+  }
+}
+
+void pdrbf_actuators_row(void * plant, std::int64_t row, const double * tau, double * out) noexcept
+{
+  static_cast<PlantBatch *>(plant)->actuate_one(static_cast<std::size_t>(row), tau, out);
+}
+
 void pdrbf_gravity_row(void * model, std::int64_t row, const double * q, double * out) noexcept
 {
   try
@@ -1007,6 +1196,9 @@ PYBIND11_MODULE(_native, m)
 #endif
   py::dict entry_points;
   entry_points["plant_step_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_plant_step_row);
+  entry_points["plant_step_law_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_plant_step_law_row);
+  entry_points["actuators_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_actuators_row);
+  entry_points["stage_nodes"] = kStageNodes;
   entry_points["gravity_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_gravity_row);
   entry_points["inverse_dynamics_row"] =
     reinterpret_cast<std::uintptr_t>(&pdrbf_inverse_dynamics_row);
@@ -1031,6 +1223,7 @@ PYBIND11_MODULE(_native, m)
       py::arg("alive"), py::arg("speed"),
       py::arg("max_speed") = std::numeric_limits<double>::infinity(),
       py::arg("applied") = py::none())
+    .def("actuate", &PlantBatch::actuate_rows, py::arg("tau"), py::arg("out"))
     .def(
       "accelerations", &PlantBatch::accelerations, py::arg("q"), py::arg("v"), py::arg("tau"),
       py::arg("alive"), py::arg("out"));

@@ -22,6 +22,11 @@ from .errors import SimulationError
 State = tuple[np.ndarray, ...]
 Slopes = Callable[[State], State]
 
+#: The distinct times within a step at which an integrator evaluates its slopes, as fractions
+#: of the step h: a continuous-time law's reference is sampled there, at index
+#: ``len(STAGE_NODES)·sub-step + node`` (``kStageNodes`` in ``_native.cpp``).
+STAGE_NODES: tuple[float, ...] = (0.0, 0.5, 1.0)
+
 
 def rk4(slopes: Slopes, state: State, h: float) -> State:
     """One classical Runge-Kutta step of x' = slopes(x) over h [s], for a tuple of arrays.
@@ -82,6 +87,8 @@ class Integrator:
             velocity update needs hλ ≤ 2.
         step: The numpy stepper ``(slopes, state, h) -> state``.
         code: The compiled plant step's code for it (``_native.cpp``'s ``Integrator``).
+        stages: For each of its slope evaluations in turn, the index in :data:`STAGE_NODES`
+            of that stage's time.
         description: One line for the documentation.
     """
 
@@ -90,6 +97,7 @@ class Integrator:
     stability_limit: float
     step: Callable[[Slopes, State, float], State]
     code: int
+    stages: tuple[int, ...]
     description: str
 
 
@@ -97,13 +105,14 @@ class Integrator:
 INTEGRATORS: dict[str, Integrator] = {
     entry.name: entry
     for entry in (
-        Integrator("rk4", 4, 2.785, rk4, 1, "classical Runge-Kutta, 4 ABA per step"),
+        Integrator("rk4", 4, 2.785, rk4, 1, (0, 1, 1, 2), "classical Runge-Kutta, 4 ABA per step"),
         Integrator(
             "semi_implicit_euler",
             1,
             2.0,
             semi_implicit_euler,
             0,
+            (0,),
             "semi-implicit (symplectic) Euler, 1 ABA per step",
         ),
     )

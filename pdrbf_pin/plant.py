@@ -437,7 +437,7 @@ class PlantBatch:
         for b in np.flatnonzero(alive):
             model, data, tau_b = self._models[b], self._datas[b], tau[b]
             if self.saturates or applied is not None:
-                tau_b = np.minimum(np.maximum(tau_b, -self._limit[b]), self._limit[b])
+                tau_b = self._actuate_row(int(b), tau_b)
                 if applied is not None:
                     applied[b] = tau_b
             state: State = (q[b], v[b])
@@ -469,6 +469,28 @@ class PlantBatch:
             _check(disturbance, "disturbance", (substeps, self.n))  # type: ignore[arg-type]
         _check(alive, "alive", rows, dtype=_BOOL)
         _check(speed, "speed", rows, writable=True)
+
+    def actuate(self, tau: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """The actuators: ``out`` (B, n) = tau (B, n) [N·m] clipped to the effort limits (what
+        :meth:`step` applies; ``out`` may be ``tau``). Returns ``out``."""
+        shape = (self.batch, self.n)
+        if self._compiled is not None:
+            try:
+                self._compiled.actuate(tau, out)
+                return out
+            except (ValueError, TypeError) as exc:
+                _check(tau, "tau", shape)
+                _check(out, "out", shape, writable=True)
+                raise SimulationError(str(exc)) from None
+        _check(tau, "tau", shape)
+        _check(out, "out", shape, writable=True)
+        for b in range(self.batch):
+            out[b] = self._actuate_row(b, tau[b])
+        return out
+
+    def _actuate_row(self, b: int, tau: np.ndarray) -> np.ndarray:
+        """Row b's actuators, as ``PlantBatch::actuate`` in C++ (the fallback's copy)."""
+        return np.minimum(np.maximum(tau, -self._limit[b]), self._limit[b])
 
     def accelerations(
         self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, alive: np.ndarray, out: np.ndarray

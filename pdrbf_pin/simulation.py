@@ -46,7 +46,7 @@ from .engine.disturbances import (
 )
 from .engine.python_loop import run_python
 from .engine.results import RunResult, SimulationResult
-from .engine.run import Logs, Run, why_not_compiled
+from .engine.run import Logs, Run, stage_reference, why_not_compiled
 from .engine.settings import (
     AUTO,
     LOG_LEVELS,
@@ -244,6 +244,7 @@ def simulate(
         adaptation=np.full(batch, count),
         reasons=[None] * batch,
         threads=threads,
+        stages=stage_reference(reference, times, substeps, h) if continuous else None,
     )
     why_not = why_not_compiled(run)
     if compiled and why_not is not None:

@@ -22,6 +22,7 @@ from pdrbf_pin.controllers import (
     PAPER_KP,
     AdaptiveGravityController,
     ComputedTorqueController,
+    FilteredRBFController,
     PDController,
     PDGravityController,
     PIDController,
@@ -56,6 +57,17 @@ LAWS = {
     "slotine_li_damping": lambda arm: SlotineLiController(
         arm, PAPER_KD, 3.0, rate=10.0, adapt_damping=True, initial_parameters="zero"
     ),
+    # Continuous-time: the law at every integrator stage, W integrated with the plant.
+    "filtered": lambda arm: FilteredRBFController(arm, [16.0, 20.0], [3.0, 1.0], gamma=20.0),
+    "filtered_sigma": lambda arm: FilteredRBFController(
+        arm, 10.0, 2.0, gamma=5.0, sigma=0.2, error_scale=[0.5, 2.0], initial_weights=0.1
+    ),
+}
+#: The cases a continuous-time law refuses (it sees the true state at every stage).
+REFUSED_BY_CONTINUOUS = {
+    "delay": "cannot run with a delay",
+    "noisy_sensors": "cannot run with a delay",
+    "encoder_difference": "sensing does not apply",
 }
 SETTINGS = SimulationSettings(1.0, 2e-3, plant_step=1e-3)
 CASES = {
@@ -132,6 +144,10 @@ def assert_identical(compiled, python):
 @pytest.mark.parametrize("law", sorted(LAWS))
 def test_compiled_loop_equals_python_loop(plants, law, case):
     options = dict(CASES[case])
+    if law.startswith("filtered") and case in REFUSED_BY_CONTINUOUS:
+        with pytest.raises(SimulationError, match=REFUSED_BY_CONTINUOUS[case]):
+            both(plants, LAWS[law], **options)
+        return
     compiled, python = both(plants, LAWS[law], **options)
     assert_identical(compiled, python)
     if case == "diverges":
@@ -160,7 +176,7 @@ def test_compiled_loop_equals_the_numpy_fallback(plants, law, case):
         np.testing.assert_array_equal(compiled.signals[name], values, err_msg=name)
 
 
-@pytest.mark.parametrize("law", ["pdg_rbfnn", "pidg"])
+@pytest.mark.parametrize("law", ["pdg_rbfnn", "pidg", "filtered"])
 def test_streamed_metrics_and_threads(plants, law):
     compiled, python = both(plants, LAWS[law], log="metrics", threads=2)
     assert compiled.q is None
@@ -173,7 +189,7 @@ def test_streamed_metrics_and_threads(plants, law):
     assert compiled.metrics() == single  # a batch on two threads = the runs one by one
 
 
-@pytest.mark.parametrize("law", ["pdg_rbfnn", "ctc", "slotine_li"])
+@pytest.mark.parametrize("law", ["pdg_rbfnn", "ctc", "slotine_li", "filtered"])
 def test_a_sinusoid_on_ur5_the_same_bits(law):
     ur5 = ArmModel.from_robot("ur5")
     reference = SinusoidReference.create(np.full(6, 0.2), np.full(6, 0.5))
@@ -182,6 +198,7 @@ def test_a_sinusoid_on_ur5_the_same_bits(law):
         "pdg_rbfnn": lambda: RBFNNController(ur5, 50.0, 10.0),
         "ctc": lambda: ComputedTorqueController(ur5),
         "slotine_li": lambda: SlotineLiController(ur5, 10.0, 3.0, rate=5.0),
+        "filtered": lambda: FilteredRBFController(ur5, 10.0, 5.0, gamma=2.0),
     }
     runs = [
         simulate(ur5, laws[law](), reference, settings, compiled=compiled)
@@ -237,6 +254,41 @@ def test_a_user_subclass_that_overrides_the_sample_runs_in_python(arm):
     loud = simulate(arm, Louder(arm, PAPER_KP, PAPER_KD), REFERENCE, SETTINGS)
     plain = simulate(arm, PDGravityController(arm, PAPER_KP, PAPER_KD), REFERENCE, SETTINGS)
     np.testing.assert_array_equal(loud.tau[0, 0], 2.0 * plain.tau[0, 0])  # the override ran
+
+
+def test_a_user_subclass_of_the_continuous_law_runs_in_python(arm):
+    class Halved(FilteredRBFController):
+        def evaluate_batch(self, q, v, q_d, v_d, a_d, state):
+            tau, rate = super().evaluate_batch(q, v, q_d, v_d, a_d, state)
+            return tau, 0.5 * rate
+
+    def law(cls):
+        return cls(arm, [16.0, 20.0], [3.0, 1.0], gamma=20.0)
+
+    with pytest.raises(SimulationError, match=r"Halved overrides evaluate_batch in Python"):
+        simulate(arm, law(Halved), REFERENCE, SETTINGS, compiled=True)
+    halved, plain = law(Halved), law(FilteredRBFController)
+    simulate(arm, halved, REFERENCE, SETTINGS)
+    simulate(arm, plain, REFERENCE, SETTINGS, compiled=True)
+    assert np.abs(halved.state).max() > 1e-3  # it learned, and differently: the override ran
+    assert not np.allclose(halved.state, plain.state, rtol=0.1)
+
+
+def test_the_actuators_clip_alike_in_cpp_and_numpy(arm):
+    limits = np.array([[6.0, 2.0], [1.0, np.inf]])
+    tau = np.array([[7.5, -2.5], [-0.5, 1e9]])
+    rows = [
+        plant.PlantBatch([arm.model] * 2, np.zeros((2, 2)), native=native, effort_limit=limits)
+        for native in (True, False)
+    ]
+    clipped = [row.actuate(tau, np.empty((2, 2))) for row in rows]
+    np.testing.assert_array_equal(clipped[0], [[6.0, -2.0], [-0.5, 1e9]])
+    np.testing.assert_array_equal(clipped[0], clipped[1])
+    with pytest.raises(
+        SimulationError,
+        match=r"tau: expected a C-contiguous float64 array of shape \(2, 2\), got .*\(3, 2\)",
+    ):
+        rows[0].actuate(np.zeros((3, 2)), np.empty((2, 2)))
 
 
 def test_divergence_streamed_and_the_controller_state_agree(plants):

@@ -6,7 +6,8 @@
                                                   σ-modification that keeps W bounded)
 
 One network per joint (Table 3's centres), so W is block-diagonal: Ẇ_j = Γ(φ_j s_j - σW_j).
-The weights are a continuous state, integrated with the plant (see ContinuousController).
+The weights are a continuous state, integrated with the plant (see ContinuousController); the
+law's maths is :mod:`pdrbf_pin.laws.filtered`.
 
 Note that K_d s = K_d ė + K_d Λ e: with Λ = K_d⁻¹K_p the torque equals the paper's PD+G+NN
 law (13); only the learning law differs (eq. 30 uses s, eq. 12 uses the PD torque, per sample).
@@ -20,10 +21,15 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from ..errors import ConfigError
-from ..laws.rbf import per_joint_network
+from ..laws import LawProgram, ProgramBuilder
+from ..laws import filtered as law_filtered
+from ..laws import pd as law_pd
+from ..laws import rbf as law_rbf
+from ..laws.program import LAW_FILTERED_RBF
+from ..laws.rbf import per_joint_network_row
 from ..model import ArmModel
-from ..plant import ModelBatch
-from .base import ContinuousController, Controller, filtered_error_gains, gain_vector
+from .base import Controller, ProgrammedContinuousController, filtered_error_gains, gain_vector
+from .pd import with_gravity
 from .rbf import (
     PAPER_CENTRES,
     Centres,
@@ -36,7 +42,7 @@ from .rbf import (
 from .registry import BuildContext, ControllerSettings, ControllerType, Gains, rectangular
 
 
-class FilteredRBFController(ContinuousController):
+class FilteredRBFController(ProgrammedContinuousController):
     """τ = K_d s + Ĝ + Wᵀφ with Ẇ = Γ(φsᵀ - σW) (see the module docstring).
 
     Args:
@@ -46,6 +52,7 @@ class FilteredRBFController(ContinuousController):
         gamma: Γ [N·m/(rad/s)/s per unit φ], the learning rate (a number > 0).
         sigma: σ ≥ 0 [1/s·(1/Γ)], the σ-modification's leakage.
         centres, widths, error_scale: As :class:`~pdrbf_pin.controllers.rbf.RBFNNController`.
+        initial_weights: W(0) [N·m], a number or ``(n, M)``.
     """
 
     kind = "rbfnn_filtered"
@@ -81,68 +88,47 @@ class FilteredRBFController(ContinuousController):
         initial = np.broadcast_to(np.asarray(initial_weights, dtype=float), (n, self.neurons))
         self.initial_state = initial.reshape(-1).copy()  # W, flattened (n·M,) [N·m]
 
-    def _allocate(self, batch: int) -> None:
-        shape = (batch, self.n)
-        self.batch_state = np.repeat(self.initial_state[None], batch, axis=0)  # (B, n·M)
-        self.tau_pd = np.zeros(shape)  # K_d s [N·m]
-        self.tau_g = np.zeros(shape)
-        self.tau_nn = np.zeros(shape)
-        self.s = np.zeros(shape)  # filtered error [rad/s]
-        self.phi = np.zeros((batch, self.n, self.neurons))
-        self._gravity = ModelBatch(self.nominal.model, batch, threads=self.threads)
-        self.batch_signals = {
-            "tau_pd": self.tau_pd,
-            "tau_g": self.tau_g,
-            "tau_nn": self.tau_nn,
-            "s": self.s,
-            "weights": self.batch_state.reshape(batch, self.n, self.neurons),  # a view
-        }
+    def program(self) -> LawProgram:
+        n, shape = self.n, (self.n, self.neurons)
+        builder = ProgramBuilder(LAW_FILTERED_RBF, law_filtered.FILTERED_SLOTS, (n, self.neurons))
+        builder.real(law_pd.KD, self.kd)
+        builder.real(law_filtered.LAMBDA, self.lam)
+        builder.memory(law_pd.TAU_PD, "tau_pd", (n,), signal=True)  # K_d s [N·m]
+        with_gravity(builder, n)
+        builder.memory(law_rbf.TAU_NN, "tau_nn", (n,), signal=True)  # [N·m]
+        builder.memory(law_filtered.FILTERED, "s", (n,), signal=True)  # [rad/s]
+        builder.memory(law_rbf.WEIGHTS, "weights", shape, self.initial_state, signal=True)
+        builder.memory(law_pd.ERROR, "error", (n,))
+        builder.memory(law_pd.RATE, "error_rate", (n,))
+        builder.memory(law_rbf.PHI, "phi", shape)
+        builder.memory(law_filtered.WEIGHT_RATE, "weight_rate", shape)
+        builder.real(law_rbf.SCALE, self.error_scale)
+        builder.real(law_rbf.CENTRES, self.centres)
+        builder.real(law_rbf.GAMMA, self._neg_half_inv_sq)
+        builder.real(law_filtered.LEARNING, self.gamma)
+        builder.real(law_rbf.LEAKAGE, self.sigma)
+        return builder.build(self.nominal, state=law_rbf.WEIGHTS)
+
+    def _bind(self, views: dict[str, np.ndarray]) -> None:
+        self.tau_pd, self.tau_g, self.tau_nn = views["tau_pd"], views["tau_g"], views["tau_nn"]
+        self.s = views["s"]  # filtered error [rad/s]
+        self.phi = self._part(law_rbf.PHI, (self.n, self.neurons))
 
     def basis(self, error: np.ndarray, error_rate: np.ndarray) -> np.ndarray:
         """φ(x) per joint, ``(n, M)``."""
-        phi = np.zeros((1, self.n, self.neurons))
-        per_joint_network(
-            np.asarray(error, float)[None],
-            np.asarray(error_rate, float)[None],
-            self.error_scale,
-            self.centres,
-            self._neg_half_inv_sq,
-            np.zeros((1, self.n, self.neurons)),
-            phi,
-            np.zeros((1, self.n)),
-            np.zeros((1, self.n)),
+        phi = np.zeros((self.n, self.neurons))
+        per_joint_network_row(
+            np.asarray(error, float),
+            np.asarray(error_rate, float),
+            self.error_scale.ravel(),
+            self.centres.ravel(),
+            self._neg_half_inv_sq.ravel(),
+            np.zeros(phi.size),
+            phi.reshape(-1),
+            np.zeros(self.n),
+            np.zeros(self.n),
         )
-        return phi[0]
-
-    def evaluate_batch(
-        self,
-        q: np.ndarray,
-        v: np.ndarray,
-        q_d: np.ndarray,
-        v_d: np.ndarray,
-        a_d: np.ndarray,
-        state: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        error, error_rate = q_d - q, v_d - v
-        s = error_rate + self.lam * error
-        weights = state.reshape(state.shape[0], self.n, self.neurons)
-        self._gravity.gravity(q, self.tau_g)
-        self.s[...] = s
-        np.multiply(self.kd, s, out=self.tau_pd)
-        tau = self.tau_pd + self.tau_g
-        per_joint_network(  # τ_NN, and τ = K_d s + Ĝ + τ_NN
-            error,
-            error_rate,
-            self.error_scale,
-            self.centres,
-            self._neg_half_inv_sq,
-            weights,
-            self.phi,
-            self.tau_nn,
-            tau,
-        )
-        weight_rate = self.gamma * (self.phi * s[:, :, None] - self.sigma * weights)
-        return tau, weight_rate.reshape(state.shape[0], -1)
+        return phi
 
     def describe(self) -> dict[str, object]:
         return {

@@ -30,7 +30,7 @@ import numpy as np
 
 from ..engine import numba_cache
 from ..errors import ConfigError, SimulationError
-from ..laws import LawProgram, prepare_rows, torque_rows, update_rows
+from ..laws import LawProgram, prepare_rows, rates_rows, torque_rows, update_rows
 from ..laws.program import MEASURED, SERVICE_GRAVITY, SERVICE_INVERSE_DYNAMICS
 from ..plant import ModelBatch
 
@@ -505,3 +505,40 @@ class ContinuousController(Controller):
     @state.setter
     def state(self, value: np.ndarray) -> None:
         self._state = value
+
+
+class ProgrammedContinuousController(ProgrammedController, ContinuousController):
+    """A built-in continuous-time law run from its program (the adapter; see
+    :class:`ProgrammedController`): its state z (:attr:`batch_state`) is the program's state
+    part of the memory, integrated with the plant's.
+
+    At a control sample the law's torque (for the log and the metrics) comes from the
+    program's ``torque`` at z; at each integrator stage from its ``rates``
+    (:func:`~pdrbf_pin.laws.rates_rows` here; the C++ plant step calls the same kernel in the
+    compiled loop).
+    """
+
+    def _allocate(self, batch: int) -> None:
+        super()._allocate(batch)
+        offset, size = self._law.state
+        self.batch_state = self.memory[:, offset : offset + size]  # a view: z (B, p)
+
+    def evaluate_batch(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        q_d: np.ndarray,
+        v_d: np.ndarray,
+        a_d: np.ndarray,
+        state: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        law = self._law
+        q, v = np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(v, dtype=float)
+        prepare_rows(law.kind, law.ints, law.reals, self.memory, q, v, q_d, v_d, a_d)
+        if self._model is not None:
+            self._serve(q, v)
+        tau = np.empty((q.shape[0], self.n))
+        rate = np.empty((q.shape[0], law.state[1]))
+        z = np.ascontiguousarray(state, dtype=float)
+        rates_rows(law.kind, law.ints, law.reals, self.memory, z, q, v, q_d, v_d, a_d, tau, rate)
+        return tau, rate

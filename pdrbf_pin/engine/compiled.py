@@ -15,6 +15,14 @@ threads share no per-step barrier. Per run and sample, in this order (the stages
     → plant sub-steps (RK4 or semi-implicit Euler, Pinocchio's ABA in the extension)
     → monitor (divergence: the run stops there, its last sample logged)
 
+A continuous-time law (:attr:`~pdrbf_pin.laws.LawProgram.state`) is evaluated at every stage
+of the plant's integrator instead of being held: the C++ plant step integrates its state with
+q and q̇ and calls back, at each stage, into :data:`_STAGE_LAW`, a numba cfunc that serves the
+law's model requests and runs its ``rates`` kernel (:func:`pdrbf_pin.laws.law_rates`) on
+the stage's state and the reference sampled at the stage's time
+(:func:`~pdrbf_pin.engine.run.stage_reference`). The cfunc finds the run's arrays through a
+*frame*, a row of int64 addresses and sizes (:data:`FRAME_FIELDS`) the caller fills.
+
 The plant and the model requests are Pinocchio's, called through the extension's C entry
 points (:mod:`pdrbf_pin.engine.native_calls`). Every array is allocated by the caller
 (:func:`run_compiled`), so the numba functions compile once per signature and are cached on
@@ -30,17 +38,78 @@ from concurrent.futures import ThreadPoolExecutor, wait
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import carray, njit, types
+from numba.core import sigutils
+from numba.core.ccallback import CFunc
 
 from .. import integrators
 from ..controllers.base import ProgrammedController
-from ..laws import law_prepare, law_torque, law_update
+from ..laws import law_prepare, law_rates, law_torque, law_update
 from ..laws.program import MEASURED, SERVICE_GRAVITY, SERVICE_INVERSE_DYNAMICS
 from ..metrics import MetricsStream, stream_sample
 from ..sensing import Sensors, sense_row
 from . import numba_cache
-from .native_calls import gravity_row, plant_step_row, state_row
+from .borrow import borrowed
+from .native_calls import (
+    actuators_row,
+    float64_pointer,
+    gravity_row,
+    int64_pointer,
+    plant_step_law_row,
+    plant_step_row,
+    state_row,
+)
 from .run import Run, divergence_reason
+
+#: The frame of a run under a continuous-time law: what the stage cfunc reads, in order (each
+#: an int64: an address, a size or a code). FIRST is the stage row of the sample's first step.
+FRAME_FIELDS = (
+    "kind",
+    "n",
+    "ints",
+    "ints_size",
+    "reals",
+    "reals_size",
+    "memory",
+    "memory_size",
+    "requests",
+    "request_count",
+    "q_d",
+    "v_d",
+    "a_d",
+    "first",
+    "gravity",
+    "inverse_dynamics",
+    "regressor",
+    "model",
+    "row",
+    "state_size",
+)
+(
+    F_KIND,
+    F_N,
+    F_INTS,
+    F_INTS_SIZE,
+    F_REALS,
+    F_REALS_SIZE,
+    F_MEMORY,
+    F_MEMORY_SIZE,
+    F_REQUESTS,
+    F_REQUEST_COUNT,
+    F_Q_D,
+    F_V_D,
+    F_A_D,
+    F_FIRST,
+    F_GRAVITY,
+    F_INVERSE_DYNAMICS,
+    F_REGRESSOR,
+    F_MODEL,
+    F_ROW,
+    F_STATE_SIZE,
+) = range(len(FRAME_FIELDS))
+FRAME_SIZE = len(FRAME_FIELDS)
+#: Stage rows of the reference per plant step (see :func:`~pdrbf_pin.engine.run.stage_reference`).
+STAGES_PER_STEP = len(integrators.STAGE_NODES)
 
 
 @njit(cache=True)
@@ -51,6 +120,7 @@ def _run_row(
     plant: tuple[Any, ...],
     services: tuple[int, int, int, int],
     law: tuple[Any, ...],
+    continuous: tuple[Any, ...],
     reference: tuple[np.ndarray, ...],
     disturbance: np.ndarray,
     has_disturbance: bool,
@@ -64,8 +134,10 @@ def _run_row(
 ) -> None:
     """Samples first … stop - 1 of run b (all of them: 0 … N, unless the sensors' noise comes
     in blocks), or up to its divergence; see the module docstring."""
-    step_address, plant_address, integrator, h, substeps, max_speed = plant
+    step_address, law_step_address, actuators_address, plant_address = plant[:4]
+    integrator, h, substeps, max_speed = plant[4:]
     kind, ints, reals, memory, period, signal_width, requests = law
+    varies, state_at, state_size, frames, work, stage_law = continuous
     q_d, v_d, a_d, times = reference
     q, v, tau, applied = state
     saturating, limits = actuators
@@ -76,9 +148,23 @@ def _run_row(
     sensed, noise_start, noise, sensor, previous_q, estimate, measured_q, measured_v = sensing
     if speed_at[b] >= 0.0:  # stopped (diverged) in an earlier block
         return
+    # Borrowed views (the caller holds the arrays): the samples' slices count no references.
+    ints, reals, requests, limits = (
+        borrowed(ints),
+        borrowed(reals),
+        borrowed(requests),
+        borrowed(limits),
+    )
+    q_d, v_d, a_d, times = borrowed(q_d), borrowed(v_d), borrowed(a_d), borrowed(times)
+    q, v, tau, disturbance = borrowed(q), borrowed(v), borrowed(tau), borrowed(disturbance)
+    history_q, history_v, noise = borrowed(history_q), borrowed(history_v), borrowed(noise)
+    previous_q, estimate = borrowed(previous_q), borrowed(estimate)
+    measured_q, measured_v = borrowed(measured_q), borrowed(measured_v)
+    frames, work = borrowed(frames), borrowed(work)
     n = q.shape[1]
     samples = q_d.shape[0] - 1
-    q_b, v_b, tau_b, applied_b, memory_b = q[b], v[b], tau[b], applied[b], memory[b]
+    q_b, v_b, tau_b = q[b], v[b], tau[b]
+    applied_b, memory_b = borrowed(applied)[b], borrowed(memory)[b]
     for k in range(first, stop):
         if full:
             _log_state(b, k, q_b, v_b, logs)
@@ -108,11 +194,8 @@ def _run_row(
         if requests.shape[0]:
             _serve(b, services, requests, memory_b, q_m, v_m)
         law_torque(kind, ints, reals, memory_b, q_m, v_m, q_d[k], v_d[k], a_d[k], tau_b)
-        if saturating:  # what the plant receives, as std::min(std::max(τ, -τ̄), τ̄) there
-            for i in range(n):
-                low = -limits[b, i]
-                value = low if tau_b[i] < low else tau_b[i]
-                applied_b[i] = limits[b, i] if limits[b, i] < value else value
+        if saturating:  # what the plant receives: its actuators' (C++) saturation
+            actuators_row(actuators_address, plant_address, b, tau_b, applied_b)
         if full:
             _log_controls(b, k, tau_b, applied_b, memory_b, signal_width, saturating, logs)
         if streaming:
@@ -121,21 +204,40 @@ def _run_row(
         if k == samples:
             break
         window = disturbance[k * substeps : (k + 1) * substeps]
-        speed = plant_step_row(
-            step_address,
-            plant_address,
-            b,
-            q_b,
-            v_b,
-            tau_b,
-            window,
-            has_disturbance,
-            h,
-            substeps,
-            integrator,
-            applied_b,
-            False,
-        )
+        if varies:  # the law at every stage, its state z integrated with q, q̇
+            frames[b, F_FIRST] = k * substeps * STAGES_PER_STEP
+            speed = plant_step_law_row(
+                law_step_address,
+                plant_address,
+                b,
+                q_b,
+                v_b,
+                memory_b[state_at : state_at + state_size],
+                work[b],
+                window,
+                has_disturbance,
+                h,
+                substeps,
+                integrator,
+                stage_law,
+                frames[b],
+            )
+        else:  # the sample's torque held (already through the actuators when they clip)
+            speed = plant_step_row(
+                step_address,
+                plant_address,
+                b,
+                q_b,
+                v_b,
+                applied_b if saturating else tau_b,
+                window,
+                has_disturbance,
+                h,
+                substeps,
+                integrator,
+                applied_b,
+                False,
+            )
         if speed > max_speed:  # +inf when the state is not finite
             last[b], adaptation[b], speed_at[b] = k + 1, k + 1, speed
             if full:  # the diverged state, with the controls and signals it ran with
@@ -173,6 +275,71 @@ def _serve(
         else:
             out = memory_b[out_at : out_at + 10 * n * n]
             state_row(regressor_address, model, b, q_in, v_in, a_in, out)
+
+
+def _law_at_stage(context: Any, stage: int, q: Any, v: Any, z: Any, tau: Any, z_rate: Any) -> None:
+    """The stage callback of ``pdrbf_plant_step_law_row`` (C signature ``StageLaw`` of
+    ``_native.cpp``): τ (n,) and ż (p,) of a continuous-time law at the stage's state, for
+    the run whose frame (:data:`FRAME_FIELDS`) ``context`` points to; stage: the step's
+    stage row (STAGES_PER_STEP·sub-step + node) after the frame's FIRST."""
+    frame = carray(context, FRAME_SIZE, dtype=np.int64)
+    n, size = frame[F_N], frame[F_STATE_SIZE]
+    kind = frame[F_KIND]
+    ints = carray(int64_pointer(frame[F_INTS]), frame[F_INTS_SIZE])
+    reals = carray(float64_pointer(frame[F_REALS]), frame[F_REALS_SIZE])
+    memory_b = carray(float64_pointer(frame[F_MEMORY]), frame[F_MEMORY_SIZE])
+    requests = carray(int64_pointer(frame[F_REQUESTS]), (frame[F_REQUEST_COUNT], 5))
+    offset = (frame[F_FIRST] + stage) * n * 8  # the reference row, in bytes
+    q_d = carray(float64_pointer(frame[F_Q_D] + offset), n)
+    v_d = carray(float64_pointer(frame[F_V_D] + offset), n)
+    a_d = carray(float64_pointer(frame[F_A_D] + offset), n)
+    q_s, v_s = carray(q, n), carray(v, n)
+    law_prepare(kind, ints, reals, memory_b, q_s, v_s, q_d, v_d, a_d)
+    if requests.shape[0]:
+        services = (
+            frame[F_GRAVITY],
+            frame[F_INVERSE_DYNAMICS],
+            frame[F_REGRESSOR],
+            frame[F_MODEL],
+        )
+        _serve(frame[F_ROW], services, requests, memory_b, q_s, v_s)
+    law_rates(
+        kind,
+        ints,
+        reals,
+        memory_b,
+        carray(z, size),
+        q_s,
+        v_s,
+        q_d,
+        v_d,
+        a_d,
+        carray(tau, n),
+        carray(z_rate, size),
+    )
+
+
+_DOUBLES = types.CPointer(types.float64)
+#: :func:`_law_at_stage` as a C function (cached on disk like the loop), compiled on its first
+#: use (:func:`stage_law_address`), not at import.
+_STAGE_LAW = CFunc(
+    _law_at_stage,
+    sigutils.normalize_signature(
+        types.void(types.voidptr, types.int64, _DOUBLES, _DOUBLES, _DOUBLES, _DOUBLES, _DOUBLES)
+    ),
+    locals={},
+    options={},
+)
+_STAGE_LAW.enable_caching()
+
+
+def stage_law_address() -> int:
+    """The address of the stage callback, compiled (or loaded from the cache) once."""
+    if _STAGE_LAW.address is None:
+        _STAGE_LAW.compile()
+    address = _STAGE_LAW.address
+    assert address is not None
+    return int(address)
 
 
 @njit(cache=True, inline="always")
@@ -342,6 +509,47 @@ def _sensor_blocks(
         yield first, min(first + size, count), (True, first, noise, *sensors.kernel_arguments())
 
 
+def _continuous_arguments(
+    run: Run, law: Any, model: Any
+) -> tuple[tuple[Any, ...], tuple[np.ndarray, ...]]:
+    """The loop's arguments for a continuous-time law (placeholders for a discrete one): its
+    state's place in the memory, one frame and 5p doubles of scratch per run, the stage
+    callback's address; and the arrays the frames point into that the caller must keep
+    alive (with ``run`` and ``law``, which own the others)."""
+    from .. import _native
+
+    batch = run.batch
+    if not law.continuous:
+        frames = np.zeros((batch, FRAME_SIZE), np.int64)
+        return (False, 0, 0, frames, np.zeros((batch, 0)), 0), ()
+    assert run.stages is not None
+    if _native.ENTRY_POINTS["stage_nodes"] != STAGES_PER_STEP:
+        raise RuntimeError("pdrbf_pin._native disagrees on the stage nodes: rebuild it")
+    memory = run.controller.memory  # type: ignore[attr-defined]
+    entry = _native.ENTRY_POINTS
+    q_d, v_d, a_d = (np.ascontiguousarray(part, dtype=float) for part in run.stages)
+    frames = np.zeros((batch, FRAME_SIZE), dtype=np.int64)
+    frames[:, F_KIND], frames[:, F_N] = law.kind, run.n
+    frames[:, F_INTS], frames[:, F_INTS_SIZE] = law.ints.ctypes.data, law.ints.shape[0]
+    frames[:, F_REALS], frames[:, F_REALS_SIZE] = law.reals.ctypes.data, law.reals.shape[0]
+    frames[:, F_MEMORY] = memory.ctypes.data + np.arange(batch) * memory.strides[0]
+    frames[:, F_MEMORY_SIZE] = memory.shape[1]
+    frames[:, F_REQUESTS] = law.requests.ctypes.data
+    frames[:, F_REQUEST_COUNT] = law.requests.shape[0]
+    frames[:, F_Q_D], frames[:, F_V_D], frames[:, F_A_D] = (
+        part.ctypes.data for part in (q_d, v_d, a_d)
+    )
+    frames[:, F_GRAVITY] = entry["gravity_row"]
+    frames[:, F_INVERSE_DYNAMICS] = entry["inverse_dynamics_row"]
+    frames[:, F_REGRESSOR] = entry["regressor_row"]
+    frames[:, F_MODEL] = 0 if model is None else model.address
+    frames[:, F_ROW] = np.arange(batch)
+    frames[:, F_STATE_SIZE] = law.state[1]
+    work = np.zeros((batch, 5 * law.state[1]))
+    arguments = (True, law.state[0], law.state[1], frames, work, stage_law_address())
+    return arguments, (q_d, v_d, a_d)
+
+
 def run_compiled(run: Run) -> None:
     """Every sample of every run of ``run``, in one call of the compiled loop per block of
     samples (one block: all of them, unless the sensors are noisy); fills ``run``'s logs (with
@@ -367,9 +575,12 @@ def run_compiled(run: Run) -> None:
     stream = run.stream or MetricsStream(run.times[:1], run.q_d[:1], run.q, batch, None)
     delay = settings.delay_samples
     speed_at = np.full(batch, -1.0)  # the speed that stopped a run; < 0: none did
+    continuous, stage_rows = _continuous_arguments(run, law, model)
     arguments = (
         (
             entry["plant_step_row"],
+            entry["plant_step_law_row"],
+            entry["actuators_row"],
             run.plant.address,
             integrators.integrator(settings.integrator).code,
             float(settings.step),
@@ -391,6 +602,7 @@ def run_compiled(run: Run) -> None:
             law.signal_width,
             law.requests,
         ),
+        continuous,
         tuple(
             np.ascontiguousarray(part, dtype=float)
             for part in (run.q_d, run.v_d, run.a_d, run.times)
@@ -408,7 +620,7 @@ def run_compiled(run: Run) -> None:
         (logs is None, np.arange(batch, dtype=np.int64).reshape(batch, 1), stream.kernel_state()),
         (run.last, run.adaptation, speed_at),
     )
-    owners = (run.plant, model)
+    owners = (run.plant, model, law, controller.memory, stage_rows)
     for first, stop, sensing in _sensor_blocks(run.sensors, count, batch, n):
         run_blocks(batch, run.threads, first, stop, (*arguments, sensing, *rest), owners)
     controller.samples = int(run.adaptation.max())  # as the Python loop's commits count

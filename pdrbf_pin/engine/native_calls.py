@@ -119,6 +119,142 @@ def _plant_step_row(
     return signature, codegen
 
 
+def _plant_step_law_row(
+    typingctx: Any,
+    function: Any,
+    plant: Any,
+    row: Any,
+    q: Any,
+    v: Any,
+    z: Any,
+    work: Any,
+    disturbance: Any,
+    use_disturbance: Any,
+    h: Any,
+    substeps: Any,
+    integrator: Any,
+    law: Any,
+    context: Any,
+) -> Any:
+    """``pdrbf_plant_step_law_row``: q, v (n,) and a continuous-time law's state z (p,) of row
+    ``row`` advanced in place, the law (the cfunc at address ``law``, given the data pointer
+    of ``context``, an int64 array) evaluated at every stage; ``work`` (5p,) is its scratch.
+    Returns the speed as :func:`_plant_step_row` (+inf also for a non-finite z)."""
+    _contiguous_float64(q=q, v=v, z=z, work=work, disturbance=disturbance)
+    if not (isinstance(context, types.Array) and context.dtype == types.int64):
+        raise TypingError(f"context: expected an int64 array, got {context}")
+    signature = types.float64(
+        types.int64,
+        types.int64,
+        types.int64,
+        q,
+        v,
+        z,
+        work,
+        disturbance,
+        types.boolean,
+        types.float64,
+        types.int64,
+        types.int64,
+        types.int64,
+        context,
+    )
+
+    def codegen(context_: Any, builder: Any, sig: Any, args: Any) -> Any:
+        address, plant_address, row_index, q_v, v_v, z_v, work_v, dist_v, dist_on = args[:9]
+        h_v, substeps_v, integrator_v, law_address, frame_v = args[9:]
+        arrays = sig.args
+        null = ir.Constant(_DOUBLE_POINTER, None)
+        dist_pointer = builder.select(dist_on, _data(context_, builder, arrays[7], dist_v), null)
+        z_struct = cgutils.create_struct_proxy(arrays[5])(context_, builder, value=z_v)
+        frame = cgutils.create_struct_proxy(arrays[13])(context_, builder, value=frame_v)
+        function_type = ir.FunctionType(
+            _DOUBLE,
+            [
+                _POINTER,
+                _INT64,
+                _DOUBLE_POINTER,
+                _DOUBLE_POINTER,
+                _DOUBLE_POINTER,
+                _INT64,
+                _DOUBLE_POINTER,
+                _DOUBLE_POINTER,
+                _DOUBLE,
+                _INT64,
+                _INT64,
+                _POINTER,
+                _POINTER,
+            ],
+        )
+        callee = builder.inttoptr(address, function_type.as_pointer())
+        return builder.call(
+            callee,
+            [
+                builder.inttoptr(plant_address, _POINTER),
+                row_index,
+                _data(context_, builder, arrays[3], q_v),
+                _data(context_, builder, arrays[4], v_v),
+                _data(context_, builder, arrays[5], z_v),
+                z_struct.nitems,
+                _data(context_, builder, arrays[6], work_v),
+                dist_pointer,
+                h_v,
+                substeps_v,
+                integrator_v,
+                builder.inttoptr(law_address, _POINTER),
+                builder.bitcast(frame.data, _POINTER),
+            ],
+        )
+
+    return signature, codegen
+
+
+def _actuators_row(typingctx: Any, function: Any, plant: Any, row: Any, tau: Any, out: Any) -> Any:
+    """``pdrbf_actuators_row``: out (n,) = tau (n,) through row ``row``'s actuators (the
+    plant's saturation)."""
+    _contiguous_float64(tau=tau, out=out)
+    signature = types.void(types.int64, types.int64, types.int64, tau, out)
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        address, plant_address, row_index, tau_v, out_v = args
+        function_type = ir.FunctionType(
+            ir.VoidType(), [_POINTER, _INT64, _DOUBLE_POINTER, _DOUBLE_POINTER]
+        )
+        callee = builder.inttoptr(address, function_type.as_pointer())
+        builder.call(
+            callee,
+            [
+                builder.inttoptr(plant_address, _POINTER),
+                row_index,
+                _data(context, builder, sig.args[3], tau_v),
+                _data(context, builder, sig.args[4], out_v),
+            ],
+        )
+        return context.get_dummy_value()
+
+    return signature, codegen
+
+
+def _float64_pointer(typingctx: Any, address: Any) -> Any:
+    """The address (an int64) as a ``double*``, for ``numba.carray`` in a cfunc."""
+    signature = types.CPointer(types.float64)(types.int64)
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        return builder.inttoptr(args[0], _DOUBLE_POINTER)
+
+    return signature, codegen
+
+
+def _int64_pointer(typingctx: Any, address: Any) -> Any:
+    """The address (an int64) as an ``int64_t*``, for ``numba.carray`` in a cfunc."""
+    signature = types.CPointer(types.int64)(types.int64)
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        return builder.inttoptr(args[0], _INT64.as_pointer())
+
+    return signature, codegen
+
+
 def _gravity_row(typingctx: Any, function: Any, model: Any, row: Any, q: Any, out: Any) -> Any:
     """``pdrbf_gravity_row``: out (n,) = Ĝ(q) of the model's row ``row``."""
     _contiguous_float64(q=q, out=out)
@@ -177,6 +313,19 @@ def _state_row(
 
 #: The intrinsic (callable from numba only); see :func:`_plant_step_row`.
 plant_step_row: Any = intrinsic(_plant_step_row)
+
+
+#: The intrinsic (callable from numba only); see :func:`_plant_step_law_row`.
+plant_step_law_row: Any = intrinsic(_plant_step_law_row)
+
+
+#: The intrinsic (callable from numba only); see :func:`_actuators_row`.
+actuators_row: Any = intrinsic(_actuators_row)
+
+
+#: The intrinsics (callable from numba only); see :func:`_float64_pointer`.
+float64_pointer: Any = intrinsic(_float64_pointer)
+int64_pointer: Any = intrinsic(_int64_pointer)
 
 
 #: The intrinsic (callable from numba only); see :func:`_gravity_row`.

@@ -27,9 +27,11 @@ MODULES = (
     "pdrbf_pin.laws.pid",
     "pdrbf_pin.laws.ctc",
     "pdrbf_pin.laws.adaptive",
+    "pdrbf_pin.laws.filtered",
     "pdrbf_pin.sensing",
     "pdrbf_pin.metrics",
     "pdrbf_pin.engine.native_calls",
+    "pdrbf_pin.engine.borrow",
     "pdrbf_pin.engine.compiled",
 )
 STAMP = "pdrbf-kernels.sha256"
@@ -57,12 +59,19 @@ def digest() -> str:
 
 
 def _cached_functions() -> list[object]:
+    """The modules' own cached numba functions: their dispatchers (``py_func``) and cfuncs
+    (``__wrapped__``)."""
     return [
         value
         for module in _modules()
         for value in vars(module).values()
         if getattr(value, "_cache", None) is not None
-        and getattr(value, "__module__", None) == module.__name__
+        and getattr(
+            getattr(value, "py_func", None) or getattr(value, "__wrapped__", None),
+            "__module__",
+            None,
+        )
+        == module.__name__
     ]
 
 

@@ -13,7 +13,6 @@ from numba import njit
 from .. import integrators
 from ..controllers.base import ContinuousController
 from ..plant import PlantBatch
-from ..references import Reference
 from .run import Run, divergence_reason
 
 
@@ -43,52 +42,58 @@ def _flat_log(log: np.ndarray) -> np.ndarray:
 class _ContinuousPlant:
     """[q, q̇, z] of B runs advanced together: the law is evaluated at every integrator stage.
 
-    Used for a :class:`ContinuousController`, whose state z is integrated with the plant.
+    Used for a :class:`ContinuousController`, whose state z is integrated with the plant by
+    the numpy stepper of the integrator (:mod:`pdrbf_pin.integrators`); the reference at each
+    stage is the row of :func:`~pdrbf_pin.engine.run.stage_reference` the compiled loop reads.
     """
 
     def __init__(
         self,
         plant: PlantBatch,
         controller: ContinuousController,
-        reference: Reference,
+        stages: tuple[np.ndarray, np.ndarray, np.ndarray],
         h: float,
         integrator: str,
-        limits: np.ndarray | None = None,
+        saturation: bool,
     ):
-        self.plant, self.controller, self.reference = plant, controller, reference
-        self.limits = limits  # effort limits [N·m] (B, n) when the actuators saturate
-        self.h, self.integrator = h, integrator
-        self._acceleration = np.zeros((plant.batch, plant.n))
+        self.plant, self.controller, self.stages = plant, controller, stages
+        self.saturation = saturation  # whether the plant's actuators clip the law's torque
+        self.h, self.integrator = h, integrators.integrator(integrator)
+        self._evaluations = 0  # the slope evaluations of the current step
 
     def _slopes(
-        self, disturbance: np.ndarray, alive: np.ndarray, x: tuple[np.ndarray, ...]
+        self, first: int, disturbance: np.ndarray, alive: np.ndarray, x: tuple[np.ndarray, ...]
     ) -> tuple[np.ndarray, ...]:
-        q, v, z = (np.ascontiguousarray(part) for part in x[:3])
-        q_d, v_d, a_d = self.reference.at(float(x[3]))
+        q, v, z = (np.ascontiguousarray(part) for part in x)
+        row = first + self.integrator.stages[self._evaluations]
+        self._evaluations += 1
+        q_d, v_d, a_d = (values[row] for values in self.stages)
         tau, z_dot = self.controller.evaluate_batch(q, v, q_d, v_d, a_d, z)
-        if self.limits is not None:
-            tau = np.clip(tau, -self.limits, self.limits)
+        if self.saturation:
+            tau = self.plant.actuate(np.ascontiguousarray(tau, dtype=float), np.empty_like(q))
         acceleration = np.zeros_like(v)
         effort = np.ascontiguousarray(tau + disturbance)
         self.plant.accelerations(q, v, effort, alive, acceleration)
-        return v, acceleration, z_dot, np.array(1.0)
+        return v, acceleration, z_dot
 
     def advance(
         self,
-        t: float,
+        step: int,
         q: np.ndarray,
         v: np.ndarray,
         disturbance: np.ndarray,
         alive: np.ndarray,
         speed: np.ndarray,
     ) -> None:
-        """One plant step from time t [s]: q, q̇ and the controller's z in place; ``speed`` out."""
+        """Plant step number ``step`` (k·m + sub): q, q̇ and the controller's z in place;
+        ``speed`` out."""
         z = self.controller.batch_state
-        integrate = integrators.integrator(self.integrator).step
-        new = integrate(
-            lambda x: self._slopes(disturbance, alive, x), (q, v, z, np.array(t)), self.h
+        first = step * len(integrators.STAGE_NODES)
+        self._evaluations = 0
+        new = self.integrator.step(
+            lambda x: self._slopes(first, disturbance, alive, x), (q, v, z), self.h
         )
-        for target, value in zip((q, v, z), new[:3], strict=True):
+        for target, value in zip((q, v, z), new, strict=True):
             target[alive] = value[alive]
         self.controller.store_state()
         finite = np.isfinite(q).all(axis=1) & np.isfinite(v).all(axis=1)
@@ -104,7 +109,7 @@ def run_python(run: Run) -> None:
     controller, settings, stream, logs = run.controller, run.settings, run.stream, run.logs
     batch, n, count = run.batch, run.n, run.count
     samples, substeps, h = settings.samples, settings.substeps, settings.step
-    q, v, applied, limits, sensors = run.q, run.v, run.applied, run.limits, run.sensors
+    q, v, applied, sensors = run.q, run.v, run.applied, run.sensors
     saturation, last, adaptation, reasons = run.saturation, run.last, run.adaptation, run.reasons
     delay = settings.delay_samples
     history_q = np.zeros((delay + 1, batch, n))
@@ -114,18 +119,10 @@ def run_python(run: Run) -> None:
     frozen: dict[int, tuple[np.ndarray, ...]] = {}  # a diverged run's last sample
     speed = np.zeros(batch)
     max_speed, integrator = settings.max_speed, settings.integrator
-    stepper = (
-        _ContinuousPlant(
-            run.plant,
-            controller,
-            run.reference,
-            h,
-            integrator,
-            limits if saturation else None,
-        )
-        if isinstance(controller, ContinuousController)
-        else None
-    )
+    stepper = None
+    if isinstance(controller, ContinuousController):
+        assert run.stages is not None
+        stepper = _ContinuousPlant(run.plant, controller, run.stages, h, integrator, saturation)
     compute, commit = controller._torque_batch, controller.commit
     step = run.plant.step
     signal_items = list(controller.batch_signals.items())
@@ -164,7 +161,7 @@ def run_python(run: Run) -> None:
             tau = compute(measured_q, measured_v, *references[k])
         received = tau
         if saturation:  # the actuators: what the plant receives
-            received = np.clip(tau, -limits, limits, out=applied)
+            received = run.plant.actuate(np.ascontiguousarray(tau, dtype=float), applied)
         if logs is not None:
             log_signals(k, (tau, *sources), series)
         else:
@@ -177,7 +174,7 @@ def run_python(run: Run) -> None:
             zero = np.zeros(n)
             for sub in range(substeps):
                 pushed = zero if window is None else window[sub]
-                stepper.advance(float(run.times[k]) + sub * h, q, v, pushed, alive, speed)
+                stepper.advance(k * substeps + sub, q, v, pushed, alive, speed)
             fast = int(np.count_nonzero(alive & (speed > max_speed)))
         else:
             fast = step(q, v, received, window, h, substeps, integrator, alive, speed, max_speed)

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..controllers.base import ContinuousController, Controller, ProgrammedController
+from .. import integrators
+from ..controllers.base import Controller, ProgrammedController
 from ..metrics import MetricsStream
 from ..plant import PlantBatch
 from ..references import Reference
@@ -66,6 +67,8 @@ class Run:
         last, adaptation: Each run's last sample and adaptation count ``(B,)``;
             ``reasons``: why a run diverged (``None``: it did not).
         threads: Threads the loop may use (results do not depend on it).
+        stages: A continuous-time law's reference at every integrator stage (see
+            :func:`stage_reference`); ``None`` for a discrete-time law.
     """
 
     settings: SimulationSettings
@@ -90,6 +93,7 @@ class Run:
     adaptation: np.ndarray
     reasons: list[str | None]
     threads: int
+    stages: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def batch(self) -> int:
@@ -105,6 +109,19 @@ class Run:
         return int(self.times.shape[0])
 
 
+def stage_reference(
+    reference: Reference, times: np.ndarray, substeps: int, h: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(q_d, q̇_d, q̈_d) at every stage time of every plant step, each ``(N·m·S, n)`` for N
+    samples, m sub-steps of h [s] and the S = ``len(integrators.STAGE_NODES)`` stage times of
+    a step: row ``(k·m + sub)·S + node`` is at t_k + sub·h + STAGE_NODES[node]·h [s], where
+    both loops evaluate a continuous-time law (the same rows, so the same bits)."""
+    starts = times[:-1, None] + np.arange(substeps)[None, :] * h  # (N, m)
+    nodes = np.asarray(integrators.STAGE_NODES) * h
+    q_d, v_d, a_d = reference.evaluate((starts[:, :, None] + nodes).ravel())
+    return q_d, v_d, a_d
+
+
 def divergence_reason(speed: float, max_speed: float) -> str:
     """Why a run stopped, from its speed after the step (+inf: a non-finite state)."""
     if math.isfinite(speed):
@@ -116,8 +133,6 @@ def why_not_compiled(run: Run) -> str | None:
     """Why the compiled loop cannot run ``run`` (``None``: it can)."""
     if not run.plant.native:
         return "the plant step is the numpy fallback (see pdrbf_pin.plant.native_status())"
-    if isinstance(run.controller, ContinuousController):
-        return "a continuous-time law is integrated with the plant"
     if not isinstance(run.controller, ProgrammedController):
         return f"{type(run.controller).__name__} is a Python law (it runs in the Python loop)"
     overridden = _overridden_outside_the_toolkit(type(run.controller))
@@ -128,14 +143,23 @@ def why_not_compiled(run: Run) -> str | None:
 
 #: The sample's methods a built-in law's adapter may not have replaced by a user's subclass
 #: for the compiled loop to run it (it runs the law's kernels, not these methods).
-_SAMPLE_METHODS = ("compute", "commit", "step", "_torque_batch", "_adapt_batch", "_torque")
+_SAMPLE_METHODS = (
+    "compute",
+    "commit",
+    "step",
+    "_torque_batch",
+    "_adapt_batch",
+    "_torque",
+    "evaluate",
+    "evaluate_batch",
+)
 
 
 def _overridden_outside_the_toolkit(cls: type) -> list[str]:
     """The sample methods of ``cls`` defined by a class outside ``pdrbf_pin``."""
     names = []
     for name in _SAMPLE_METHODS:
-        owner = next(klass for klass in cls.__mro__ if name in vars(klass))
-        if not owner.__module__.startswith("pdrbf_pin."):
+        owner = next((klass for klass in cls.__mro__ if name in vars(klass)), None)
+        if owner is not None and not owner.__module__.startswith("pdrbf_pin."):
             names.append(name)
     return names

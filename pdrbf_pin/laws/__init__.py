@@ -21,11 +21,13 @@ from .adaptive import (
     slotine_li_torque,
 )
 from .ctc import ctc_prepare, ctc_torque
+from .filtered import filtered_rbf_rates, filtered_rbf_torque
 from .pd import pd_torque
 from .pid import pid_torque, pid_update
 from .program import (
     LAW_ADAPTIVE_GRAVITY,
     LAW_CTC,
+    LAW_FILTERED_RBF,
     LAW_PD,
     LAW_PDG,
     LAW_PID,
@@ -44,9 +46,11 @@ __all__ = [
     "ProgramBuilder",
     "Signal",
     "law_prepare",
+    "law_rates",
     "law_torque",
     "law_update",
     "prepare_rows",
+    "rates_rows",
     "torque_rows",
     "update_rows",
 ]
@@ -79,6 +83,29 @@ def law_torque(
         adaptive_gravity_torque(ints, reals, memory, q, v, q_d, v_d, tau)
     elif kind == LAW_SLOTINE_LI:
         slotine_li_torque(ints, reals, memory, tau)
+    elif kind == LAW_FILTERED_RBF:
+        filtered_rbf_torque(ints, reals, memory, q, v, q_d, v_d, tau)
+
+
+@njit(cache=True, inline="always")
+def law_rates(
+    kind: int,
+    ints: np.ndarray,
+    reals: np.ndarray,
+    memory: np.ndarray,
+    z: np.ndarray,
+    q: np.ndarray,
+    v: np.ndarray,
+    q_d: np.ndarray,
+    v_d: np.ndarray,
+    a_d: np.ndarray,
+    tau: np.ndarray,
+    z_rate: np.ndarray,
+) -> None:
+    """A continuous-time law at an integrator stage: τ (n,) [N·m] and ż (p,) at the state
+    q, v (n,), z (p,) and the reference there; its model requests already served."""
+    if kind == LAW_FILTERED_RBF:
+        filtered_rbf_rates(ints, reals, memory, z, q, v, q_d, v_d, tau, z_rate)
 
 
 @njit(cache=True, inline="always")
@@ -130,6 +157,27 @@ def torque_rows(
     """:func:`law_torque` for each run: memory (B, w), q, v, tau (B, n); the reference (n,)."""
     for b in range(q.shape[0]):
         law_torque(kind, ints, reals, memory[b], q[b], v[b], q_d, v_d, a_d, tau[b])
+
+
+@njit(cache=True, inline="always")
+def rates_rows(
+    kind: int,
+    ints: np.ndarray,
+    reals: np.ndarray,
+    memory: np.ndarray,
+    z: np.ndarray,
+    q: np.ndarray,
+    v: np.ndarray,
+    q_d: np.ndarray,
+    v_d: np.ndarray,
+    a_d: np.ndarray,
+    tau: np.ndarray,
+    z_rate: np.ndarray,
+) -> None:
+    """:func:`law_rates` for each run: memory (B, w), z, z_rate (B, p), q, v, tau (B, n);
+    the reference (n,)."""
+    for b in range(q.shape[0]):
+        law_rates(kind, ints, reals, memory[b], z[b], q[b], v[b], q_d, v_d, a_d, tau[b], z_rate[b])
 
 
 @njit(cache=True, inline="always")

@@ -9,7 +9,10 @@ A law is pure functions over explicit arrays (see :mod:`pdrbf_pin.laws`):
 * ``torque(ints, reals, memory[b], q_m, v_m, q_d, v_d, a_d, tau)``: the torque of this sample
   from the measurement and the reference; writes its signals into ``memory[b]``;
 * ``update(ints, reals, memory[b], period)``: the adaptation after the sample, with the
-  engine's control period T_c [s].
+  engine's control period T_c [s];
+* or, for a continuous-time law, ``rates(ints, reals, memory[b], z, q, v, q_d, v_d, a_d, tau,
+  z_rate)``: τ and ż at an integrator stage's state. Its state z is a part of the memory
+  (:attr:`LawProgram.state`), which the plant's integrator advances with q and q̇.
 
 ``memory[b]`` is laid out as [signals | state | scratch]: its first :attr:`signal_width`
 entries are the logged signals (τ_PD, Ĝ, τ_NN, W, ...), named by :attr:`signals`.
@@ -39,6 +42,7 @@ LAW_PIDG = 5
 LAW_CTC = 6
 LAW_ADAPTIVE_GRAVITY = 7
 LAW_SLOTINE_LI = 8
+LAW_FILTERED_RBF = 9
 
 #: The model services of a request: Ĝ(q) (n,), RNEA(q, v, a) (n,), regressor Y(q, v, a)
 #: (n·10n,), all of the nominal model, without damping.
@@ -79,6 +83,8 @@ class LawProgram:
             :data:`MEASURED` (-1) also where Ĝ has no v or a) and of the output.
         nominal: The model the requests evaluate (``ArmModel``), when there are any.
         uses_period: Whether the update steps by the control period T_c.
+        state: (offset, size) in the memory of a continuous-time law's state z; size 0: the
+            law is discrete-time.
     """
 
     kind: int
@@ -89,6 +95,12 @@ class LawProgram:
     requests: np.ndarray
     nominal: Any = None
     uses_period: bool = False
+    state: tuple[int, int] = (0, 0)
+
+    @property
+    def continuous(self) -> bool:
+        """Whether the law is continuous-time (its state integrated with the plant)."""
+        return self.state[1] > 0
 
     @property
     def signal_width(self) -> int:
@@ -169,14 +181,20 @@ class ProgramBuilder:
             raise ValueError("RNEA and the regressor need an acceleration part (a)")
         self._requests.append((service, q, v, a, out))
 
-    def build(self, nominal: Any = None, *, uses_period: bool = False) -> LawProgram:
+    def build(
+        self, nominal: Any = None, *, uses_period: bool = False, state: int | None = None
+    ) -> LawProgram:
         """The program; ``nominal``: the model of its requests; ``uses_period``: the update
-        steps by T_c."""
+        steps by T_c; ``state``: the slot of the memory part that is a continuous-time law's
+        state z."""
         ordered = [part for part in self._parts if part[4]]
         ordered += [part for part in self._parts if not part[4]]
         chunks, signals, offset = [], [], 0
+        state_part = (0, 0)
         for slot, name, shape, initial, is_signal in ordered:
             size = int(np.prod(shape))
+            if slot == state:
+                state_part = (offset, size)
             chunks.append(np.zeros(size) if initial is None else initial.ravel())
             self._ints[slot] = offset
             if is_signal:
@@ -200,4 +218,5 @@ class ProgramBuilder:
             requests=requests,
             nominal=nominal,
             uses_period=uses_period,
+            state=state_part,
         )
