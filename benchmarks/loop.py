@@ -16,7 +16,11 @@ control sample), staggered steps:
 Prints one JSON line per arm: ``single_over_floor``, ``batch64_1thread_over_floor``,
 ``batch1024_1thread_over_floor`` (loop / floor at the same B), the same three over
 ``native_step.py``'s figure (``..._over_native_step``), ``batch1024_2thread_speedup``
-(1-thread time / 2-thread time), UR5's keys prefixed ``ur5_``; best of ``--repeat``.
+(1-thread time / 2-thread time), and ``batch64_setup_ms``, the fixed cost of one ``simulate``
+call of 64 runs (a horizon of one sample: building the plants' and the nominal model's rows,
+the metrics); UR5's keys prefixed ``ur5_``. Each ratio's two sides are measured alternately,
+``--repeat`` times each, and the best of each side is kept, so that a slow spell of a shared
+machine weighs on both sides alike.
 
     python benchmarks/loop.py [--repeat 3] [--seconds 20] [--batch-seconds 0.5]
 """
@@ -25,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +43,17 @@ from pdrbf_pin.simulation import SimulationSettings, simulate
 
 URDF = Path(__file__).resolve().parent.parent / "urdf" / "arm2dof.urdf"
 PERIOD = 1e-3  # [s]
+
+
+def paired(
+    first: Callable[[], float], second: Callable[[], float], repeat: int
+) -> tuple[float, float]:
+    """The best of ``repeat`` runs of each of two measurements, taken alternately."""
+    firsts, seconds = [], []
+    for _ in range(repeat):
+        firsts.append(first())
+        seconds.append(second())
+    return min(firsts), min(seconds)
 
 
 def floor_us(arm: ArmModel, batch: int, steps: int, repeat: int) -> float:
@@ -97,15 +113,27 @@ def measure(
 ) -> dict[str, float]:
     steps = round(args.seconds / PERIOD)
     batch_steps = round(args.batch_seconds / PERIOD)
-    floor = {
-        batch: floor_us(arm, batch, steps if batch == 1 else batch_steps, args.repeat)
-        for batch in (1, 64, 1024)
-    }
+    floor: dict[int, float] = {}
+    loop: dict[int, float] = {}
+    for batch in (1, 64, 1024):
+        seconds = args.seconds if batch == 1 else args.batch_seconds
+        sub_steps = steps if batch == 1 else batch_steps
+
+        def plant_alone(b: int = batch, m: int = sub_steps) -> float:
+            return floor_us(arm, b, m, 1)
+
+        def whole_loop(b: int = batch, s: float = seconds) -> float:
+            return loop_us(arm, gains, b, s, 1, 1)
+
+        floor[batch], loop[batch] = paired(plant_alone, whole_loop, args.repeat)
     per_call = {batch: step_us(arm, batch, True, 1, 20000, args.repeat) for batch in (1, 64, 1024)}
-    single = loop_us(arm, gains, 1, args.seconds, 1, args.repeat)
-    b64 = loop_us(arm, gains, 64, args.batch_seconds, 1, args.repeat)
-    b1024 = loop_us(arm, gains, 1024, args.batch_seconds, 1, args.repeat)
-    b1024_2 = loop_us(arm, gains, 1024, args.batch_seconds, 2, args.repeat)
+    single, b64, b1024 = loop[1], loop[64], loop[1024]
+    b1024_1, b1024_2 = paired(
+        lambda: loop_us(arm, gains, 1024, args.batch_seconds, 1, 1),
+        lambda: loop_us(arm, gains, 1024, args.batch_seconds, 2, 1),
+        args.repeat,
+    )
+    setup = loop_us(arm, gains, 64, PERIOD, 1, args.repeat) * 64 * 1e-3  # µs/run-step → ms
     figures = {
         "floor_us_per_run_step": floor[1],
         "single_us_per_step": single,
@@ -119,7 +147,8 @@ def measure(
         "single_over_native_step": single / per_call[1],
         "batch64_1thread_over_native_step": b64 / per_call[64],
         "batch1024_1thread_over_native_step": b1024 / per_call[1024],
-        "batch1024_2thread_speedup": b1024 / b1024_2,
+        "batch1024_2thread_speedup": b1024_1 / b1024_2,
+        "batch64_setup_ms": setup,
     }
     return {key: round(value, 4) for key, value in figures.items()}
 

@@ -371,13 +371,20 @@ class ProgrammedController(Controller):
                 model.regressor(part(0, q_at), part(1, v_at), part(2, a_at), out)
             memory[:, out_at : out_at + out[0].size] = out.reshape(q.shape[0], -1)
 
-    def _torque_batch(
+    def _prepare(
         self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
-    ) -> np.ndarray:
+    ) -> None:
+        """Every run's ``prepare``, then its model requests."""
         law = self._law
         prepare_rows(law.kind, law.ints, law.reals, self.memory, q, v, q_d, v_d, a_d)
         if self._model is not None:
             self._serve(q, v)
+
+    def _torque_batch(
+        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
+    ) -> np.ndarray:
+        law = self._law
+        self._prepare(q, v, q_d, v_d, a_d)
         tau = np.empty((q.shape[0], self.n))
         torque_rows(law.kind, law.ints, law.reals, self.memory, q, v, q_d, v_d, a_d, tau)
         return tau
@@ -534,9 +541,7 @@ class ProgrammedContinuousController(ProgrammedController, ContinuousController)
     ) -> tuple[np.ndarray, np.ndarray]:
         law = self._law
         q, v = np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(v, dtype=float)
-        prepare_rows(law.kind, law.ints, law.reals, self.memory, q, v, q_d, v_d, a_d)
-        if self._model is not None:
-            self._serve(q, v)
+        self._prepare(q, v, q_d, v_d, a_d)
         tau = np.empty((q.shape[0], self.n))
         rate = np.empty((q.shape[0], law.state[1]))
         z = np.ascontiguousarray(state, dtype=float)

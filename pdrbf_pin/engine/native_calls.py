@@ -209,32 +209,6 @@ def _plant_step_law_row(
     return signature, codegen
 
 
-def _actuators_row(typingctx: Any, function: Any, plant: Any, row: Any, tau: Any, out: Any) -> Any:
-    """``pdrbf_actuators_row``: out (n,) = tau (n,) through row ``row``'s actuators (the
-    plant's saturation)."""
-    _contiguous_float64(tau=tau, out=out)
-    signature = types.void(types.int64, types.int64, types.int64, tau, out)
-
-    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
-        address, plant_address, row_index, tau_v, out_v = args
-        function_type = ir.FunctionType(
-            ir.VoidType(), [_POINTER, _INT64, _DOUBLE_POINTER, _DOUBLE_POINTER]
-        )
-        callee = builder.inttoptr(address, function_type.as_pointer())
-        builder.call(
-            callee,
-            [
-                builder.inttoptr(plant_address, _POINTER),
-                row_index,
-                _data(context, builder, sig.args[3], tau_v),
-                _data(context, builder, sig.args[4], out_v),
-            ],
-        )
-        return context.get_dummy_value()
-
-    return signature, codegen
-
-
 def _float64_pointer(typingctx: Any, address: Any) -> Any:
     """The address (an int64) as a ``double*``, for ``numba.carray`` in a cfunc."""
     signature = types.CPointer(types.float64)(types.int64)
@@ -255,8 +229,10 @@ def _int64_pointer(typingctx: Any, address: Any) -> Any:
     return signature, codegen
 
 
-def _gravity_row(typingctx: Any, function: Any, model: Any, row: Any, q: Any, out: Any) -> Any:
-    """``pdrbf_gravity_row``: out (n,) = Ĝ(q) of the model's row ``row``."""
+def _row_map(typingctx: Any, function: Any, model: Any, row: Any, q: Any, out: Any) -> Any:
+    """An entry point ``void(void* object, int64 row, const double* x, double* out)`` of the
+    object's row ``row``: ``pdrbf_gravity_row`` (out (n,) = Ĝ(q) of a model) or
+    ``pdrbf_actuators_row`` (out (n,) = τ through a plant's actuators)."""
     _contiguous_float64(q=q, out=out)
     signature = types.void(types.int64, types.int64, types.int64, q, out)
 
@@ -319,17 +295,14 @@ plant_step_row: Any = intrinsic(_plant_step_row)
 plant_step_law_row: Any = intrinsic(_plant_step_law_row)
 
 
-#: The intrinsic (callable from numba only); see :func:`_actuators_row`.
-actuators_row: Any = intrinsic(_actuators_row)
-
-
 #: The intrinsics (callable from numba only); see :func:`_float64_pointer`.
 float64_pointer: Any = intrinsic(_float64_pointer)
 int64_pointer: Any = intrinsic(_int64_pointer)
 
 
-#: The intrinsic (callable from numba only); see :func:`_gravity_row`.
-gravity_row: Any = intrinsic(_gravity_row)
+#: The intrinsics (callable from numba only); see :func:`_row_map`.
+gravity_row: Any = intrinsic(_row_map)
+actuators_row: Any = gravity_row
 
 
 #: The intrinsic (callable from numba only); see :func:`_state_row`.
