@@ -1198,12 +1198,13 @@ PYBIND11_MODULE(_native, m)
   entry_points["plant_step_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_plant_step_row);
   entry_points["plant_step_law_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_plant_step_law_row);
   entry_points["actuators_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_actuators_row);
-  entry_points["stage_nodes"] = kStageNodes;
   entry_points["gravity_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_gravity_row);
   entry_points["inverse_dynamics_row"] =
     reinterpret_cast<std::uintptr_t>(&pdrbf_inverse_dynamics_row);
   entry_points["regressor_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_regressor_row);
   m.attr("ENTRY_POINTS") = entry_points;
+  // The stage rows per plant step a continuous-time law's callback is given (its `stage`).
+  m.attr("STAGE_NODES") = kStageNodes;
 
   py::class_<PlantBatch>(m, "PlantBatch")
     .def(

@@ -12,6 +12,8 @@ BOOST_VERSION: int
 WITH_COLLISION: bool
 #: Addresses of the C entry points the compiled loop calls (pdrbf_pin.engine.native_calls).
 ENTRY_POINTS: dict[str, int]
+#: Stage rows per plant step of a continuous-time law's callback (integrators.STAGE_NODES).
+STAGE_NODES: int
 
 class PlantBatch:
     def __init__(

@@ -25,7 +25,13 @@ import pinocchio as pin
 import pytest
 
 from pdrbf_pin import plant
-from pdrbf_pin.controllers import PAPER_KD, PAPER_KP, PDGravityController, RBFNNController
+from pdrbf_pin.controllers import (
+    PAPER_KD,
+    PAPER_KP,
+    FilteredRBFController,
+    PDGravityController,
+    RBFNNController,
+)
 from pdrbf_pin.model import ArmModel
 from pdrbf_pin.references import StepReference
 from pdrbf_pin.simulation import SimulationSettings, simulate
@@ -909,16 +915,20 @@ def plants(paper: ArmModel) -> list[ArmModel]:
 
 
 @pytest.mark.parametrize("log", ["full", "metrics"])
-@pytest.mark.parametrize("law", ["rbfnn", "pdg"])
+@pytest.mark.parametrize("law", ["rbfnn", "pdg", "filtered"])
 def test_compiled_loop_equals_python_loop(
     plants: list[ArmModel], paper: ArmModel, law: str, log: str
 ) -> None:
-    """The compiled loop calls pdrbf_plant_step_row and pdrbf_gravity_row through
-    ENTRY_POINTS with PlantBatch.address and ModelBatch.address, on 2 threads."""
+    """The compiled loop calls pdrbf_plant_step_row (or, for the continuous-time law,
+    pdrbf_plant_step_law_row, which calls the law's cfunc back at every stage) and
+    pdrbf_gravity_row through ENTRY_POINTS with PlantBatch.address and ModelBatch.address,
+    on 2 threads."""
 
     def controller():
         if law == "rbfnn":
             return RBFNNController(paper, PAPER_KP, PAPER_KD)
+        if law == "filtered":
+            return FilteredRBFController(paper, [16.0, 20.0], [3.0, 1.0], gamma=20.0)
         return PDGravityController(paper, PAPER_KP, PAPER_KD)
 
     settings = SimulationSettings(0.5, 1e-3)

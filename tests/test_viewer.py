@@ -247,10 +247,21 @@ def free_port() -> int:
         return probe.getsockname()[1]
 
 
-def wait_for_url(process) -> str:
-    line = process.stdout.readline()
+def serve(results_dir, attempts: int = 3):
+    """``pdrbf view`` on a free port: (process, port, url). A port found free can be taken by
+    another process before the viewer binds it; the viewer then exits saying so, and a new
+    port is tried."""
+    for attempt in range(attempts):
+        port = free_port()
+        process = cli(str(results_dir), "--port", str(port), "--loop", "--no-wait")
+        line = process.stdout.readline()
+        if line or attempt == attempts - 1:
+            break
+        error = process.stderr.read()
+        process.wait(timeout=30)
+        assert "Address already in use" in error, error
     assert line.startswith("meshcat viewer: http://127.0.0.1:"), line + process.stderr.read()
-    return line.split(": ", 1)[1].strip()
+    return process, port, line.split(": ", 1)[1].strip()
 
 
 def wait_until(condition, timeout: float, poll: float = 0.05) -> bool:
@@ -264,10 +275,8 @@ def wait_until(condition, timeout: float, poll: float = 0.05) -> bool:
 
 
 def test_cli_ctrl_c_shuts_everything_down(results_dir):
-    port = free_port()
-    process = cli(str(results_dir), "--port", str(port), "--loop", "--no-wait")
+    process, port, url = serve(results_dir)
     try:
-        url = wait_for_url(process)
         with urllib.request.urlopen(url, timeout=30) as response:
             assert response.status == 200
         process.send_signal(signal.SIGINT)
@@ -293,9 +302,7 @@ def test_server_close_is_prompt_and_closes_the_web_port():
 
 
 def test_cli_killed_parent_leaves_no_server(results_dir):
-    port = free_port()
-    process = cli(str(results_dir), "--port", str(port), "--loop", "--no-wait")
-    wait_for_url(process)
+    process, port, _ = serve(results_dir)
     assert child_processes(process.pid) == []  # the server is a thread, not a child process
     process.kill()
     process.wait(timeout=30)

@@ -3,10 +3,11 @@
 numba counts references to an array's memory with atomic operations (``lock`` instructions,
 each some 20 cycles): every view a kernel takes of a part of a run's memory, a reference row
 or a parameter vector increments and decrements the count, and the compiled loop takes a
-dozen such views per control sample, a tenth of a 2-DOF run-step (``perf`` on
-``benchmarks/loop.py``). A borrowed view (:func:`borrowed`) is the same array without the
-count: its slices cost nothing. It is valid only while its owner is alive, which for the
-compiled loop's arguments is the whole call (the caller holds them).
+dozen such views per control sample. Borrowing them took ``benchmarks/loop.py``'s
+``single_over_floor`` on the paper arm from 1.52 (commit ``6446caa``) to 1.23 (``4f225a7``).
+A borrowed view (:func:`borrowed`) is the same array without the count: its slices cost
+nothing. It is valid only while its owner is alive, which for the compiled loop's arguments
+is the whole call (the caller holds them).
 """
 
 from __future__ import annotations

@@ -45,7 +45,12 @@ from numba.core.ccallback import CFunc
 from .. import integrators
 from ..controllers.base import ProgrammedController
 from ..laws import law_prepare, law_rates, law_torque, law_update
-from ..laws.program import MEASURED, SERVICE_GRAVITY, SERVICE_INVERSE_DYNAMICS
+from ..laws.program import (
+    MEASURED,
+    REQUEST_COLUMNS,
+    SERVICE_GRAVITY,
+    SERVICE_INVERSE_DYNAMICS,
+)
 from ..metrics import MetricsStream, stream_sample
 from ..sensing import Sensors, sense_row
 from . import numba_cache
@@ -288,7 +293,9 @@ def _law_at_stage(context: Any, stage: int, q: Any, v: Any, z: Any, tau: Any, z_
     ints = carray(int64_pointer(frame[F_INTS]), frame[F_INTS_SIZE])
     reals = carray(float64_pointer(frame[F_REALS]), frame[F_REALS_SIZE])
     memory_b = carray(float64_pointer(frame[F_MEMORY]), frame[F_MEMORY_SIZE])
-    requests = carray(int64_pointer(frame[F_REQUESTS]), (frame[F_REQUEST_COUNT], 5))
+    requests = carray(
+        int64_pointer(frame[F_REQUESTS]), (frame[F_REQUEST_COUNT], len(REQUEST_COLUMNS))
+    )
     offset = (frame[F_FIRST] + stage) * n * 8  # the reference row, in bytes
     q_d = carray(float64_pointer(frame[F_Q_D] + offset), n)
     v_d = carray(float64_pointer(frame[F_V_D] + offset), n)
@@ -523,7 +530,7 @@ def _continuous_arguments(
         frames = np.zeros((batch, FRAME_SIZE), np.int64)
         return (False, 0, 0, frames, np.zeros((batch, 0)), 0), ()
     assert run.stages is not None
-    if _native.ENTRY_POINTS["stage_nodes"] != STAGES_PER_STEP:
+    if _native.STAGE_NODES != STAGES_PER_STEP:
         raise RuntimeError("pdrbf_pin._native disagrees on the stage nodes: rebuild it")
     memory = run.controller.memory  # type: ignore[attr-defined]
     entry = _native.ENTRY_POINTS

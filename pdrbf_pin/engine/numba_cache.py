@@ -52,6 +52,7 @@ def digest() -> str:
         from .. import _native
 
         hasher.update(repr(sorted(_native.ENTRY_POINTS)).encode())
+        hasher.update(repr(_native.STAGE_NODES).encode())
         hasher.update(_native.PINOCCHIO_VERSION.encode())
     except ImportError:
         hasher.update(b"no extension")

@@ -120,6 +120,7 @@ def run_python(run: Run) -> None:
     speed = np.zeros(batch)
     max_speed, integrator = settings.max_speed, settings.integrator
     stepper = None
+    no_disturbance = np.zeros(n)
     if isinstance(controller, ContinuousController):
         assert run.stages is not None
         stepper = _ContinuousPlant(run.plant, controller, run.stages, h, integrator, saturation)
@@ -171,9 +172,8 @@ def run_python(run: Run) -> None:
             break
         window = windows[k]
         if stepper is not None:
-            zero = np.zeros(n)
             for sub in range(substeps):
-                pushed = zero if window is None else window[sub]
+                pushed = no_disturbance if window is None else window[sub]
                 stepper.advance(k * substeps + sub, q, v, pushed, alive, speed)
             fast = int(np.count_nonzero(alive & (speed > max_speed)))
         else:

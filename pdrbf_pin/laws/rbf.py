@@ -120,36 +120,6 @@ def stacked_update_row(
 
 
 @njit(cache=True, inline="always")
-def per_joint_network(
-    error: np.ndarray,
-    error_rate: np.ndarray,
-    scale: np.ndarray,
-    centres: np.ndarray,
-    gamma: np.ndarray,
-    weights: np.ndarray,
-    phi: np.ndarray,
-    tau_nn: np.ndarray,
-    tau: np.ndarray,
-) -> None:
-    """:func:`per_joint_network_row` for each run b. Shapes: error, error_rate, tau_nn, tau
-    (B, n); scale (n, 2); centres (n, M, 2); gamma (n, M); weights, phi (B, n, M); all
-    C-contiguous."""
-    flat_scale, flat_centres, flat_gamma = scale.ravel(), centres.ravel(), gamma.ravel()
-    for b in range(error.shape[0]):
-        per_joint_network_row(
-            error[b],
-            error_rate[b],
-            flat_scale,
-            flat_centres,
-            flat_gamma,
-            weights[b].ravel(),
-            phi[b].ravel(),
-            tau_nn[b],
-            tau[b],
-        )
-
-
-@njit(cache=True, inline="always")
 def rbf_torque(
     ints: np.ndarray,
     reals: np.ndarray,
