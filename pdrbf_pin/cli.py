@@ -147,6 +147,29 @@ def _force_option(function: F) -> F:
     )(function)
 
 
+def _strict_option(function: F) -> F:
+    """``--strict``, on every command that runs an experiment."""
+    return click.option(
+        "--strict",
+        is_flag=True,
+        help="Turn warnings into errors: exit 2 before anything is written.",
+    )(function)
+
+
+def _warn(warnings: list[Any], strict: bool, *, ran: bool) -> None:
+    """One ``pdrbf: warning:`` line on stderr per warning; under ``--strict`` any warning is
+    an error (exit 2) raised before anything is written (``ran``: the runs are done)."""
+    for warning in warnings:
+        click.echo(f"pdrbf: warning: {warning.line()}", err=True)
+    if strict and warnings:
+        done = "nothing was written" if ran else "nothing was run or written"
+        count = len(warnings)
+        raise ConfigError(
+            f"{count} warning{'s' if count > 1 else ''} (above); {done}",
+            field="--strict",
+        )
+
+
 def _check_out(path: str | Path, force: bool, *, flag: str = "--out", file: bool = False) -> Path:
     """Refuse, before anything runs, an output that would replace data pdrbf did not write
     or that cannot be written (the rules: :mod:`pdrbf_pin._io`)."""
@@ -381,6 +404,7 @@ def sweep_group() -> None:
 @click.option("--jobs", type=int, default=None, help="Local processes [default: 2].")
 @click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
 @click.option("--json", "as_json", is_flag=True)
+@_strict_option
 @handle_errors
 def sweep_delay(
     file: str,
@@ -393,13 +417,16 @@ def sweep_delay(
     jobs: int | None,
     dask: str | None,
     as_json: bool,
+    strict: bool,
 ) -> None:
     """For each controller of FILE, the largest sensor-to-actuator delay it tolerates."""
     from .experiments import Experiment
+    from .run_warnings import setup_warnings
     from .sweeps import delay_sweep, save_delay_sweep
 
     setup = Experiment.load(file, overrides).build()
     target = _check_out(out or Path("results") / f"{setup.name}_delay", force)
+    _warn(setup_warnings(setup), strict, ran=False)
     with _executor(jobs, dask, default_jobs=2) as executor:
         sweep = delay_sweep(
             setup, max_ms=max_ms, step_ms=step_ms, threshold=threshold, executor=executor
@@ -441,6 +468,7 @@ def sweep_delay(
 )
 @_force_option
 @click.option("--set", "overrides", multiple=True, help="KEY=VALUE applied to FILE.")
+@_strict_option
 @handle_errors
 def sweep_montecarlo(
     file: str,
@@ -454,10 +482,12 @@ def sweep_montecarlo(
     resume: bool,
     force: bool,
     overrides: tuple[str, ...],
+    strict: bool,
 ) -> None:
     """Every controller of FILE on COUNT plants with all parameters perturbed by ±P."""
     from .executors import make_executor
     from .experiments import Experiment
+    from .run_warnings import setup_warnings
     from .sweeps import check_montecarlo_target, montecarlo, montecarlo_markdown
 
     setup = Experiment.load(file, overrides).build()
@@ -474,6 +504,7 @@ def sweep_montecarlo(
             resume=resume,
             force=force,
         )
+    _warn(setup_warnings(setup), strict, ran=False)
     _note_engine()
     with make_executor(jobs, dask) as executor:
         controllers = len(setup.controller_names)
@@ -527,6 +558,7 @@ def sweep_montecarlo(
 @click.option("--out", type=str, default=None, help="Folder [default: results/NAME_tuned].")
 @_force_option
 @click.option("--set", "overrides", multiple=True, help="KEY=VALUE applied to FILE.")
+@_strict_option
 @handle_errors
 def tune_command(
     file: str,
@@ -543,6 +575,7 @@ def tune_command(
     out: str | None,
     force: bool,
     overrides: tuple[str, ...],
+    strict: bool,
 ) -> None:
     """Tune gains of a controller of FILE by differential evolution; rerun with the best.
 
@@ -554,12 +587,18 @@ def tune_command(
     """
     from .executors import make_executor
     from .experiments import Experiment, format_table, metrics_table, run_experiment, save_run
-    from .tuning import tune
+    from .run_warnings import run_warnings, setup_warnings, tuning_warnings
+    from .tuning import plan, search_centre, tune
 
     setup = Experiment.load(file, overrides).build()
     name = controller or setup.controller_names[-1]
     names = [part.strip() for part in params.split(",") if part.strip()]
     target = _check_out(out or Path("results") / f"{setup.name}_tuned", force)
+    if name in setup.config.controllers and spread > 1.0:  # else tune says what is wrong
+        centre = search_centre(setup, name, names)
+        population, generations = plan(budget, sum(len(v) for v in centre.values()))
+        budget_warnings = tuning_warnings(name, budget, centre, spread, population, generations)
+        _warn(setup_warnings(setup) + budget_warnings, strict, ran=False)
     bar = _progress(max(budget, 1), "runs")
     _note_engine()
     with make_executor(jobs, dask) as executor, bar:
@@ -578,6 +617,7 @@ def tune_command(
         )
     tuned = setup.with_overrides(result.overrides())
     run = run_experiment(tuned)
+    _warn(run_warnings(run), strict, ran=True)
     tuning = json.dumps(result.to_dict(), indent=2) + "\n"
     save_run(run, target, force=force, command="tune", extra={"tuning.json": tuning})
 
@@ -726,6 +766,7 @@ def perturb_command(
     help="Also run each controller as a round-off ensemble of N runs (q(0) offset by up to "
     "1e-12 rad) and say whether its indices are reproducible [default: 0, off].",
 )
+@_strict_option
 @handle_errors
 def run_command(
     file: str,
@@ -737,14 +778,18 @@ def run_command(
     jobs: int | None,
     dask: str | None,
     roundoff: int,
+    strict: bool,
 ) -> None:
     """Run the experiment FILE with each of its controllers and write a results directory.
 
     Exit 3 when a controller's run diverged (one line on stderr each; its metrics are null).
+    A warning (limits exceeded, the start outside the joint range, URDF friction not
+    simulated, a step after the end) is one line on stderr; --strict makes it exit 2.
     """
     from .controllers.custom import imports
     from .experiments import Experiment, format_table, metrics_table, run_experiment, save_run
     from .roundoff import ensemble_summary, ensemble_tasks, run_ensemble_task, verdict
+    from .run_warnings import run_warnings, setup_warnings
 
     loaded = Experiment.load(file, overrides)
     for line in imports(loaded.config.controllers):  # a user's class: its code runs
@@ -756,6 +801,8 @@ def run_command(
         raise ConfigError(
             "a round-off ensemble needs at least 2 runs (0: off), got 1", field="roundoff"
         )
+    warnings = setup_warnings(setup)
+    _warn(warnings, strict, ran=False)
     tasks = ensemble_tasks(setup, members=roundoff) if roundoff else []
     with _executor(jobs, dask, default_jobs=1) as executor:
         run = run_experiment(setup, executor=executor)
@@ -765,11 +812,15 @@ def run_command(
                 for position, ensemble in executor.map_unordered(run_ensemble_task, tasks)
             )
         )
+    after = run_warnings(run)
+    _warn(after, strict, ran=True)
+    warnings += after
     save_run(run, target, figures=not no_figures, force=force)
     by_name = {ensemble.controller: ensemble for ensemble in ensembles.values()}
     if as_json:
         payload = run.metrics_dict()
         payload["results_dir"] = str(target)
+        payload["warnings"] = [warning.to_dict() for warning in warnings]
         if by_name:
             payload["roundoff"] = {name: ensemble_summary(e) for name, e in by_name.items()}
         click.echo(json.dumps(payload, indent=2))

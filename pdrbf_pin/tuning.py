@@ -72,6 +72,12 @@ def plan(budget: int, dims: int) -> tuple[int, int]:
     return population, budget // population - 1
 
 
+def budget_for(generations: int, dims: int) -> int:
+    """The smallest budget that :func:`plan` turns into ``generations`` generations of the
+    full population (POPSIZE · ``dims`` members, at least 5) for ``dims`` parameters."""
+    return max(POPSIZE * dims, MIN_POPULATION) * (generations + 1)
+
+
 def _weighted(metrics: Metrics, weights: dict[str, float]) -> float:
     """The objective of one run: the weighted indices, or the penalty when it diverged."""
     if metrics.diverged:
@@ -168,7 +174,13 @@ def _toml(values: list[float]) -> str:
     return repr(values[0]) if len(values) == 1 else "[" + ", ".join(repr(v) for v in values) + "]"
 
 
-def _base_values(setup: Setup, controller: str, params: Sequence[str]) -> dict[str, list[float]]:
+def search_centre(setup: Setup, controller: str, params: Sequence[str]) -> dict[str, list[float]]:
+    """The values of ``params`` of ``controller`` that the search is centred on (each entry
+    is searched within ×/÷ ``spread`` of its value), by parameter.
+
+    Raises:
+        ConfigError: a parameter the controller does not have or cannot tune.
+    """
     built = setup.controller(controller)
     # A type may declare more (PID's ki, a custom class's constructor keywords).
     own = tunable_parameters(setup.config.controllers[controller], built)
@@ -291,7 +303,7 @@ def tune(
         seeds = np.random.SeedSequence(seed).spawn(robust)
         plants = tuple(sampler.sample(original, np.random.default_rng(s)) for s in seeds)
     only = json.dumps(setup.experiment.with_controllers([controller]).to_dict())
-    base = _base_values(setup, controller, params)
+    base = search_centre(setup, controller, params)
     dims = sum(len(values) for values in base.values())
     score = functools.partial(
         _score,

@@ -1,0 +1,205 @@
+"""What a run did that is legal but probably not meant: warnings for the terminal.
+
+A results directory already records every limit violation (README, ``metrics.json``); these
+are the same facts, and the setup's, said where a user sees them: one line per controller
+and kind on stderr, in ``--json`` under ``"warnings"``, and an error (exit 2, nothing
+written) under ``--strict``. The kinds, :data:`KINDS`:
+
+* ``torque-limit``: with saturation off, a controller asked for more than an effort limit.
+* ``joint-range``: a joint left its URDF range (the simulation has no joint stops).
+* ``joint-speed``: a joint exceeded its URDF speed limit.
+* ``start-range``: the initial state is outside a joint's range.
+* ``friction-off``: the plant's URDF gives ``<dynamics friction>``, which is not simulated.
+* ``after-end``: a step or an event is timed at or after the end of the run.
+* ``tuning-budget``: a tuning budget too small for :data:`TUNING_GENERATIONS` generations.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .experiments.config import Setup
+    from .experiments.runner import ExperimentRun
+    from .limits import LimitViolation
+
+#: Every warning kind, with what it means (the closing line of ``--help``, the docs).
+KINDS: dict[str, str] = {
+    "torque-limit": "a controller asked for more than an effort limit, with saturation off",
+    "joint-range": "a joint left its URDF range",
+    "joint-speed": "a joint exceeded its URDF speed limit",
+    "start-range": "the initial state is outside a joint's range",
+    "friction-off": "the plant's URDF friction is not simulated",
+    "after-end": "a step or event is timed at or after the end of the run",
+    "tuning-budget": "the tuning budget allows too few generations",
+}
+#: Generations of differential evolution a tuning protocol should run at least: below it, a
+#: search is little more than its random first population (``tuning-budget``).
+TUNING_GENERATIONS = 10
+
+
+@dataclass(frozen=True)
+class RunWarning:
+    """One warning: its kind (a key of :data:`KINDS`), the controller it is about (``None``:
+    the experiment), and the sentence."""
+
+    kind: str
+    message: str
+    controller: str | None = None
+
+    def line(self) -> str:
+        """The stderr line, without the ``pdrbf: warning:`` prefix the CLI adds."""
+        about = f"{self.controller}: " if self.controller else ""
+        return f"{about}{self.message} [{self.kind}]"
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _names(items: Sequence[str], limit: int = 3) -> str:
+    shown = ", ".join(items[:limit])
+    return shown + (f" and {len(items) - limit} more" if len(items) > limit else "")
+
+
+def setup_warnings(setup: Setup) -> list[RunWarning]:
+    """What is wrong with ``setup`` before anything runs: the start outside the joint range,
+    URDF friction that is not simulated, steps or events after the end."""
+    config = setup.config
+    plant = setup.plant
+    warnings: list[RunWarning] = []
+    q0 = np.zeros(plant.n) if setup.q0 is None else setup.q0  # no initial.q: at q = 0
+    lower, upper = plant.lower_limits, plant.upper_limits
+    outside = [
+        f"{name} (q = {q:.4g} rad, range [{low:.4g}, {high:.4g}])"
+        for name, q, low, high in zip(plant.joint_names, q0, lower, upper, strict=True)
+        if np.isfinite(low) and np.isfinite(high) and high > low and not low <= q <= high
+    ]
+    if outside:
+        warnings.append(
+            RunWarning(
+                "start-range",
+                f"the initial state is outside the range of {len(outside)} joint"
+                f"{'s' if len(outside) > 1 else ''}: {_names(outside)} (initial.q)",
+            )
+        )
+    friction = np.asarray(plant.model.friction, dtype=float)
+    if not setup.actuators.friction and np.any(friction > 0.0):
+        joints = [name for name, f in zip(plant.joint_names, friction, strict=True) if f > 0.0]
+        warnings.append(
+            RunWarning(
+                "friction-off",
+                f"the plant has joint friction (<dynamics friction>) at {_names(joints)} (up to "
+                f"{friction.max():.4g} N·m), which is not simulated; set "
+                "actuators.friction = true to simulate it",
+            )
+        )
+    duration = config.duration
+    late = []
+    if setup.step_instants is not None:
+        for name, instant in zip(plant.joint_names, setup.step_instants, strict=True):
+            if instant >= duration:
+                late.append(f"{name}'s step at t = {instant:g} s (reference.step_time)")
+    disturbance_time = getattr(config.disturbance, "time", None)
+    if disturbance_time is not None and disturbance_time >= duration:
+        late.append(f"the disturbance at t = {disturbance_time:g} s (disturbance.time)")
+    if late:
+        warnings.append(
+            RunWarning(
+                "after-end",
+                f"{_names(late)} never happen{'s' if len(late) == 1 else ''}: the run ends at "
+                f"t = {duration:g} s (duration)",
+            )
+        )
+    return warnings
+
+
+def _worst(items: Sequence[LimitViolation], key: str) -> LimitViolation:
+    return max(items, key=lambda item: getattr(item, key))
+
+
+def run_warnings(run: ExperimentRun) -> list[RunWarning]:
+    """One warning per controller and limit kind that its run exceeded (torque demand with
+    saturation off, joint range, speed); a diverged run's limits are not a result, and its
+    divergence is reported on its own."""
+    warnings: list[RunWarning] = []
+    for name, controller_run in run.runs.items():
+        limits = controller_run.limits
+        if limits is None or controller_run.diverged:
+            continue
+        joints = "joint" if len(limits.effort) == 1 else "joints"
+        if limits.effort and not limits.saturated:
+            worst = _worst(limits.effort, "ratio")
+            warnings.append(
+                RunWarning(
+                    "torque-limit",
+                    f"the torque demand exceeded the effort limit of {len(limits.effort)} "
+                    f"{joints} (worst {worst.joint}: {worst.peak:.4g} N·m, {worst.ratio:.2f}× "
+                    f"its {worst.limit:g} N·m, from t = {worst.first_time_s:.3g} s) and "
+                    "saturation is off (actuators.saturation)",
+                    name,
+                )
+            )
+        if limits.position:
+            worst = _worst(limits.position, "excess")
+            count = len(limits.position)
+            warnings.append(
+                RunWarning(
+                    "joint-range",
+                    f"{count} joint{'s' if count > 1 else ''} left the URDF range (worst "
+                    f"{worst.joint}: {worst.excess:.3g} rad past it, from "
+                    f"t = {worst.first_time_s:.3g} s)",
+                    name,
+                )
+            )
+        if limits.velocity:
+            worst = _worst(limits.velocity, "ratio")
+            first = min(item.first_time_s for item in limits.velocity)
+            count = len(limits.velocity)
+            warnings.append(
+                RunWarning(
+                    "joint-speed",
+                    f"{count} joint{'s' if count > 1 else ''} exceeded the URDF speed limit "
+                    f"from t = {first:.3g} s (worst {worst.joint}: {worst.peak:.4g} rad/s, "
+                    f"{worst.ratio:.2f}× its {worst.limit:g} rad/s)",
+                    name,
+                )
+            )
+    return warnings
+
+
+def tuning_warnings(
+    controller: str,
+    budget: int,
+    base: dict[str, list[float]],
+    spread: float,
+    population: int,
+    generations: int,
+) -> list[RunWarning]:
+    """``tuning-budget`` when ``budget`` gives fewer than :data:`TUNING_GENERATIONS`
+    generations of differential evolution (``population`` and ``generations``: what
+    :func:`pdrbf_pin.tuning.plan` made of it); the bounds searched (each entry of ``base``
+    ×/÷ ``spread``) are named."""
+    from .tuning import budget_for
+
+    if generations >= TUNING_GENERATIONS:
+        return []
+    dims = sum(len(values) for values in base.values())
+    searched = "; ".join(
+        f"{key} in " + ", ".join(f"[{v / spread:.3g}, {v * spread:.3g}]" for v in values)
+        for key, values in base.items()
+    )
+    plural = "" if generations == 1 else "s"
+    return [
+        RunWarning(
+            "tuning-budget",
+            f"--budget {budget} allows {generations} generation{plural} of a population of "
+            f"{population} for {dims} parameters (fewer than {TUNING_GENERATIONS}; "
+            f"--budget {budget_for(TUNING_GENERATIONS, dims)} gives {TUNING_GENERATIONS}); "
+            f"searched: {searched}",
+            controller,
+        )
+    ]
