@@ -12,13 +12,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .errors import ConfigError
 from .experiments import Experiment, Setup, as_setup
+from .experiments.portable import PortableExperiment
 from .experiments.runner import batch_metrics, run_on_plants
 from .metrics import Metrics
 
@@ -194,20 +194,16 @@ def roundoff_ensemble(
 class EnsembleTask:
     """One controller's ensemble, self-contained so that any worker can run it."""
 
-    experiment: dict[str, Any]
-    source: str | None
+    experiment: PortableExperiment
     controller: str
     members: int = DEFAULT_MEMBERS
     offset: float = DEFAULT_OFFSET
 
 
 def run_ensemble_task(task: EnsembleTask) -> RoundoffEnsemble:
-    """A worker's ensemble: rebuild the experiment, run the ensemble."""
-    experiment = Experiment.from_dict(
-        task.experiment, source=Path(task.source) if task.source else None
-    )
+    """A worker's ensemble: the experiment built (once per process), the ensemble run."""
     return roundoff_ensemble(
-        experiment.build(), task.controller, members=task.members, offset=task.offset
+        task.experiment.setup(), task.controller, members=task.members, offset=task.offset
     )
 
 
@@ -219,10 +215,9 @@ def ensemble_tasks(
     controllers: Sequence[str] | None = None,
 ) -> list[EnsembleTask]:
     """One task per controller of ``setup`` (default all; the same offsets for all)."""
-    raw = setup.experiment.to_dict()
-    source = str(setup.source) if setup.source else None
+    portable = PortableExperiment.of(setup.experiment)
     names = setup.controller_names if controllers is None else controllers
-    return [EnsembleTask(raw, source, name, members, offset) for name in names]
+    return [EnsembleTask(portable, name, members, offset) for name in names]
 
 
 def ensemble_summary(ensemble: RoundoffEnsemble) -> dict[str, Any]:

@@ -153,6 +153,11 @@ EXAMPLES: dict[str, list[dict[str, Any]]] = {
         {"urdf": "../../urdf/arm2dof.urdf", "scale": {"joint1": {"damping": 2.0}}},
         {"robot": "panda", "set": {"panda_link7": {"mass": 2.0}}},
         {"urdf": "gripper_arm.urdf", "lock": ["finger_joint_left", "finger_joint_right"]},
+        # as a results directory's experiment.toml names its copy of the URDF
+        {
+            "urdf": "inputs/plant.urdf",
+            "sha256": "5323a563f0b654794c20c1c47e819bdf055e728849228d25b83940cd7505e3a2",
+        },
     ],
     "initial": [{"q": [0.1, -0.2], "v": [0.0, 0.0]}],
     "actuators": [
@@ -265,7 +270,12 @@ EXAMPLES: dict[str, list[dict[str, Any]]] = {
             "class": "my_controllers.py:MyPD",
             "kp": [49.8072, 18.4379],
             "kd": [16.0914, 19.6671],
-        }
+        },
+        {
+            "type": "custom",
+            "class": "inputs/my_controllers.py:MyPD",
+            "sha256": "0d6f0bd2a1f4c9e58a4c4b1f3f3b7f0e6d4b7c2b9e1a8f5c3d2e1f0a9b8c7d6e",
+        },
     ],
     "provenance": [{"source": "Table 2 of the paper", "amplitude_fit_values": [0.50112, 0.29703]}],
 }

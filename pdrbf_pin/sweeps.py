@@ -33,6 +33,7 @@ from .controllers import ContinuousController
 from .errors import ConfigError
 from .executors import Executor
 from .experiments import Experiment, Setup, as_setup, run_experiments
+from .experiments.portable import PortableExperiment
 
 
 @dataclass
@@ -209,8 +210,7 @@ DIVERGED_EXAMPLES = 5
 class MonteCarloTask:
     """One batch of samples, self-contained so that any worker can run it."""
 
-    experiment: dict[str, Any]
-    source: str | None
+    experiment: PortableExperiment
     samples: tuple[int, ...]
     values: tuple[dict[str, float], ...]
 
@@ -218,9 +218,7 @@ class MonteCarloTask:
 def _run_montecarlo_batch(task: MonteCarloTask) -> list[dict[str, Any]]:
     from .experiments import batch_metrics, run_on_plants
 
-    setup = Experiment.from_dict(
-        task.experiment, source=Path(task.source) if task.source else None
-    ).build()
+    setup = task.experiment.setup()
     plants = [setup.plant.perturbed(dict(values)) for values in task.values]
     steps = setup.step_instants
     rows: list[dict[str, Any]] = [
@@ -399,9 +397,9 @@ def _montecarlo(
             for row in csv.DictReader(stream):
                 done[int(row["sample"])] = row
     todo = [i for i in range(count) if i not in done]
-    raw, source = setup.experiment.to_dict(), str(setup.source) if setup.source else None
+    portable = PortableExperiment.of(setup.experiment)
     tasks = [
-        MonteCarloTask(raw, source, tuple(ids), tuple(values[i] for i in ids))
+        MonteCarloTask(portable, tuple(ids), tuple(values[i] for i in ids))
         for ids in (todo[i : i + batch_size] for i in range(0, len(todo), batch_size))
     ]
     executor = executor or SerialExecutor()

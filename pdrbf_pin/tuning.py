@@ -26,11 +26,9 @@ together by the batched engine.
 from __future__ import annotations
 
 import functools
-import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -38,6 +36,7 @@ import numpy as np
 from .controllers.registry import tunable_parameters
 from .errors import ConfigError
 from .experiments import Experiment, Setup, as_setup, run_controller
+from .experiments.portable import PortableExperiment
 from .metrics import Metrics
 
 TUNABLE = ("kp", "kd", "alpha")
@@ -204,18 +203,10 @@ def search_centre(setup: Setup, controller: str, params: Sequence[str]) -> dict[
     return values
 
 
-@functools.lru_cache(maxsize=4)
-def _worker_setup(raw: str, source: str | None) -> Setup:
-    """The experiment (JSON) built once per process: candidates reuse its loaded models."""
-    experiment = Experiment.from_dict(json.loads(raw), source=Path(source) if source else None)
-    return experiment.build()
-
-
 def _score(
     x: np.ndarray,
     *,
-    raw: str,
-    source: str | None,
+    experiment: PortableExperiment,
     controller: str,
     base: dict[str, list[float]],
     weights: dict[str, float],
@@ -226,7 +217,8 @@ def _score(
         scaled = [v * math.exp(x[offset + i]) for i, v in enumerate(values)]
         offset += len(values)
         overrides.append(f"controllers.{controller}.{name}={_toml(scaled)}")
-    candidate = _worker_setup(raw, source).with_overrides(overrides)
+    # Built once per process (candidates reuse its loaded models).
+    candidate = experiment.setup().with_overrides(overrides)
     if plants:
         return _robust_score(candidate, controller, weights, plants)
     return _weighted(run_controller(candidate, controller).metrics, weights)
@@ -302,13 +294,12 @@ def tune(
         original = setup.plant.parameters()
         seeds = np.random.SeedSequence(seed).spawn(robust)
         plants = tuple(sampler.sample(original, np.random.default_rng(s)) for s in seeds)
-    only = json.dumps(setup.experiment.with_controllers([controller]).to_dict())
+    only = PortableExperiment.of(setup.experiment.with_controllers([controller]))
     base = search_centre(setup, controller, params)
     dims = sum(len(values) for values in base.values())
     score = functools.partial(
         _score,
-        raw=only,
-        source=str(setup.source) if setup.source else None,
+        experiment=only,
         controller=controller,
         base=base,
         weights=weights,

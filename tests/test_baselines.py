@@ -25,7 +25,7 @@ from pdrbf_pin.experiments import Experiment, run_controller
 from pdrbf_pin.model import ArmModel
 from pdrbf_pin.references import StepReference
 from pdrbf_pin.simulation import SimulationSettings, StepDisturbance, simulate
-from pdrbf_pin.tuning import _base_values
+from pdrbf_pin.tuning import search_centre
 
 PAPER_KP, PAPER_KD = [49.8072, 18.4379], [16.0914, 19.6671]
 BASELINES = ("pid", "pidg", "adaptive_gravity", "slotine_li")
@@ -216,12 +216,12 @@ def test_tuning_finds_the_baselines_parameters():
         "paper/step.toml",
         ["duration=0.1", "controllers.pidg.type=pidg", "controllers.sl.type=slotine_li"],
     ).build()
-    values = _base_values(setup, "pidg", ["kp", "ki"])
+    values = search_centre(setup, "pidg", ["kp", "ki"])
     assert len(values["ki"]) == 2
-    values = _base_values(setup, "sl", ["kd", "lam", "rate"])
+    values = search_centre(setup, "sl", ["kd", "lam", "rate"])
     assert len(values["rate"]) == 1
     with pytest.raises(ConfigError, match="unknown parameter 'gain'; tunable: kp, kd, alpha, ki"):
-        _base_values(setup, "pidg", ["gain"])
+        search_centre(setup, "pidg", ["gain"])
 
 
 @pytest.mark.parametrize(

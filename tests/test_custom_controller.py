@@ -13,7 +13,7 @@ from conftest import PAPER_URDF, REPO, pdrbf
 from pdrbf_pin.controllers import Controller
 from pdrbf_pin.errors import ConfigError
 from pdrbf_pin.experiments import Experiment, load_results, run_controller
-from pdrbf_pin.tuning import _base_values
+from pdrbf_pin.tuning import search_centre
 
 #: The issue's example, exactly as written there.
 ISSUE_EXAMPLE = """\
@@ -96,9 +96,11 @@ def test_the_issue_example_through_every_command(user_dir, tmp_path):
     assert f"importing MyPD from file {user_dir / 'my_controllers.py'}" in done.stderr
     payload = json.loads(done.stdout)
     assert set(payload["controllers"]) == {"pdg", "mine"}
-    # The resolved experiment names the file absolutely: the results directory reruns.
+    # The results directory carries a copy of the file (it reruns where it is moved).
     experiment, runs = load_results(out)
-    assert experiment.config.controllers["mine"].class_ == f"{user_dir}/my_controllers.py:MyPD"
+    assert experiment.config.controllers["mine"].class_ == f"{out}/inputs/my_controllers.py:MyPD"
+    copied = (out / "inputs" / "my_controllers.py").read_bytes()
+    assert copied == (user_dir / "my_controllers.py").read_bytes()
     assert runs["mine"].q.shape == (1001, 2)
 
     done = pdrbf("verify", "energy", str(out), cwd=tmp_path)
@@ -173,14 +175,14 @@ def test_a_batched_user_law_is_used_for_batches_and_matches_the_per_run_one(tmp_
 
 def test_tuning_finds_parameters_by_constructor_keyword(user_dir):
     setup = Experiment.load(user_dir / "mine.toml").build()
-    values = _base_values(setup, "mine", ["kp", "kd"])
+    values = search_centre(setup, "mine", ["kp", "kd"])
     assert values == {"kp": [49.8072, 18.4379], "kd": [16.0914, 19.6671]}
     examples = REPO / "experiments" / "examples" / "custom_controller.toml"
     learner = Experiment.load(examples, ["duration=0.1"]).build()
-    assert _base_values(learner, "learner", ["rate"]) == {"rate": [2.0]}
-    assert _base_values(learner, "learner", ["period"]) == {"period": [0.001]}
+    assert search_centre(learner, "learner", ["rate"]) == {"rate": [2.0]}
+    assert search_centre(learner, "learner", ["period"]) == {"period": [0.001]}
     with pytest.raises(ConfigError, match=r"unknown parameter 'gain'; tunable: .*rate, period"):
-        _base_values(learner, "learner", ["gain"])
+        search_centre(learner, "learner", ["gain"])
 
 
 def test_class_paths_resolve_against_the_file_or_the_working_directory(user_dir, monkeypatch):

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import tomllib
+from pathlib import Path
 
 import pytest
 from conftest import REPO, pdrbf
@@ -107,12 +109,20 @@ def test_results_directory(tmp_path):
         "figures/torque.png",
         "figures/tracking.png",
         "figures/weights.png",
+        "inputs/plant.urdf",  # plant and nominal are one file: one copy
         "metrics.json",
         "trajectories/pdg.npz",
         "trajectories/pdg_rbfnn.npz",
     ]
-    resolved = Experiment.load(out / "experiment.toml")
-    assert resolved.to_dict() == run.experiment.to_dict()
+    resolved = Experiment.load(out / "experiment.toml").to_dict()
+    original = run.experiment.to_dict()
+    copy = out / "inputs" / "plant.urdf"
+    assert copy.read_bytes() == Path(original["plant"]["urdf"]).read_bytes()
+    for section in ("plant", "nominal"):
+        assert resolved[section].pop("urdf") == str(copy)
+        assert resolved[section].pop("sha256") == hashlib.sha256(copy.read_bytes()).hexdigest()
+        original[section].pop("urdf")
+    assert resolved == original
 
 
 def test_run_json_contract(tmp_path):

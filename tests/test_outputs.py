@@ -85,7 +85,13 @@ def test_rerun_replaces_its_own_results(tmp_path):
     assert marker["command"] == "run"
     assert marker["version"] == "0.1.0"
     assert marker["time"]
-    assert set(marker["files"]) == {"README.md", "experiment.toml", "metrics.json", "trajectories"}
+    assert set(marker["files"]) == {
+        "README.md",
+        "experiment.toml",
+        "inputs",
+        "metrics.json",
+        "trajectories",
+    }
     second = pdrbf(
         "run", str(STEP), "--set", "duration=0.2", "--no-figures", "--out", "r", cwd=tmp_path
     )

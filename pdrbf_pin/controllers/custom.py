@@ -65,6 +65,8 @@ class CustomConfig(ControllerSettings):
 
     type: Literal["custom"]
     class_: str = Field(alias="class")  # "file.py:Class" (relative to the file) or "module:Class"
+    #: the class file's (or module file's) SHA-256 (hex), as a results directory records it
+    sha256: str | None = None
 
     @property
     def keywords(self) -> dict[str, Any]:
@@ -287,9 +289,25 @@ def _probe(controller: Controller, spec: str, context: BuildContext) -> None:
         raise ConfigError(f"{spec}: {name} returned a non-finite torque {tau.tolist()} at t = 0")
 
 
+def _check_class_digest(spec: str, expected: str) -> None:
+    """Refuse a class file (or module file) whose content is not the one recorded."""
+    from ..experiments.portable import check_digest, module_file
+
+    where, _, is_file = split_spec(spec)
+    path = Path(where) if is_file else module_file(where)
+    if path is None:
+        raise ConfigError(f"{spec}: module {where} is not importable from a file", field="class")
+    try:
+        check_digest(path, expected, field="sha256")
+    except ConfigError as exc:
+        raise ConfigError(f"{spec}: {exc.message}", field="sha256") from None
+
+
 def build_custom(config: CustomConfig, nominal: ArmModel, context: BuildContext) -> Controller:
     """``Class(nominal, **keywords)`` from the table, checked (see the module docstring)."""
     spec = config.class_
+    if config.sha256 is not None:
+        _check_class_digest(spec, config.sha256)
     cls: Any = load_class(spec)
     keywords = config.keywords
     _bind(cls, spec, nominal, keywords)

@@ -26,6 +26,7 @@ from .config import (
     parse_value,
     perturbed_arm,
 )
+from .portable import PortableExperiment
 from .results import format_table, load_results, metrics_table, run_summary_markdown, save_run
 from .runner import (
     ControllerRun,
@@ -53,6 +54,7 @@ __all__ = [
     "ModelSourceConfig",
     "NoDisturbanceConfig",
     "PDConfig",
+    "PortableExperiment",
     "RBFNNConfig",
     "Setup",
     "SinusoidDisturbanceConfig",

@@ -107,6 +107,8 @@ class ModelSourceConfig(_Strict):
     set: dict[str, dict[str, float]] | None = None
     scale: dict[str, dict[str, float]] | None = None
     lock: list[str] | None = None  # joints held at q = 0 (besides a named robot's grippers)
+    #: the urdf file's SHA-256 (hex), as a results directory records it: other content is refused
+    sha256: str | None = None
 
     @model_validator(mode="after")
     def _exactly_one(self) -> ModelSourceConfig:
@@ -115,6 +117,10 @@ class ModelSourceConfig(_Strict):
         return self
 
     def load(self) -> ArmModel:
+        if self.urdf is not None:
+            from .portable import check_digest
+
+            check_digest(self.urdf, self.sha256, field="sha256")
         arm = ArmModel.load(urdf=self.urdf, robot=self.robot, locked_joints=self.lock or ())
         if not (self.set or self.scale):
             return arm
@@ -290,8 +296,11 @@ def apply_override(raw: dict[str, Any], assignment: str) -> None:
         value = resolve_class_path(value, Path.cwd())
     node[parts[-1]] = value
     if parts[:1] in (["plant"], ["nominal"]) and parts[-1] in ("urdf", "robot"):
-        # Choosing one source replaces the other.
+        # Choosing one source replaces the other, and the digest recorded for the old one.
         node.pop("robot" if parts[-1] == "urdf" else "urdf", None)
+        node.pop("sha256", None)
+    if parts[0] == "controllers" and parts[-1] == "class":
+        node.pop("sha256", None)
 
 
 def _resolve_paths(raw: dict[str, Any], base: Path) -> None:

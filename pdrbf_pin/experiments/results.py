@@ -10,6 +10,7 @@ from .._io import atomic_write_text, results_directory
 from ..errors import MissingResultsError, ResultsError
 from ..simulation import RunResult
 from .config import Experiment
+from .portable import PortableExperiment
 from .runner import ExperimentRun
 
 
@@ -24,7 +25,9 @@ def save_run(
 ) -> Path:
     """Write a results directory atomically (built aside, then moved into place).
 
-    Contents: ``experiment.toml`` (resolved), ``metrics.json``, ``trajectories/NAME.npz``,
+    Contents: ``experiment.toml`` (resolved; the files it reads copied under ``inputs/`` and
+    named relative to it, with their digests: see :mod:`.portable`), ``metrics.json``,
+    ``trajectories/NAME.npz``,
     ``figures/*.png``, ``README.md`` (a short report), the files of ``extra`` (name → text)
     and the results marker. ``out_dir`` may be new, empty or an earlier results directory;
     anything else is refused unless ``force`` (see :func:`pdrbf_pin._io.check_output`).
@@ -33,7 +36,8 @@ def save_run(
     with results_directory(out_dir, command, force=force) as staging:
         for name, text in (extra or {}).items():
             atomic_write_text(staging / name, text)
-        atomic_write_text(staging / "experiment.toml", run.experiment.to_toml())
+        # The URDFs and controller files travel with it: the folder works where it is moved.
+        PortableExperiment.of(run.experiment).write(staging, "experiment.toml")
         payload = run.metrics_dict()
         atomic_write_text(staging / "metrics.json", json.dumps(payload, indent=2) + "\n")
         for name, controller_run in run.runs.items():
@@ -112,7 +116,8 @@ def run_summary_markdown(run: ExperimentRun) -> str:
         ),
         *_plant_lines(run),
         "Files: `experiment.toml` (resolved; rerun with `pdrbf run experiment.toml`), "
-        "`metrics.json`, `trajectories/*.npz`, `figures/*.png`.",
+        "`inputs/` (the URDFs and controller files it reads, copied), `metrics.json`, "
+        "`trajectories/*.npz`, `figures/*.png`.",
         "",
     ]
     return "\n".join(lines)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -21,6 +20,7 @@ from ..metrics import Metrics, compute_metrics, mark_divergence
 from ..model import ArmModel
 from ..simulation import RunResult, SimulationResult, simulate
 from .config import Experiment, Setup, as_setup
+from .portable import PortableExperiment
 
 
 @dataclass
@@ -176,19 +176,16 @@ def batch_metrics(batch: SimulationResult, aggregation: str = "sum") -> list[Met
 
 @dataclass(frozen=True)
 class ControllerTask:
-    """One controller of one experiment, self-contained so that any worker can run it."""
+    """One controller of one experiment, self-contained so that any worker can run it: the
+    experiment carries its files (a worker never reads the client's)."""
 
-    experiment: dict[str, Any]
-    source: str | None
+    experiment: PortableExperiment
     name: str
 
 
 def run_task(task: ControllerTask) -> ControllerRun:
-    """A worker's run: rebuild the experiment (once for this task), run the controller."""
-    experiment = Experiment.from_dict(
-        task.experiment, source=Path(task.source) if task.source else None
-    )
-    return run_controller(experiment.build(), task.name)
+    """A worker's run: the experiment built (once per process), the controller run."""
+    return run_controller(task.experiment.setup(), task.name)
 
 
 def run_experiments(
@@ -223,13 +220,8 @@ def run_experiments(
                 if progress is not None:
                     progress(1)
         else:
-            raws = [setup.experiment.to_dict() for setup in setups]
-            tasks = [
-                ControllerTask(
-                    raws[index], str(setups[index].source) if setups[index].source else None, name
-                )
-                for index, name in pairs
-            ]
+            portables = [PortableExperiment.of(setup.experiment) for setup in setups]
+            tasks = [ControllerTask(portables[index], name) for index, name in pairs]
             for position, run in executor.map_unordered(run_task, tasks):
                 results[position] = run
                 if progress is not None:

@@ -1,0 +1,240 @@
+"""An experiment that carries the files it reads: for results directories that can be moved,
+and for cluster tasks whose workers never read the client's files.
+
+A resolved experiment names its files by absolute path: the plant's and the nominal model's
+URDF, and each custom controller's ``.py``. :meth:`PortableExperiment.of` takes their
+contents instead, each under a name in :data:`INPUTS` (``inputs/plant.urdf``,
+``inputs/my_controllers.py``), with its SHA-256 recorded beside it in the experiment
+(``plant.sha256``, ``controllers.NAME.sha256``). A custom controller named by module
+(``package.module:Class``) is carried by name, with the digest of the module's file: a
+worker must have the same module installed.
+
+* A results directory writes the files under its ``inputs/`` and an ``experiment.toml`` that
+  names them relative to itself (:meth:`PortableExperiment.write`): it works where it is
+  moved or copied.
+* A task carries a :class:`PortableExperiment`; a worker writes the files once into its own
+  cache (:func:`input_cache`, keyed by the digest of the whole) and builds the setup once per
+  process (:meth:`PortableExperiment.setup`).
+
+Loading checks every recorded digest: a file with other content is an error naming it,
+never used. The meshes a URDF names are not carried (the simulation needs none; ``view``
+of a moved directory finds them where the URDF names them, e.g. ``package://``).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib.util
+import json
+import os
+import tempfile
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from .._io import atomic_write_bytes, writing
+from ..errors import ConfigError, MissingFileError
+
+if TYPE_CHECKING:
+    from .config import Experiment, Setup
+
+#: The folder of a results directory (and of a worker's cache entry) that holds the inputs.
+INPUTS = "inputs"
+#: Setups a worker process keeps built, by digest (tuning evaluates one setup many times).
+CACHED_SETUPS = 8
+
+
+def sha256_bytes(data: bytes) -> str:
+    """The SHA-256 of ``data``, hexadecimal."""
+    return hashlib.sha256(data).hexdigest()
+
+
+def sha256_file(path: str | Path) -> str:
+    """The SHA-256 of the file at ``path``, hexadecimal.
+
+    Raises:
+        MissingFileError: no such file.
+    """
+    try:
+        return sha256_bytes(Path(path).read_bytes())
+    except FileNotFoundError as exc:
+        raise MissingFileError("file not found", source=path) from exc
+
+
+def check_digest(path: str | Path, expected: str | None, *, field: str) -> None:
+    """Refuse a file whose content is not the one recorded (``expected``; ``None``: no
+    record, nothing to check).
+
+    Raises:
+        ConfigError: the file changed since its digest was recorded.
+    """
+    if expected is None:
+        return
+    actual = sha256_file(path)
+    if actual != expected:
+        raise ConfigError(
+            f"{path} does not match its recorded SHA-256 (recorded {expected[:12]}…, the file "
+            f"has {actual[:12]}…): it changed since the experiment was written",
+            field=field,
+        )
+
+
+def module_file(module: str) -> Path | None:
+    """The file of an importable module, or ``None`` (not found, or not from a file)."""
+    try:
+        spec = importlib.util.find_spec(module)
+    except (ImportError, ValueError):
+        return None
+    origin = getattr(spec, "origin", None)
+    return Path(origin) if origin and Path(origin).is_file() else None
+
+
+def _unique(name: str, taken: dict[str, str], digest: str) -> str:
+    """``name``, or ``stem-2.suffix`` … when another content already has it."""
+    candidate, counter = name, 1
+    while taken.get(candidate, digest) != digest:
+        counter += 1
+        stem, dot, suffix = name.rpartition(".")
+        candidate = f"{stem}-{counter}.{suffix}" if dot else f"{name}-{counter}"
+    taken[candidate] = digest
+    return candidate
+
+
+@dataclass(frozen=True)
+class PortableExperiment:
+    """A resolved experiment whose files travel with it, by content.
+
+    Attributes:
+        raw: The experiment as a table, each file it reads named ``inputs/NAME`` (relative
+            to wherever the inputs are written), with its ``sha256`` beside it.
+        files: ``(NAME, content)`` of each file, in a fixed order.
+        source: Where the experiment was read (named in error messages; never read).
+    """
+
+    raw: dict[str, Any]
+    files: tuple[tuple[str, bytes], ...]
+    source: str | None = None
+
+    @classmethod
+    def of(cls, experiment: Experiment) -> PortableExperiment:
+        """The portable form of ``experiment`` (its files read now).
+
+        Raises:
+            MissingFileError: a file it names is gone.
+        """
+        from ..controllers.custom import split_spec
+
+        raw = experiment.to_dict()
+        contents: dict[str, bytes] = {}
+        taken: dict[str, str] = {}
+
+        def carry(path: Path, name: str) -> tuple[str, str]:
+            data = _read(path)
+            digest = sha256_bytes(data)
+            same = [known for known, other in taken.items() if other == digest]
+            unique = same[0] if same else _unique(name, taken, digest)  # one copy per content
+            contents[unique] = data
+            return f"{INPUTS}/{unique}", digest
+
+        for section in ("plant", "nominal"):
+            table = raw[section]
+            if "urdf" in table:
+                table["urdf"], table["sha256"] = carry(Path(table["urdf"]), f"{section}.urdf")
+        for table in raw["controllers"].values():
+            if table.get("type") != "custom":
+                continue
+            where, class_name, is_file = split_spec(table["class"])
+            if is_file:
+                path = Path(where)
+                relative, table["sha256"] = carry(path, path.name)
+                table["class"] = f"{relative}:{class_name}"
+            else:
+                found = module_file(where)
+                if found is not None:
+                    table["sha256"] = sha256_file(found)
+        source = str(experiment.source) if experiment.source else None
+        return cls(raw, tuple(sorted(contents.items())), source)
+
+    @functools.cached_property
+    def digest(self) -> str:
+        """SHA-256 of the experiment and its files together (the cache key)."""
+        hasher = hashlib.sha256(json.dumps(self.raw, sort_keys=True).encode("utf-8"))
+        for name, data in self.files:
+            hasher.update(f"\0{name}\0{len(data)}\0".encode())
+            hasher.update(data)
+        return hasher.hexdigest()
+
+    def toml(self) -> str:
+        """The experiment as TOML, its files named relative to a folder holding ``inputs/``."""
+        import tomli_w
+
+        return tomli_w.dumps(self.raw)
+
+    def write_inputs(self, directory: Path) -> None:
+        """Write the files under ``directory/inputs/`` (atomically, each)."""
+        for name, data in self.files:
+            atomic_write_bytes(directory / INPUTS / name, data)
+
+    def write(self, directory: Path, name: str = "experiment.toml") -> None:
+        """Write ``directory/NAME`` and its inputs: a folder that can be moved as a whole."""
+        from .._io import atomic_write_text
+
+        self.write_inputs(directory)
+        atomic_write_text(directory / name, self.toml())
+
+    def experiment(self) -> Experiment:
+        """The experiment, its files taken from this process's cache (written there first)."""
+        from .config import Experiment
+
+        base = input_cache(self)
+        source = Path(self.source) if self.source else None
+        return Experiment.from_dict(self.raw, source=source, base=base)
+
+    def setup(self) -> Setup:
+        """The experiment built, once per process and digest (see :data:`CACHED_SETUPS`)."""
+        built = _SETUPS.get(self.digest)
+        if built is None:
+            built = self.experiment().build()
+            _SETUPS[self.digest] = built
+            while len(_SETUPS) > CACHED_SETUPS:
+                _SETUPS.popitem(last=False)
+        else:
+            _SETUPS.move_to_end(self.digest)
+        return built
+
+
+#: This process's built setups, by digest, least recently used first (a worker's tasks of
+#: one sweep share one setup: its models are loaded once).
+_SETUPS: OrderedDict[str, Setup] = OrderedDict()
+
+
+def _read(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except FileNotFoundError as exc:
+        raise MissingFileError("file not found", source=path) from exc
+
+
+def cache_root() -> Path:
+    """This user's folder of carried inputs on this machine (created private, 0700)."""
+    root = Path(tempfile.gettempdir()) / f"pdrbf-inputs-{os.getuid()}"
+    with writing(root):
+        root.mkdir(mode=0o700, exist_ok=True)
+    return root
+
+
+def input_cache(portable: PortableExperiment) -> Path:
+    """The folder holding ``inputs/`` of ``portable`` on this machine: written once per
+    digest; a file that is missing or whose content differs (a corrupt entry) is rewritten."""
+    folder = cache_root() / portable.digest[:32]
+    for name, data in portable.files:
+        path = folder / INPUTS / name
+        try:
+            if path.read_bytes() == data:
+                continue
+        except OSError:
+            pass
+        atomic_write_bytes(path, data)
+    return folder
