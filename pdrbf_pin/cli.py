@@ -150,10 +150,12 @@ def _force_option(function: F) -> F:
 def _check_out(path: str | Path, force: bool, *, flag: str = "--out", file: bool = False) -> Path:
     """Refuse, before anything runs, an output that would replace data pdrbf did not write
     or that cannot be written (the rules: :mod:`pdrbf_pin._io`)."""
-    from ._io import OutputExistsError, check_output
+    from ._io import OutputConflictError, OutputExistsError, check_output
 
     try:
         check_output(path, force=force, single_file=file)
+    except OutputConflictError:
+        raise  # --force does not help; its message says what does
     except OutputExistsError as exc:
         raise OutputExistsError(
             f"{exc.message}; choose another {flag}, or pass --force", source=exc.source

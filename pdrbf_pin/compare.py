@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ._io import MARKER, atomic_write_text, read_marker, results_directory
+from ._io import atomic_write_text, read_marker, record_written, results_directory
 from .errors import ConfigError, MissingResultsError, ResultsError
 from .metrics import divergence_note
 
@@ -482,22 +482,11 @@ def plot_results(
         paths = save_result_figures(
             runs, directory / "figures", title, events=events, suffix=suffix
         )
-        _list_in_marker(directory, "figures")
+        # Recorded in the marker (entry and digests), so that a later run into the directory
+        # still sees only its own files, and these redrawn ones as its own.
+        record_written(directory, paths)
         return paths
     out = Path(out)
     with results_directory(out, "plot", force=force) as staging:
         written = save_result_figures(runs, staging, title, events=events, suffix=suffix)
     return [out / path.name for path in written]
-
-
-def _list_in_marker(directory: Path, name: str) -> None:
-    """Add ``name`` to the entries the results marker of ``directory`` lists (so that a later
-    run into it still sees only its own files)."""
-    marker = read_marker(directory)
-    if marker is None:
-        return
-    files = [str(item) for item in marker.get("files", [])]
-    if name in files:
-        return
-    marker["files"] = sorted([*files, name])
-    atomic_write_text(directory / MARKER, json.dumps(marker, indent=2) + "\n")

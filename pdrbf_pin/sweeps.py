@@ -24,6 +24,7 @@ from ._io import (
     OutputExistsError,
     atomic_write_text,
     check_output,
+    check_unchanged,
     results_directory,
     toolkit_version,
     write_marker,
@@ -351,6 +352,8 @@ def montecarlo(
 
     Raises:
         OutputExistsError: ``out_dir`` holds a table (without ``resume``) or other data.
+        OutputConflictError: ``out_dir`` holds files changed since the toolkit wrote them
+            (with ``resume`` too), or a user's entry the sweep would replace.
         OutputError: a resume with other settings, or an unwritable ``out_dir``.
         ExecutorError: the executor failed (the samples finished so far are kept).
     """
@@ -469,7 +472,12 @@ def _sweep_record(setup: Setup, *, count: int, fraction: float, seed: int) -> di
 def _start_sweep(directory: Path, record: dict[str, Any]) -> None:
     with writing(directory):
         directory.mkdir(parents=True, exist_ok=True)
-    write_marker(directory, "sweep montecarlo", MONTECARLO_FILES)
+    # No digests while the sweep runs: samples.csv grows batch by batch (a resume appends to
+    # it), so a digest of it would not hold past the first batch, and an interrupted sweep
+    # would look edited by its user. Without digests the listed entries count as the
+    # toolkit's, which is what lets it be resumed or replaced; the marker records the
+    # digests once the files are final (_sweep_directory, results_directory).
+    write_marker(directory, "sweep montecarlo", MONTECARLO_FILES, digests=False)
     atomic_write_text(directory / "sweep.json", json.dumps(record, indent=2) + "\n")
 
 
@@ -483,6 +491,9 @@ def _sweep_directory(
     if where == "in place":
         _start_sweep(out_dir, record)
         yield out_dir
+        # Complete: the files are final, their digests hold (an interrupted sweep keeps the
+        # marker without them, see _start_sweep).
+        write_marker(out_dir, "sweep montecarlo", MONTECARLO_FILES)
         return
     with results_directory(out_dir, "sweep montecarlo", force=force) as staging:
         _start_sweep(staging, record)
@@ -493,6 +504,10 @@ def _sweep_target(out_dir: Path, record: dict[str, Any], *, resume: bool, force:
     """Where a sweep writes: ``"in place"`` (a new or empty folder, or a resumed sweep) or
     ``"aside"`` (a replacement, built beside); refuses what :func:`montecarlo` refuses."""
     table = out_dir / "samples.csv"
+    # Neither a resume (it rewrites the sweep's files in place) nor a new sweep replaces a
+    # file changed since a complete sweep recorded its digests; said first, since neither
+    # --resume nor --force would help.
+    check_unchanged(out_dir)
     if resume and table.exists():
         _check_resume(out_dir, record)
         return "in place"

@@ -140,7 +140,7 @@ def test_plot_redraws_the_figures_of_a_results_directory(dirs, tmp_path):
     assert {"tracking.png", "error.png", "torque.png", "weights.png"} <= names
     # The marker lists the new folder, so a rerun into the directory is still allowed.
     assert "figures" in read_marker(directory)["files"]
-    assert check_output(directory).replaceable
+    assert check_output(directory).replaceable()
     out = tmp_path / "svg"
     result = pdrbf("plot", str(directory), "--out", str(out), "--format", "svg")
     assert result.returncode == 0, result.stderr

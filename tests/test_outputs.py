@@ -4,6 +4,7 @@ display outside a terminal, and the package data of a non-editable install."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -15,13 +16,17 @@ from conftest import PAPER_URDF, REPO, pdrbf
 
 from pdrbf_pin._io import (
     MARKER,
+    OutputConflictError,
     OutputError,
     OutputExistsError,
     atomic_write_text,
     check_output,
+    inspect_output,
     results_directory,
+    writes_name,
 )
 from pdrbf_pin.experiments import Experiment, run_experiment, save_run
+from pdrbf_pin.sweeps import montecarlo
 
 STEP = REPO / "experiments" / "paper" / "step.toml"
 SHORT = ("--set", "duration=0.3", "--no-figures")
@@ -199,6 +204,191 @@ def test_perturb_random_replaces_its_own_folder(tmp_path):
         "manifest.csv",
         "manifest.json",
     ]
+
+
+# ---------------------------------------------------------------------------- digests
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def run_into(tmp_path: Path, out: str, *extra: str):
+    return pdrbf("run", str(STEP), *SHORT, "--out", out, *extra, cwd=tmp_path)
+
+
+def test_the_marker_records_a_digest_of_every_file(tmp_path):
+    assert run_into(tmp_path, "r").returncode == 0
+    out = tmp_path / "r"
+    marker = json.loads((out / MARKER).read_text())
+    files = {name for name in tree(out) if name != MARKER}
+    assert "trajectories/pdg.npz" in files
+    assert marker["digests"] == {name: sha256(out / name) for name in sorted(files)}
+    # Untouched results are still replaced, with --force or without.
+    for extra in ((), ("--force",)):
+        again = run_into(tmp_path, "r", *extra)
+        assert again.returncode == 0, again.stderr
+    assert sorted(os.listdir(tmp_path)) == ["r"]
+
+
+@pytest.mark.parametrize("force", [(), ("--force",)])
+def test_a_results_file_the_user_edited_is_refused(tmp_path, force):
+    assert run_into(tmp_path, "r").returncode == 0
+    readme = tmp_path / "r" / "README.md"
+    readme.write_text(readme.read_text() + "\nMy conclusions.\n")
+    before = tree(tmp_path)
+    result = run_into(tmp_path, "r", *force)
+    assert_refused(result, "r")
+    assert "README.md was changed since pdrbf wrote it" in result.stderr
+    assert f"does not match the digest recorded in {MARKER}" in result.stderr
+    assert "move it away, or choose another --out" in result.stderr
+    assert "pass --force" not in result.stderr  # it would not help
+    assert tree(tmp_path) == before  # README.md included; nothing left beside it either
+
+
+@pytest.mark.parametrize("name", ["README.md", "metrics.json"])
+@pytest.mark.parametrize("force", [(), ("--force",)])
+def test_a_users_own_file_of_a_name_pdrbf_writes_is_refused(tmp_path, name, force):
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / name).write_text("mine\n")
+    (tmp_path / "mine" / "notes.txt").write_text("my notes\n")
+    result = run_into(tmp_path, "mine", *force)
+    assert_refused(result, "mine")
+    assert f"{name} was not written by pdrbf, and pdrbf writes that name" in result.stderr
+    assert "pass --force" not in result.stderr  # it would not help
+    assert tree(tmp_path) == {f"mine/{name}": b"mine\n", "mine/notes.txt": b"my notes\n"}
+
+
+@pytest.mark.parametrize("force", [(), ("--force",)])
+def test_a_users_file_inside_a_results_folder_is_refused_and_survives(tmp_path, force):
+    assert run_into(tmp_path, "r").returncode == 0
+    (tmp_path / "r" / "trajectories" / "mine.npz").write_bytes(b"my data")
+    before = tree(tmp_path)
+    assert inspect_output(tmp_path / "r").foreign == ("trajectories/mine.npz",)
+    result = run_into(tmp_path, "r", *force)
+    assert_refused(result, "r")
+    assert (
+        "trajectories/mine.npz was not written by pdrbf, inside a folder pdrbf replaces"
+        in result.stderr
+    )
+    assert tree(tmp_path) == before
+
+
+def test_a_marker_without_digests_keeps_the_name_rule(tmp_path):
+    """Results written before digests were recorded: the entries the marker lists are the
+    toolkit's, whatever they hold now."""
+    assert run_into(tmp_path, "r").returncode == 0
+    out = tmp_path / "r"
+    marker = json.loads((out / MARKER).read_text())
+    del marker["digests"]
+    (out / MARKER).write_text(json.dumps(marker))
+    (out / "README.md").write_text("edited\n")
+    (out / "trajectories" / "extra.npz").write_bytes(b"x")
+    assert inspect_output(out).state == "results"
+    result = run_into(tmp_path, "r")
+    assert result.returncode == 0, result.stderr
+    assert (out / "README.md").read_text() != "edited\n"
+    assert not (out / "trajectories" / "extra.npz").exists()
+    assert "digests" in json.loads((out / MARKER).read_text())
+
+
+def test_library_refusals_of_modified_and_foreign_files(tmp_path, short_run):
+    out = save_run(short_run, tmp_path / "r", figures=False)
+    (out / "metrics.json").write_text("{}")
+    before = tree(tmp_path)
+    with pytest.raises(OutputConflictError, match=r"r: metrics\.json was changed since pdrbf"):
+        save_run(short_run, out, figures=False, force=True)
+    target = inspect_output(out)
+    assert (target.state, target.modified) == ("modified", ("metrics.json",))
+    assert not target.replaceable()
+    assert tree(tmp_path) == before
+    # A name the toolkit does not always write is only known to collide once the results are
+    # built: still refused then, and the folder left as it was.
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "custom.txt").write_text("mine")
+    with (
+        pytest.raises(OutputConflictError, match=r"custom\.txt was not written by pdrbf"),
+        results_directory(tmp_path / "mine", "run", force=True) as staging,
+    ):
+        (staging / "custom.txt").write_text("ours")
+    assert tree(tmp_path / "mine") == {"custom.txt": b"mine"}
+    # An entry of earlier results that the new ones do not have is retired, unless modified.
+    with results_directory(tmp_path / "old", "run") as staging:
+        (staging / "old.txt").write_text("ours")
+    (tmp_path / "old" / "old.txt").write_text("edited")
+    before = tree(tmp_path / "old")
+    with (
+        pytest.raises(OutputConflictError, match=r"old: old\.txt was changed since pdrbf"),
+        results_directory(tmp_path / "old", "run", force=True) as staging,
+    ):
+        (staging / "new.txt").write_text("ours")
+    assert tree(tmp_path / "old") == before
+    assert sorted(os.listdir(tmp_path)) == ["mine", "old", "r"]
+
+
+def test_a_montecarlo_folder_is_recorded_once_complete(tmp_path):
+    """While a sweep runs its marker has no digests (samples.csv grows, a resume appends to
+    it): an interrupted sweep is resumed, not taken for edited; the complete one records
+    them, and a summary its user edited is then refused."""
+    experiment = Experiment.load(STEP, ["duration=0.3"])
+    out = tmp_path / "mc"
+    arguments = {"count": 3, "fraction": 0.1, "seed": 1, "batch_size": 1, "out_dir": out}
+
+    def stop(count: int) -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        montecarlo(experiment, progress=stop, **arguments)
+    assert "digests" not in json.loads((out / MARKER).read_text())
+    assert inspect_output(out).state == "results"
+    montecarlo(experiment, resume=True, **arguments)
+    marker = json.loads((out / MARKER).read_text())
+    files = {name for name in tree(out) if name != MARKER}
+    assert marker["digests"] == {name: sha256(out / name) for name in sorted(files)}
+    assert inspect_output(out).state == "results"
+    montecarlo(experiment, force=True, **arguments)  # untouched: replaced
+    (out / "summary.md").write_text("my summary\n")
+    before = tree(out)
+    for extra in ({"resume": True}, {"force": True}, {}):
+        with pytest.raises(OutputConflictError, match=r"summary\.md was changed since pdrbf"):
+            montecarlo(experiment, **arguments, **extra)
+    assert tree(out) == before
+
+
+def test_the_names_pdrbf_writes_are_listed(tmp_path):
+    """Every top-level entry a command's marker lists is one of WRITTEN_NAMES (what --force
+    protects before anything runs), so that list cannot fall behind the commands."""
+    experiments = tmp_path / "experiments"
+    experiments.mkdir()
+    for test in ("step", "sinusoid", "disturbance", "uncertainty"):
+        text = (REPO / "experiments" / "paper" / f"{test}.toml").read_text()
+        text = text.replace('"../../urdf/', f'"{REPO / "urdf"}/')
+        (experiments / f"{test}.toml").write_text(text.replace("duration = ", "duration = 2.0 #"))
+    short = ("--set", "duration=0.3")
+    commands = {
+        "r": ["run", str(STEP), *short],
+        "tuned": ["tune", str(STEP), "--params", "kp", "--budget", "5", "--jobs", "1", *short],
+        "compared": ["compare", "r", "tuned"],
+        "plotted": ["plot", "r", "--format", "svg"],
+        "delay": ["sweep", "delay", str(STEP), "--max-ms", "1", *short],
+        "mc": [
+            "sweep", "montecarlo", str(STEP), "--count", "2", "--perturb", "0.1", "--jobs", "1",
+            *short,
+        ],
+        "urdfs": ["perturb", str(PAPER_URDF), "--random", "0.1", "--count", "2"],
+        "paper": ["reproduce", "--experiments", str(experiments), "--roundoff", "0", "--jobs", "1"],
+    }  # fmt: skip
+    for out, args in commands.items():
+        result = pdrbf(*args, "--out", out, cwd=tmp_path)
+        assert result.returncode == 0, result.stderr
+    markers = sorted(tmp_path.rglob(MARKER))
+    assert len(markers) == len(commands) + 4  # and reproduce's four tests
+    for path in markers:
+        listed = json.loads(path.read_text())["files"]
+        assert listed
+        assert [name for name in listed if not writes_name(name)] == [], path
+    listed = json.loads((tmp_path / "paper" / MARKER).read_text())["files"]
+    assert {"variants", "report.md", "figure5_step.png"} <= set(listed)
 
 
 # ---------------------------------------------------------------------------- file modes
