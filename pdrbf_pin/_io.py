@@ -68,6 +68,7 @@ WRITTEN_NAMES: tuple[str, ...] = (
     # run, tune (pdrbf_pin.experiments.save_run), and each test of reproduce
     "README.md",
     "experiment.toml",
+    "inputs",  # the files experiment.toml reads (pdrbf_pin.experiments.portable)
     "metrics.json",
     "trajectories",
     "figures",
@@ -328,7 +329,8 @@ def has_signature(path: str | Path) -> bool:
     return SIGNATURE in head.decode("utf-8", errors="ignore")
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of the file at ``path``, hexadecimal (the one file digest of the toolkit)."""
     with open(path, "rb") as stream:
         return hashlib.file_digest(stream, "sha256").hexdigest()
 
@@ -351,7 +353,7 @@ def _is_regular(path: Path) -> bool:
 def _digests(directory: Path, names: Sequence[str]) -> dict[str, str]:
     """The sha256 of every regular file under the entries ``names`` of ``directory``."""
     return {
-        relative: _sha256(item)
+        relative: file_sha256(item)
         for name in names
         if os.path.lexists(directory / name)
         for relative, item in _leaves(directory, name)
@@ -372,7 +374,7 @@ def _changes(
             recorded = digests.get(relative)
             if recorded is None:
                 foreign.append(relative)
-            elif not _is_regular(item) or _sha256(item) != recorded:
+            elif not _is_regular(item) or file_sha256(item) != recorded:
                 modified.append(relative)
     return modified, foreign
 
@@ -562,7 +564,7 @@ def record_written(directory: str | Path, paths: Sequence[str | Path]) -> None:
     marker["files"] = sorted(files)
     digests = marker.get("digests")
     if isinstance(digests, dict):
-        digests.update({name: _sha256(directory / name) for name in relative})
+        digests.update({name: file_sha256(directory / name) for name in relative})
         marker["digests"] = dict(sorted(digests.items()))
     atomic_write_text(directory / MARKER, json.dumps(marker, indent=2) + "\n")
 

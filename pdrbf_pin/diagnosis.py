@@ -513,7 +513,12 @@ def sinusoid_figure(result: Reproduction, test: str = "sinusoid") -> list[str]:
         return []
     pdg, proposed = runs
     _, pdg_rms = _window_rms(pdg.result, TRACKING_WINDOW)
-    steady = float(np.median(pdg_rms[1:])) if pdg_rms.size > 1 else float(pdg_rms[0])
+    if pdg_rms.size < 2:  # the first window is the start-up transient: nothing after it
+        return [
+            f"The runs ({_g(float(pdg.result.t[-1]))} s) are too short for a windowed RMS "
+            f"error after the start-up ({_g(TRACKING_WINDOW)} s windows)."
+        ]
+    steady = float(np.median(pdg_rms[1:]))
     loss = tracking_loss(proposed.result)
     out = [
         f"PD+G lags the reference with a steady windowed RMS error of {_g(steady, 3)} rad "

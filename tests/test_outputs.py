@@ -369,7 +369,7 @@ def test_the_names_pdrbf_writes_are_listed(tmp_path):
     for test in ("step", "sinusoid", "disturbance", "uncertainty"):
         text = (REPO / "experiments" / "paper" / f"{test}.toml").read_text()
         text = text.replace('"../../urdf/', f'"{REPO / "urdf"}/')
-        (experiments / f"{test}.toml").write_text(text.replace("duration = ", "duration = 2.0 #"))
+        (experiments / f"{test}.toml").write_text(text.replace("duration = ", "duration = 0.3 #"))
     short = ("--set", "duration=0.3")
     commands = {
         "r": ["run", str(STEP), *short],

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .._io import atomic_write_bytes, writing
+from .._io import atomic_write_bytes, file_sha256, writing
 from ..errors import ConfigError, MissingFileError
 
 if TYPE_CHECKING:
@@ -58,7 +58,7 @@ def sha256_file(path: str | Path) -> str:
         MissingFileError: no such file.
     """
     try:
-        return sha256_bytes(Path(path).read_bytes())
+        return file_sha256(Path(path))
     except FileNotFoundError as exc:
         raise MissingFileError("file not found", source=path) from exc
 

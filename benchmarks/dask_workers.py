@@ -1,0 +1,125 @@
+"""Throughput of a Monte Carlo sweep on a Dask cluster: two workers against one.
+
+Starts a scheduler and single-threaded workers (``dask worker`` processes, as a cluster
+would), runs the same sweep of the paper's step experiment (every inertial parameter, link
+length and damping perturbed by up to ±20 %, each sample from its own seed) on one worker
+and on two, in alternation (1, 2, 2, 1 ...: the machine's drift falls on both), and prints
+the wall times and their ratio. Each cluster is warmed first (the compiled loop loaded in
+every worker). The tables of every sweep are compared: they must be identical.
+
+    python benchmarks/dask_workers.py [--count 400] [--duration 2.0] [--rounds 2]
+
+Last stdout line: a JSON object (``speedup``: one worker's median time / two workers').
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+from pdrbf_pin.executors import DaskExecutor
+from pdrbf_pin.experiments import Experiment
+from pdrbf_pin.sweeps import montecarlo
+
+STEP = Path(__file__).resolve().parent.parent / "experiments" / "paper" / "step.toml"
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+@contextlib.contextmanager
+def cluster(workers: int) -> Iterator[DaskExecutor]:
+    """A scheduler and ``workers`` single-threaded worker processes, and a client."""
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    python = [sys.executable, "-m"]
+    scheduler = [*python, "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port",
+                 str(port), "--no-dashboard"]  # fmt: skip
+    worker = [*python, "distributed.cli.dask_worker", address, "--nthreads", "1",
+              "--no-dashboard", "--no-nanny"]  # fmt: skip
+    processes = [subprocess.Popen(scheduler, **quiet)]
+    try:
+        processes += [subprocess.Popen(worker, **quiet) for _ in range(workers)]
+        deadline = time.monotonic() + 60.0
+        while True:
+            with contextlib.suppress(Exception):
+                executor = DaskExecutor(address, quiet=True)
+                break
+            if time.monotonic() > deadline:
+                raise RuntimeError("the scheduler did not start")
+            time.sleep(0.2)
+        with executor:
+            while len(executor._client.scheduler_info()["workers"]) < workers:
+                if time.monotonic() > deadline:
+                    raise RuntimeError("the workers did not start")
+                time.sleep(0.2)
+            yield executor
+    finally:
+        for process in reversed(processes):
+            process.kill()
+            process.wait()
+
+
+def sweep(setup: object, executor: DaskExecutor, count: int, batch: int) -> tuple[float, str]:
+    """Wall time [s] of one sweep and its table (``samples.csv``)."""
+    with tempfile.TemporaryDirectory() as folder:
+        start = time.perf_counter()
+        montecarlo(
+            setup,  # type: ignore[arg-type]
+            count=count,
+            fraction=0.2,
+            seed=0,
+            out_dir=Path(folder) / "mc",
+            executor=executor,
+            batch_size=batch,
+        )
+        elapsed = time.perf_counter() - start
+        return elapsed, (Path(folder) / "mc" / "samples.csv").read_text()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--count", type=int, default=400, help="plants per sweep")
+    parser.add_argument("--duration", type=float, default=2.0, help="[s] per run")
+    parser.add_argument("--batch-size", type=int, default=20, help="plants per task")
+    parser.add_argument("--rounds", type=int, default=2, help="sweeps per worker count")
+    args = parser.parse_args()
+    setup = Experiment.load(STEP, [f"duration={args.duration}"]).build()
+    times: dict[int, list[float]] = {1: [], 2: []}
+    tables: set[str] = set()
+    order = [1, 2, 2, 1] * ((args.rounds + 1) // 2)
+    for workers in order[: 2 * args.rounds]:
+        with cluster(workers) as executor:
+            sweep(setup, executor, 4 * workers, 1)  # warm: every worker loads the loop
+            elapsed, table = sweep(setup, executor, args.count, args.batch_size)
+        times[workers].append(elapsed)
+        tables.add(table)
+        print(f"{workers} worker(s): {elapsed:.2f} s", flush=True)
+    one, two = statistics.median(times[1]), statistics.median(times[2])
+    result = {
+        "plants": args.count,
+        "duration_s": args.duration,
+        "one_worker_s": round(one, 3),
+        "two_workers_s": round(two, 3),
+        "speedup": round(one / two, 3),
+        "tables_identical": len(tables) == 1,
+    }
+    print(f"speedup of two workers over one: {one / two:.2f}×")
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
