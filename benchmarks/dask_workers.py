@@ -7,7 +7,7 @@ and on two, in alternation (1, 2, 2, 1 ...: the machine's drift falls on both), 
 the wall times and their ratio. Each cluster is warmed first (the compiled loop loaded in
 every worker). The tables of every sweep are compared: they must be identical.
 
-    python benchmarks/dask_workers.py [--count 400] [--duration 2.0] [--rounds 2]
+    python benchmarks/dask_workers.py [--count 2000] [--duration 1.0] [--rounds 2]
 
 Last stdout line: a JSON object (``speedup``: one worker's median time / two workers').
 """
@@ -73,9 +73,18 @@ def cluster(workers: int) -> Iterator[DaskExecutor]:
             process.wait()
 
 
-def sweep(setup: object, executor: DaskExecutor, count: int, batch: int) -> tuple[float, str]:
-    """Wall time [s] of one sweep and its table (``samples.csv``)."""
+def sweep(
+    setup: object, executor: DaskExecutor, count: int, batch: int
+) -> tuple[float, float, str]:
+    """Wall time [s] of one sweep, of its simulations alone (from the start to the last
+    batch received, without the summary and figure written after), and its table."""
     with tempfile.TemporaryDirectory() as folder:
+        last = 0.0
+
+        def received(_: int) -> None:
+            nonlocal last
+            last = time.perf_counter()
+
         start = time.perf_counter()
         montecarlo(
             setup,  # type: ignore[arg-type]
@@ -85,39 +94,47 @@ def sweep(setup: object, executor: DaskExecutor, count: int, batch: int) -> tupl
             out_dir=Path(folder) / "mc",
             executor=executor,
             batch_size=batch,
+            progress=received,
         )
         elapsed = time.perf_counter() - start
-        return elapsed, (Path(folder) / "mc" / "samples.csv").read_text()
+        return elapsed, last - start, (Path(folder) / "mc" / "samples.csv").read_text()
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--count", type=int, default=400, help="plants per sweep")
-    parser.add_argument("--duration", type=float, default=2.0, help="[s] per run")
-    parser.add_argument("--batch-size", type=int, default=20, help="plants per task")
+    parser.add_argument("--count", type=int, default=2000, help="plants per sweep")
+    parser.add_argument("--duration", type=float, default=1.0, help="[s] per run")
+    parser.add_argument("--batch-size", type=int, default=50, help="plants per task")
     parser.add_argument("--rounds", type=int, default=2, help="sweeps per worker count")
     args = parser.parse_args()
     setup = Experiment.load(STEP, [f"duration={args.duration}"]).build()
     times: dict[int, list[float]] = {1: [], 2: []}
+    simulating: dict[int, list[float]] = {1: [], 2: []}
     tables: set[str] = set()
     order = [1, 2, 2, 1] * ((args.rounds + 1) // 2)
     for workers in order[: 2 * args.rounds]:
         with cluster(workers) as executor:
             sweep(setup, executor, 4 * workers, 1)  # warm: every worker loads the loop
-            elapsed, table = sweep(setup, executor, args.count, args.batch_size)
+            elapsed, simulated, table = sweep(setup, executor, args.count, args.batch_size)
         times[workers].append(elapsed)
+        simulating[workers].append(simulated)
         tables.add(table)
-        print(f"{workers} worker(s): {elapsed:.2f} s", flush=True)
+        print(f"{workers} worker(s): {elapsed:.2f} s ({simulated:.2f} s simulating)", flush=True)
     one, two = statistics.median(times[1]), statistics.median(times[2])
+    one_sim, two_sim = statistics.median(simulating[1]), statistics.median(simulating[2])
     result = {
         "plants": args.count,
         "duration_s": args.duration,
         "one_worker_s": round(one, 3),
         "two_workers_s": round(two, 3),
         "speedup": round(one / two, 3),
+        "simulation_speedup": round(one_sim / two_sim, 3),
         "tables_identical": len(tables) == 1,
     }
-    print(f"speedup of two workers over one: {one / two:.2f}×")
+    print(
+        f"speedup of two workers over one: {one / two:.2f}× for the whole sweep, "
+        f"{one_sim / two_sim:.2f}× for its simulations"
+    )
     print(json.dumps(result))
 
 
