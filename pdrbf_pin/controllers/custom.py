@@ -20,8 +20,9 @@ stderr which file it imports. A file is imported once per process as a module of
 siblings belongs in a package (``class = "package.module:Class"``).
 
 Relative file paths are resolved when the experiment is read (against the experiment file's
-folder, or the working directory for ``--set``), so results directories, workers and reruns
-of a resolved ``experiment.toml`` import the same file.
+folder, or the working directory for ``--set``). Results directories and cluster tasks carry
+the file's content with its digest (:mod:`pdrbf_pin.experiments.portable`), checked before
+the file is imported.
 
 Every problem — a file or module that does not import, no such class, a class that is not a
 ``Controller``, a keyword the constructor does not take or a missing one, a constructor that
