@@ -428,14 +428,16 @@ def sweep_delay(
 
     setup = Experiment.load(file, overrides).build()
     target = _check_out(out or Path("results") / f"{setup.name}_delay", force)
-    _warn(setup_warnings(setup), strict, ran=False)
+    warnings = setup_warnings(setup)
+    _warn(warnings, strict, ran=False)
     with _executor(jobs, dask, default_jobs=2) as executor:
         sweep = delay_sweep(
             setup, max_ms=max_ms, step_ms=step_ms, threshold=threshold, executor=executor
         )
     figure = save_delay_sweep(sweep, target, force=force)
     if as_json:
-        click.echo(json.dumps(sweep.to_dict(), indent=2))
+        payload = {**sweep.to_dict(), "warnings": [warning.to_dict() for warning in warnings]}
+        click.echo(json.dumps(payload, indent=2))
         return
     for name in sweep.itae:
         margin = sweep.margin_ms(name)

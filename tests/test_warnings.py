@@ -194,3 +194,14 @@ def test_sweeps_and_tuning_warn_before_they_run(tmp_path):
     assert warning.startswith("pdrbf: warning: pdg_rbfnn: --budget 12 allows 1 generation")
     assert warning.endswith("[tuning-budget]")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_delay_sweep_reports_warnings_in_json(tmp_path):
+    result = pdrbf(
+        "sweep", "delay", str(STEP), "--max-ms", "1", "--set", "duration=0.3", "--json",
+        "--jobs", "1", "--out", "delay", cwd=tmp_path,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    payload = json.loads(result.stdout)
+    assert [warning["kind"] for warning in payload["warnings"]] == ["after-end"]
+    assert "pdrbf: warning: joint2's step at t = 5 s" in result.stderr
