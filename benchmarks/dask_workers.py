@@ -39,20 +39,24 @@ def free_port() -> int:
         return int(probe.getsockname()[1])
 
 
+def quiet(command: list[str]) -> subprocess.Popen[bytes]:
+    """``command`` started with its output discarded (Dask's processes log a lot)."""
+    return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
 @contextlib.contextmanager
 def cluster(workers: int) -> Iterator[DaskExecutor]:
     """A scheduler and ``workers`` single-threaded worker processes, and a client."""
     port = free_port()
     address = f"tcp://127.0.0.1:{port}"
-    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
     python = [sys.executable, "-m"]
     scheduler = [*python, "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port",
                  str(port), "--no-dashboard"]  # fmt: skip
     worker = [*python, "distributed.cli.dask_worker", address, "--nthreads", "1",
               "--no-dashboard", "--no-nanny"]  # fmt: skip
-    processes = [subprocess.Popen(scheduler, **quiet)]
+    processes = [quiet(scheduler)]
     try:
-        processes += [subprocess.Popen(worker, **quiet) for _ in range(workers)]
+        processes += [quiet(worker) for _ in range(workers)]
         deadline = time.monotonic() + 60.0
         while True:
             with contextlib.suppress(Exception):

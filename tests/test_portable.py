@@ -8,7 +8,6 @@ import contextlib
 import os
 import pickle
 import shutil
-import socket
 import subprocess
 import sys
 import time
@@ -16,7 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from conftest import PAPER_URDF, REPO, pdrbf
+from conftest import PAPER_URDF, REPO, free_port, pdrbf
 
 from pdrbf_pin.errors import ConfigError
 from pdrbf_pin.executors import DaskExecutor, SerialExecutor
@@ -164,12 +163,6 @@ def test_a_corrupt_cache_entry_is_rewritten(study, tmp_path, monkeypatch):
 # ---------------------------------------------------------------------------- a real cluster
 
 
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
-
-
 NOBODY = 65534
 
 
@@ -194,7 +187,7 @@ def cluster(workers: int, home: Path) -> Iterator[str]:
     prefix = _as_nobody()
     home.mkdir(mode=0o777)
     os.chmod(home, 0o777)
-    port = _free_port()
+    port = free_port()
     address = f"tcp://127.0.0.1:{port}"
     quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
     env = {

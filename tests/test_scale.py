@@ -7,14 +7,13 @@ import json
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import time
 
 import numpy as np
 import pytest
-from conftest import REPO, pdrbf
+from conftest import REPO, free_port, pdrbf
 
 from pdrbf_pin._io import OutputError, OutputExistsError
 from pdrbf_pin.errors import ConfigError
@@ -258,12 +257,6 @@ def test_montecarlo_survives_the_loss_of_a_dask_worker(short_step, reference_tab
         )
     assert killed
     assert (tmp_path / "samples.csv").read_text() == reference_table
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 def test_a_vanished_dask_scheduler_gives_one_line_and_keeps_the_samples(reference_table, tmp_path):

@@ -14,7 +14,7 @@ from pathlib import Path
 import browser
 import numpy as np
 import pytest
-from conftest import REPO, pdrbf
+from conftest import REPO, free_port, pdrbf
 
 from pdrbf_pin.errors import ModelError, ResultsError
 from pdrbf_pin.experiments import Experiment, run_experiment, save_run
@@ -239,12 +239,6 @@ def child_processes(pid: int) -> list[int]:
         if int(fields[1]) == pid:
             children.append(int(stat.parent.name))
     return children
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 def serve(results_dir, attempts: int = 3):
