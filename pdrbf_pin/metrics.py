@@ -164,19 +164,24 @@ def check_aggregation(aggregation: str) -> None:
         )
 
 
-def _aggregate(
-    per_joint: dict[str, np.ndarray],
-    norm: dict[str, float],
-    duration: float,
-    aggregation: str,
-) -> AggregateMetrics:
-    """The aggregate from per-joint integrals and the integrals of t‖e‖, ‖e‖, ‖e‖²."""
+def _aggregate_rows(
+    per_joint: np.ndarray, norms: np.ndarray, durations: np.ndarray, aggregation: str
+) -> np.ndarray:
+    """``(B, 4)`` ITAE, ISE, IAE, RMSE of B runs, aggregated over the joints.
+
+    Args:
+        per_joint: ``(B, n, 3)`` each joint's ∫t|e|, ∫e², ∫|e| (the order of ``_INTEGRALS``).
+        norms: ``(B, 3)`` ∫t‖e‖, ∫‖e‖², ∫‖e‖ (for ``aggregation = "norm"``).
+        durations: ``(B,)`` each run's length [s] (RMSE = √(ISE / duration)).
+        aggregation: One of :data:`AGGREGATIONS`.
+    """
     if aggregation == "norm":
-        itae, ise, iae = norm["itae"], norm["ise"], norm["iae"]
+        values = norms
+    elif aggregation == "sum":
+        values = per_joint.sum(axis=1)
     else:
-        reduce = np.sum if aggregation == "sum" else np.mean
-        itae, ise, iae = (float(reduce(per_joint[key])) for key in ("itae", "ise", "iae"))
-    return AggregateMetrics(itae, ise, iae, math.sqrt(ise / duration), aggregation)
+        values = per_joint.mean(axis=1)
+    return np.column_stack([values, np.sqrt(values[:, 1] / durations)])
 
 
 def aggregate_indices(
@@ -186,12 +191,11 @@ def aggregate_indices(
     check_aggregation(aggregation)
     duration = float(t[-1] - t[0])
     norm = np.linalg.norm(error, axis=1)
-    norms = {
-        "itae": float(_trapezoid(t * norm, t)),
-        "ise": float(_trapezoid(norm**2, t)),
-        "iae": float(_trapezoid(norm, t)),
-    }
-    return _aggregate(integral_indices(t, error), norms, duration, aggregation)
+    norms = np.array([[_trapezoid(t * norm, t), _trapezoid(norm**2, t), _trapezoid(norm, t)]])
+    per_joint = integral_indices(t, error)
+    integrals = np.stack([per_joint[key] for key in _INTEGRALS], axis=-1)[None]
+    itae, ise, iae, rmse = _aggregate_rows(integrals, norms, np.array([duration]), aggregation)[0]
+    return AggregateMetrics(float(itae), float(ise), float(iae), float(rmse), aggregation)
 
 
 def step_response(
@@ -525,37 +529,57 @@ class MetricsStream:
         self, last: np.ndarray, reasons: Sequence[str | None] | None = None
     ) -> list[Metrics]:
         """The indices of each run, whose last sample is ``last[b]`` (``(B,)``); runs with a
-        ``reasons[b]`` are marked diverged (see :func:`mark_divergence`)."""
+        ``reasons[b]`` are marked diverged (see :func:`mark_divergence`).
+
+        Computed for all runs at once (a sweep's batches finish thousands of runs), then
+        made into one :class:`Metrics` per run."""
         totals = self._totals + self._compensations
         norms = self._norm_totals + self._norm_compensations
+        durations = self.t[np.asarray(last)] - self.t[0]
+        joint_rmse = np.sqrt(totals[:, :, 1] / durations[:, None])
+        aggregates = _aggregate_rows(totals, norms, durations, self.aggregation).tolist()
+        torque = (self._torque_totals + self._torque_compensations).tolist()
+        joint_values = np.concatenate([totals, joint_rmse[:, :, None]], axis=-1).tolist()
+        settling, overshoot = self._step_indices()
         out = []
-        for b in range(self.batch):
-            duration = float(self.t[last[b]] - self.t[0])
-            per_joint = {key: totals[b, :, i] for i, key in enumerate(_INTEGRALS)}
-            per_joint["rmse"] = np.sqrt(per_joint["ise"] / duration)
-            norm = {key: float(norms[b, i]) for i, key in enumerate(_INTEGRALS)}
-            steps = [(self._settling(b, j), self._overshoot(b, j)) for j in range(self.n)]
-            joints = _joints(per_joint, steps)
-            aggregate = _aggregate(per_joint, norm, duration, self.aggregation)
-            torque = self._torque_totals[b] + self._torque_compensations[b]
-            aggregate = replace(aggregate, effort=float(torque[0]), torque_excess=float(torque[1]))
+        for b, duration in enumerate(durations.tolist()):
+            joints = tuple(
+                JointMetrics(itae, ise, iae, rmse, settling_time_s=settle, overshoot_pct=over)
+                for (itae, ise, iae, rmse), settle, over in zip(
+                    joint_values[b], settling[b], overshoot[b], strict=True
+                )
+            )
+            itae, ise, iae, rmse = aggregates[b]
+            effort, excess = torque[b]
+            aggregate = AggregateMetrics(
+                itae, ise, iae, rmse, self.aggregation, effort=effort, torque_excess=excess
+            )
             out.append(Metrics(joints, aggregate, duration))
         return out if reasons is None else mark_divergence(out, self.t, last, reasons)
 
-    def _settling(self, b: int, j: int) -> float | None:
-        # A run that starts on the step's target has no step (as compute_metrics says).
-        if not (self._steps[j] and self._seen[b, j]) or self._amplitude[b, j] == 0.0:
-            return None
-        if not self._any_outside[b, j]:
-            return 0.0
-        if self._last_is_outside[b, j]:
-            return None
-        return float(self.t[self._last_outside[b, j] + 1] - self._start[j])
+    def _step_indices(self) -> tuple[list[list[float | None]], list[list[float | None]]]:
+        """Per run and joint, the settling time [s] and the overshoot [%] (``None``: no step,
+        or it does not settle). A run that starts on the step's target has no step (as
+        :func:`compute_metrics` says)."""
+        stepped = self._steps[None, :] & self._seen
+        amplitude = np.abs(self._amplitude)
+        has_step = stepped & (amplitude != 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):  # no step: amplitude 0, masked
+            # max(0, peak) as Python's max gives it: +0.0 for a peak of -0.0
+            overshoot = 100.0 * np.where(self._peak > 0.0, self._peak, 0.0) / amplitude
+        last = np.minimum(self._last_outside + 1, self.t.size - 1)
+        settled_at = self.t[last] - self._start[None, :]
+        settling = np.where(self._any_outside, settled_at, 0.0)
+        settles = has_step & ~(self._any_outside & self._last_is_outside)
+        return (
+            _masked(settling, settles),
+            _masked(overshoot, has_step),
+        )
 
-    def _overshoot(self, b: int, j: int) -> float | None:
-        if not (self._steps[j] and self._seen[b, j]):
-            return None
-        amplitude = abs(float(self._amplitude[b, j]))
-        if amplitude == 0.0:
-            return None
-        return 100.0 * max(0.0, float(self._peak[b, j])) / amplitude
+
+def _masked(values: np.ndarray, keep: np.ndarray) -> list[list[float | None]]:
+    """``values`` ``(B, n)`` as nested lists, ``None`` where ``keep`` is false."""
+    return [
+        [value if kept else None for value, kept in zip(row, mask, strict=True)]
+        for row, mask in zip(values.tolist(), keep.tolist(), strict=True)
+    ]
