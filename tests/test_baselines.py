@@ -1,4 +1,4 @@
-"""The classic baselines (issue 12): PID/PID+G, adaptive gravity compensation, Slotine–Li."""
+"""The classic baselines: PID/PID+G, adaptive gravity compensation, Slotine–Li."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Bring your own controller (issue 12): ``type = "custom"`` through every command."""
+"""Bring your own controller: ``type = "custom"`` through every command."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from pdrbf_pin.errors import ConfigError
 from pdrbf_pin.experiments import Experiment, load_results, run_controller
 from pdrbf_pin.tuning import search_centre
 
-#: The issue's example, exactly as written there.
+#: The example of docs/controllers.md, exactly as written there.
 ISSUE_EXAMPLE = """\
 import numpy as np
 from pdrbf_pin.controllers import Controller
@@ -87,7 +87,7 @@ def user_dir(tmp_path: Path) -> Path:
     return folder
 
 
-def test_the_issue_example_through_every_command(user_dir, tmp_path):
+def test_the_guide_example_through_every_command(user_dir, tmp_path):
     """run, sweep montecarlo, sweep delay, tune --params kp,kd, verify energy, view."""
     file = str(user_dir / "mine.toml")
     out = tmp_path / "run"

@@ -63,9 +63,9 @@ def test_the_step_test_is_reproducible():
 
 
 def test_the_1hz_sinusoid_is_chaotic_for_the_proposed_controller():
-    """The issue's finding: 1e-12 rad changes of q(0) move the proposed controller's indices
-    on the 1 Hz sinusoid by far more than the 1 % this toolkit calls reproducible, while PD+G
-    on the same test stays put."""
+    """Why round-off ensembles exist: 1e-12 rad changes of q(0) move the proposed
+    controller's indices on the 1 Hz sinusoid by far more than the 1 % this toolkit calls
+    reproducible, while PD+G on the same test stays put."""
     setup = Experiment.load(PAPER / "sinusoid.toml").build()
     proposed = roundoff_ensemble(setup, "pdg_rbfnn", members=6)
     pdg = roundoff_ensemble(setup, "pdg", members=6)

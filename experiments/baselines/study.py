@@ -1,4 +1,4 @@
-"""The baseline study of docs/paper-notes.md §10 (issue 12): tuned-vs-tuned, then Monte Carlo.
+"""The baseline study of docs/paper-notes.md §10: tuned-vs-tuned, then Monte Carlo.
 
 For each test of this folder (the paper's four, the UR5 and Panda payload tests) and each of
 its six controllers (PD+G, PD+G+RBFNN, PID+G, adaptive gravity, Slotine–Li, computed torque):

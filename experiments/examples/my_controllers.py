@@ -1,4 +1,4 @@
-"""The controller of docs/controllers.md, used by custom_controller.toml (issue 12's example,
+"""The controller of docs/controllers.md, used by custom_controller.toml (the guide's example,
 as written there; only blank lines added by the formatter)."""
 # mypy: disable-error-code="no-untyped-def"
 
