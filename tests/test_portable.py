@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 from conftest import PAPER_URDF, REPO, free_port, pdrbf
 
+from pdrbf_pin._io import OutputError
 from pdrbf_pin.errors import ConfigError
 from pdrbf_pin.executors import DaskExecutor, SerialExecutor
 from pdrbf_pin.experiments import Experiment, PortableExperiment, run_task
@@ -158,6 +159,11 @@ def test_a_corrupt_cache_entry_is_rewritten(study, tmp_path, monkeypatch):
     cached.write_text("<robot name='broken'/>")
     assert input_cache(portable) == folder
     assert cached.read_bytes() == (study / "arm.urdf").read_bytes()
+    # A cache folder others may write to is refused, never used (its files are imported).
+    os.chmod(folder.parent, 0o777)
+    with pytest.raises(OutputError, match=r"pdrbf-inputs-\d+: is not a private folder"):
+        input_cache(portable)
+    os.chmod(folder.parent, 0o700)
 
 
 # ---------------------------------------------------------------------------- a real cluster

@@ -28,13 +28,14 @@ import hashlib
 import importlib.util
 import json
 import os
+import stat
 import tempfile
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .._io import atomic_write_bytes, file_sha256, writing
+from .._io import OutputError, atomic_write_bytes, file_sha256, writing
 from ..errors import ConfigError, MissingFileError
 
 if TYPE_CHECKING:
@@ -218,10 +219,22 @@ def _read(path: Path) -> bytes:
 
 
 def cache_root() -> Path:
-    """This user's folder of carried inputs on this machine (created private, 0700)."""
+    """This user's folder of carried inputs on this machine (created private, 0700).
+
+    Raises:
+        OutputError: the folder exists but belongs to another user or others may write to
+            it (its files are imported as code: another user could swap them).
+    """
     root = Path(tempfile.gettempdir()) / f"pdrbf-inputs-{os.getuid()}"
     with writing(root):
         root.mkdir(mode=0o700, exist_ok=True)
+        info = os.lstat(root)
+    if not stat.S_ISDIR(info.st_mode) or info.st_uid != os.getuid() or info.st_mode & 0o022:
+        raise OutputError(
+            "is not a private folder of this user (owner, type or mode); refusing to keep "
+            "carried inputs there",
+            source=root,
+        )
     return root
 
 
