@@ -25,7 +25,7 @@ ROOT = Path.cwd() if (Path.cwd() / "urdf").is_dir() else Path.cwd().parent
 run = run_experiment(Experiment.load(ROOT / "experiments" / "paper" / "step.toml"))
 rows = compare_table(run, TABLE4)
 for row in rows:
-    diff = "" if row.relative_difference is None else f"{100 * row.relative_difference:+6.1f} %"
+    diff = f"{row.shown_difference:>9}"  # relative (%), or in pp for a percentage near zero
     flag = "≠" if row.flagged else " "
     values = f"paper {row.paper:8.4g}  ours {row.ours:8.4g} {diff}"
     print(f"{flag} {row.controller:10s} {row.quantity:24s} {values}")
@@ -37,5 +37,5 @@ for row in rows:
 
 # %%
 within = sum(not row.flagged for row in rows)
-print(f"{within}/{len(rows)} values within 5 %")
+print(f"{within}/{len(rows)} values ok (within 5 %; overshoots near zero within 0.05 pp)")
 assert within >= 12

@@ -947,25 +947,45 @@ def _retarget(staging: Path, target: Path, names: tuple[str, ...]) -> None:
 @click.option("--json", "as_json", is_flag=True)
 @handle_errors
 def fit_steps_command(file: str, aggregation: str, as_json: bool) -> None:
-    """Fit the step amplitudes of FILE to the PD+G row of the paper's Table 4."""
+    """Fit the step amplitudes of FILE to the PD+G row of the paper's Table 4.
+
+    Prints, per aggregation, the residual at FILE's own amplitudes (the numbers `pdrbf
+    reproduce` prints for it) and at the fitted ones, rounded as a file would hold them.
+    """
     _note_engine()
     from dataclasses import asdict
 
+    import numpy as np
+
     from .experiments import Experiment
-    from .reproduction import fit_step_amplitudes
+    from .reproduction import (
+        AMPLITUDE_DECIMALS,
+        fit_step_amplitudes,
+        fit_summary,
+        step_residual,
+    )
 
     setup = Experiment.load(file).build()
     choices = ["sum", "mean", "norm"] if aggregation == "all" else [aggregation]
     fits = [fit_step_amplitudes(setup, aggregation=choice) for choice in choices]
+    # The same computation as the report's step-amplitude section, at the file's amplitudes.
+    own = {choice: step_residual(setup, aggregation=choice) for choice in choices}
     if as_json:
-        click.echo(json.dumps([asdict(fit) for fit in fits], indent=2))
+        payload = [{**asdict(fit), "file_residual": own[fit.aggregation]} for fit in fits]
+        click.echo(json.dumps(payload, indent=2))
         return
+    digits = AMPLITUDE_DECIMALS
+    amplitudes = np.atleast_1d(np.asarray(setup.config.reference.amplitude, dtype=float))
+    current = ", ".join(f"{a:.{digits}f}" for a in amplitudes)
     for fit in fits:
-        amplitude = ", ".join(f"{a:.4f}" for a in fit.amplitude)
-        relative = ", ".join(f"{k.upper()} {100 * v:+.2f} %" for k, v in fit.relative.items())
+        amplitude = ", ".join(f"{a:.{digits}f}" for a in fit.amplitude)
+        summary = fit_summary({**fit.relative, "rms_log": fit.residual_rms})
         click.echo(
-            f"{fit.aggregation:>4}: amplitude = [{amplitude}] rad; {relative}; "
-            f"RMS log-residual {fit.residual_rms:.4f} ({fit.evaluations} runs)"
+            f"{fit.aggregation:>4}: file amplitude = [{current}] rad; "
+            f"{fit_summary(own[fit.aggregation])}"
+        )
+        click.echo(
+            f"{'':>4}  fitted amplitude = [{amplitude}] rad; {summary} ({fit.evaluations} runs)"
         )
 
 

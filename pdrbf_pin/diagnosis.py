@@ -18,6 +18,7 @@ from .controllers.pd import PDController
 from .experiments import ControllerRun, Setup
 from .metrics import integral_indices
 from .references import SinusoidReference
+from .report_glossary import total_mass
 from .reproduction import (
     CONTROLLER_LABELS,
     FLAG_THRESHOLD,
@@ -86,9 +87,13 @@ def agreement(rows: Sequence[Comparison]) -> str:
         own = [row for row in rows if row.controller == controller]
         ok = sum(not row.flagged for row in own)
         gaps = [abs(row.relative_difference) for row in own if row.relative_difference is not None]
-        largest = f", largest difference {100 * max(gaps):.3g} %" if gaps else ""
+        largest = f", largest relative difference {100 * max(gaps):.3g} %" if gaps else ""
         parts.append(f"{_name(controller)} {ok}/{len(own)}{largest}")
-    head = f"{within} of {len(rows)} values are within {WITHIN} of the paper ({'; '.join(parts)})"
+    near_zero = [row for row in rows if row.absolute and row.percent]
+    criterion = f"within {WITHIN}" + (
+        f" (percentages near zero: within {_g(near_zero[0].tolerance)} pp)" if near_zero else ""
+    )
+    head = f"{within} of {len(rows)} values are {criterion} of the paper ({'; '.join(parts)})"
     miss = misses(rows)
     return f"{head}; {miss}" if miss else f"{head}."
 
@@ -97,18 +102,14 @@ def misses(rows: Sequence[Comparison], shown: int = MISSES_SHOWN) -> str | None:
     """The flagged values with the largest differences, against the printed ones."""
     flagged = [row for row in rows if row.flagged and row.note is None and row.value is not None]
 
-    def size(row: Comparison) -> float:
-        relative = row.relative_difference
-        return abs(relative) if relative is not None else abs(float(row.value or 0.0))
-
-    flagged.sort(key=size, reverse=True)
+    flagged.sort(key=lambda row: row.severity, reverse=True)  # relative and absolute alike
     if not flagged:
         return None
     texts = []
     for row in flagged[:shown]:
         assert row.value is not None
         relative = row.relative_difference
-        gap = f" ({_pct(relative, 3)})" if relative is not None else ""
+        gap = f" ({_pct(relative, 3)})" if relative is not None else f" ({row.shown_difference})"
         mean = " (round-off ensemble mean)" if row.chaotic else ""
         texts.append(
             f"{_name(row.controller)} {_quantity_value(row, row.value)}{mean} against "
@@ -287,6 +288,20 @@ def _steady_gravity_error(setup: Setup, kp: np.ndarray, q_d: np.ndarray) -> np.n
     return np.asarray(error)
 
 
+def _mass_comparison(setup: Setup) -> str:
+    """How the plant's total mass compares with the controllers' model's, from the models."""
+    plant, nominal = total_mass(setup.plant), total_mass(setup.nominal)
+    if math.isclose(plant, nominal, rel_tol=1e-9):
+        return (
+            f"weighs as much as the model the controllers use ({_g(plant)} kg in all) but "
+            "carries its mass differently (*Parameters used*)"
+        )
+    word = "heavier" if plant > nominal else "lighter"
+    return (
+        f"is {word} than the model the controllers use ({_g(plant)} kg against {_g(nominal)} kg)"
+    )
+
+
 def uncertainty_reason(result: Reproduction) -> list[str]:
     """The gravity mismatch PD+G leaves as a steady error, and the network removes."""
     context = _pdg_context(result, "uncertainty")
@@ -299,8 +314,10 @@ def uncertainty_reason(result: Reproduction) -> list[str]:
     steady = _steady_gravity_error(setup, kp, target)
     final = _end_mean(run, run.error)
     out = [
-        f"The plant (Table 7) is heavier than the model the controllers use: at the final "
-        f"target G − Ĝ = {_vector(mismatch)} N·m, which PD+G can only hold with the steady "
+        f"The plant (Table 7) {_mass_comparison(setup)}: at the final target q_d = "
+        f"{_vector(target)} rad its gravity torque G = {_vector(setup.plant.gravity(target))} "
+        f"N·m against the model's Ĝ = {_vector(setup.nominal.gravity(target))} N·m (eq. (4)), "
+        f"G − Ĝ = {_vector(mismatch)} N·m, which PD+G can only hold with the steady "
         f"error e = K_p⁻¹(G − Ĝ) = {_vector(steady)} rad; its run ends at {_vector(final)} rad "
         f"(mean of the last {_g(END_WINDOW)} s)."
     ]
@@ -675,7 +692,9 @@ def improvement_paragraph(result: Reproduction) -> list[str]:
             )
         else:
             verdict = "larger than printed" if abs(ours) > abs(paper) else "smaller than printed"
-        texts.append(f"{test} {ours:+.3g} % against {paper:+.3g} % ({verdict})")
+        texts.append(
+            f"{test} {ours:+.3g} % against {paper:+.3g} % ({row.shown_difference}, {verdict})"
+        )
     if not texts:
         return []
     out = [

@@ -1,8 +1,10 @@
 """A Markdown report as one self-contained HTML page: tables styled, figures inlined.
 
-The page needs no network and no neighbouring files for its figures: every ``<img>`` whose
-source is a local PNG is embedded as a ``data:`` URI. Links to other files (a run's
-``README.md``) stay relative, so they work beside the results folder.
+The page stands alone: it needs no network and no neighbouring file. Every ``<img>`` whose
+source is a local PNG is embedded as a ``data:`` URI; headings get ids (``## Glossary`` →
+``#glossary``) for in-page links; a link that would leave the page (to a run's ``README.md``,
+say) is written as its text and target in code instead, since it would break once the page is
+copied alone.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ img { max-width: 100%; }
 code { background: #f4f4f4; padding: 0 0.2rem; }
 """
 _IMAGE = re.compile(r'<img alt="([^"]*)" src="([^":]+\.png)"\s*/?>')
+_LINK = re.compile(r'<a href="([^"#][^"]*)">(.*?)</a>', re.DOTALL)
 
 
 def _inline(match: re.Match[str], folder: Path) -> str:
@@ -35,11 +38,13 @@ def _inline(match: re.Match[str], folder: Path) -> str:
 
 
 def markdown_page(text: str, folder: str | Path, *, title: str) -> str:
-    """``text`` (Markdown, with tables) as a standalone page; PNGs under ``folder`` inlined."""
+    """``text`` (Markdown, with tables) as a standalone page: PNGs under ``folder`` inlined,
+    links off the page written out as text."""
     import markdown
 
-    body = markdown.markdown(text, extensions=["tables"], output_format="html")
+    body = markdown.markdown(text, extensions=["tables", "toc"], output_format="html")
     body = _IMAGE.sub(lambda match: _inline(match, Path(folder)), body)
+    body = _LINK.sub(lambda match: f"{match.group(2)} (<code>{match.group(1)}</code>)", body)
     return (
         '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
         f"<title>{html.escape(title)}</title>\n<style>{STYLE}</style>\n</head>\n"

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +20,7 @@ import numpy as np
 
 from ._io import atomic_write_text
 from .controllers.rbf import PAPER_ALPHA
+from .engine.disturbances import StepDisturbance
 from .errors import ConfigError
 from .executors import Executor, SerialExecutor, make_executor
 from .experiments import (
@@ -34,6 +36,15 @@ from .experiments import (
 from .metrics import Metrics, aggregate_indices
 from .model import ArmModel
 from .paper import FIGURES, INDICES, RESULT_TABLES, TABLE4, TABLE9, PaperTable
+from .references import StepReference
+from .report_glossary import (
+    CONTROLLER_LABELS,
+    INDEX_LABELS,
+    equations,
+    glossary,
+    parameter_tables,
+    tests_table,
+)
 from .roundoff import (
     CHAOS_THRESHOLD,
     DEFAULT_MEMBERS,
@@ -47,12 +58,16 @@ from .roundoff import (
 
 #: Relative difference beyond which a value is flagged as not reproduced.
 FLAG_THRESHOLD = 0.05
-#: For published zeros (overshoot 0.00 %), the absolute difference flagged instead.
+#: For published values near zero (an overshoot of 0.00 % or 0.07 %), the absolute difference
+#: flagged instead, in the value's unit (percentage points for a percentage): 5 % of such a
+#: value is below the paper's printed resolution, so a relative difference says nothing.
 ZERO_TOLERANCE = 0.05
+#: Table 9's improvements are percentages: compared by their difference in percentage points,
+#: flagged beyond this. With PD+G's and the proposed index each within FLAG_THRESHOLD of the
+#: paper, 100·(1 − P/B) may move by up to 200·FLAG_THRESHOLD·P/B pp: 5 pp at P/B = 0.5.
+POINTS_TOLERANCE = 5.0
 TESTS = ("step", "sinusoid", "disturbance", "uncertainty")
 TABLE_OF = {table.experiment: table.number for table in RESULT_TABLES}
-INDEX_LABELS = {"itae": "ITAE", "ise": "ISE", "iae": "IAE", "rmse": "RMSE"}
-CONTROLLER_LABELS = {"pdg": "PD+G", "pdg_rbfnn": "Proposed"}
 
 
 def default_experiments_dir() -> Path:
@@ -79,6 +94,9 @@ class Comparison:
     note: str | None = None
     #: The value over the run's round-off ensemble (``None``: not measured).
     spread: Spread | None = None
+    #: Whether the values are percentages compared by their difference in percentage points
+    #: (Table 9's improvements), not relatively.
+    points: bool = False
 
     @property
     def chaotic(self) -> bool:
@@ -105,21 +123,74 @@ class Comparison:
         return _fmt(self.ours)
 
     @property
-    def relative_difference(self) -> float | None:
+    def percent(self) -> bool:
+        """Whether the values are percentages (an overshoot, a Table 9 improvement)."""
+        return self.points or self.quantity.endswith("[%]")
+
+    @property
+    def absolute(self) -> bool:
+        """Whether the value is compared by its absolute difference: Table 9's percentages,
+        a published zero, or a published percentage near zero (5 % of it is less than
+        :data:`ZERO_TOLERANCE`); every other value relatively."""
+        if self.points or self.paper == 0.0:
+            return True
+        return self.percent and abs(self.paper) * FLAG_THRESHOLD < ZERO_TOLERANCE
+
+    @property
+    def tolerance(self) -> float:
+        """The absolute difference flagged, in the value's unit (pp for percentages); only
+        where :attr:`absolute`."""
+        return POINTS_TOLERANCE if self.points else ZERO_TOLERANCE
+
+    @property
+    def difference(self) -> float | None:
+        """reproduced − paper, in the value's unit (``None``: no reproduced value)."""
         value = self.value
-        if value is None or self.paper == 0.0:
+        return None if value is None else value - self.paper
+
+    @property
+    def relative_difference(self) -> float | None:
+        """(reproduced − paper) / |paper|; ``None`` where compared absolutely."""
+        value = self.value
+        if value is None or self.absolute:
             return None
         return (value - self.paper) / abs(self.paper)
 
     @property
-    def flagged(self) -> bool:
-        value = self.value
-        if value is None or not math.isfinite(value):
-            return True
-        if self.paper == 0.0:
-            return abs(value) > ZERO_TOLERANCE
+    def shown_difference(self) -> str:
+        """The difference as a cell: ``+2.8 %`` (relative) or ``-0.07 pp`` (absolute; the
+        value's unit when it is not a percentage), ``–`` without a value."""
+        difference = self.difference
+        if difference is None or not math.isfinite(difference):
+            return "–"
         relative = self.relative_difference
-        return relative is None or abs(relative) > FLAG_THRESHOLD
+        if relative is not None:
+            return f"{100 * relative:+.1f} %"
+        match = re.match(r"^.* \[(.+)\]$", self.quantity)
+        unit = match.group(1) if match else "(abs.)"
+        return f"{difference:+.2f} pp" if self.percent else f"{difference:+.3g} {unit}"
+
+    @property
+    def severity(self) -> float:
+        """The difference as a multiple of what is flagged (> 1: flagged); ``inf`` without a
+        value."""
+        difference = self.difference
+        if difference is None or not math.isfinite(difference):
+            return math.inf
+        relative = self.relative_difference
+        if relative is not None:
+            return abs(relative) / FLAG_THRESHOLD
+        return abs(difference) / self.tolerance
+
+    @property
+    def flagged(self) -> bool:
+        difference = self.difference
+        if difference is None or not math.isfinite(difference):
+            return True
+        relative = self.relative_difference
+        if relative is not None:
+            return abs(relative) > FLAG_THRESHOLD
+        return abs(difference) > self.tolerance
 
 
 Quantity = Callable[[Metrics], float | None]
@@ -209,6 +280,7 @@ def compare_improvements(
                     computed.get(index),
                     note,
                     spread,
+                    points=True,
                 )
             )
     return rows
@@ -222,11 +294,13 @@ class StepFit:
     """Least-squares fit of the step amplitudes to Table 4's PD+G row.
 
     Attributes:
-        amplitude: Fitted amplitudes [rad].
+        amplitude: Fitted amplitudes [rad], rounded to :data:`AMPLITUDE_DECIMALS` (what an
+            experiment file is given).
         aggregation: Joint aggregation used for the indices.
-        residual_rms: RMS of log(ours / paper) over ITAE, ISE, IAE.
-        relative: Index → relative difference at the fit.
+        residual_rms: RMS of log(ours / paper) over ITAE, ISE, IAE, at ``amplitude``.
+        relative: Index → relative difference (fraction) at ``amplitude``.
         evaluations: Simulations run.
+        optimum: The least-squares optimum before rounding [rad].
     """
 
     amplitude: tuple[float, ...]
@@ -234,11 +308,60 @@ class StepFit:
     residual_rms: float
     relative: dict[str, float]
     evaluations: int
+    optimum: tuple[float, ...] = ()
 
 
 FIT_INDICES = ("itae", "ise", "iae")
 #: Log-residual of a trial run that diverged (a factor e^10 from the table).
 DIVERGED_RESIDUAL = 10.0
+#: Decimals of the fitted amplitudes [rad] as printed and written to an experiment file; the
+#: fit's residual is that of the amplitudes so rounded, so that `pdrbf fit-steps` and the
+#: report (which runs the file) print the same percentages.
+AMPLITUDE_DECIMALS = 4
+
+
+def table4_residual(metrics: Metrics, controller: str = "pdg") -> dict[str, float]:
+    """The one computation of the step fit's residual, shared by the fit, `pdrbf fit-steps`
+    and the report: per fitted index the relative difference from Table 4's ``controller``
+    row (fraction), and ``rms_log`` = RMS of log(ours / paper) over them; ``inf`` throughout
+    when the run diverged."""
+    if metrics.diverged:
+        return {**dict.fromkeys(FIT_INDICES, math.inf), "rms_log": math.inf}
+    published = TABLE4.aggregate[controller]
+    relative = {key: getattr(metrics.aggregate, key) / published[key] - 1.0 for key in FIT_INDICES}
+    logs = [math.log1p(value) for value in relative.values()]
+    return {**relative, "rms_log": float(np.sqrt(np.mean(np.square(logs))))}
+
+
+def fit_summary(residual: Mapping[str, float]) -> str:
+    """``ITAE -0.04 %, ISE -0.05 %, IAE +0.09 %; RMS log-residual 0.0006``: how the report
+    and `pdrbf fit-steps` both print a :func:`table4_residual`."""
+    relative = ", ".join(f"{key.upper()} {100 * residual[key]:+.2f} %" for key in FIT_INDICES)
+    return f"{relative}; RMS log-residual {residual['rms_log']:.4f}"
+
+
+def _amplitude_setup(
+    setup: Setup, amplitude: Sequence[float] | np.ndarray, aggregation: str
+) -> Setup:
+    values = ", ".join(f"{a:.17g}" for a in amplitude)
+    return setup.with_overrides(
+        [f"reference.amplitude=[{values}]", f'aggregation="{aggregation}"']
+    )
+
+
+def step_residual(
+    setup: Setup,
+    amplitude: Sequence[float] | np.ndarray | None = None,
+    *,
+    aggregation: str | None = None,
+    controller: str = "pdg",
+) -> dict[str, float]:
+    """:func:`table4_residual` of one run of ``controller`` at ``amplitude`` [rad] (default:
+    the setup's own) under ``aggregation`` (default: the setup's)."""
+    reference = setup.config.reference
+    chosen = np.asarray(reference.amplitude if amplitude is None else amplitude, dtype=float)
+    trial = _amplitude_setup(setup, chosen, aggregation or setup.config.aggregation)
+    return table4_residual(run_controller(trial, controller).metrics, controller)
 
 
 def _fit_residuals(
@@ -247,17 +370,10 @@ def _fit_residuals(
     aggregation: str,
     controller: str,
 ) -> np.ndarray:
-    values = ", ".join(f"{a:.17g}" for a in amplitude)
-    trial = setup.with_overrides(
-        [f"reference.amplitude=[{values}]", f'aggregation="{aggregation}"']
-    )
-    metrics = run_controller(trial, controller).metrics
-    if metrics.diverged:  # not a result: as far from the table as the fit can see
+    residual = step_residual(setup, amplitude, aggregation=aggregation, controller=controller)
+    if not math.isfinite(residual["rms_log"]):  # not a result: as far as the fit can see
         return np.full(len(FIT_INDICES), DIVERGED_RESIDUAL)
-    published = TABLE4.aggregate[controller]
-    return np.array(
-        [math.log(getattr(metrics.aggregate, key) / published[key]) for key in FIT_INDICES]
-    )
+    return np.array([math.log1p(residual[key]) for key in FIT_INDICES])
 
 
 def fit_step_amplitudes(
@@ -270,7 +386,9 @@ def fit_step_amplitudes(
     """Fit ``reference.amplitude`` so the ``controller`` run matches Table 4 (that row only).
 
     Minimises Σ log(index / published)² over ITAE, ISE and IAE (RMSE follows from ISE) with
-    scipy's trust-region least squares, amplitudes bounded to [0.01, 3] rad.
+    scipy's trust-region least squares, amplitudes bounded to [0.01, 3] rad. The result is
+    rounded to :data:`AMPLITUDE_DECIMALS` and its residual is that of the rounded amplitudes
+    (:func:`step_residual`, as the report computes it).
     """
     from scipy.optimize import least_squares
 
@@ -297,28 +415,21 @@ def fit_step_amplitudes(
     solution = least_squares(
         residuals, x0, bounds=(0.01, 3.0), diff_step=1e-4, xtol=1e-10, ftol=1e-12
     )
-    final = residuals(solution.x)
+    rounded = tuple(round(float(a), AMPLITUDE_DECIMALS) for a in solution.x)
+    final = step_residual(setup, rounded, aggregation=aggregation, controller=controller)
     return StepFit(
-        amplitude=tuple(float(a) for a in solution.x),
+        amplitude=rounded,
         aggregation=aggregation,
-        residual_rms=float(np.sqrt(np.mean(final**2))),
-        relative={
-            key: float(math.expm1(value)) for key, value in zip(FIT_INDICES, final, strict=True)
-        },
-        evaluations=evaluations,
+        residual_rms=final["rms_log"],
+        relative={key: final[key] for key in FIT_INDICES},
+        evaluations=evaluations + 1,
+        optimum=tuple(float(a) for a in solution.x),
     )
 
 
 def fit_residual(run: ExperimentRun, controller: str = "pdg") -> dict[str, float]:
-    """Relative difference of a step run's ``controller`` row from Table 4, per fitted index
-    (``inf`` when the run diverged)."""
-    if run.runs[controller].diverged:
-        return {**dict.fromkeys(FIT_INDICES, math.inf), "rms_log": math.inf}
-    aggregate = run.runs[controller].metrics.aggregate
-    published = TABLE4.aggregate[controller]
-    relative = {key: getattr(aggregate, key) / published[key] - 1.0 for key in FIT_INDICES}
-    logs = [math.log1p(value) for value in relative.values()]
-    return {**relative, "rms_log": float(np.sqrt(np.mean(np.square(logs))))}
+    """:func:`table4_residual` of a step run's ``controller`` (the report's fit section)."""
+    return table4_residual(run.runs[controller].metrics, controller)
 
 
 # ---------------------------------------------------------------------------- sensitivity
@@ -550,15 +661,18 @@ class Reproduction:
         return not any(row.flagged for row in self.comparisons if row.test == test)
 
     def summary_lines(self) -> list[str]:
+        """One line per table (how many values are *ok*), per diverged or chaotic run and
+        per test of the sensitivity study."""
         lines = []
         for table in RESULT_TABLES:
             rows = [row for row in self.comparisons if row.table == table.number]
             within = sum(not row.flagged for row in rows)
             count = f"{within}/{len(rows)}"
-            lines.append(f"Table {table.number} ({table.experiment}): {count} values within 5 %")
+            lines.append(f"Table {table.number} ({table.experiment}): {count} values ok")
         within = sum(not row.flagged for row in self.improvements)
         lines.append(
-            f"Table 9 (improvement %): {within}/{len(self.improvements)} values within 5 %"
+            f"Table 9 (improvement %): {within}/{len(self.improvements)} values within "
+            f"{POINTS_TOLERANCE:g} pp"
         )
         for test, run in self.runs.items():
             for name, note in run.diverged.items():
@@ -573,9 +687,11 @@ class Reproduction:
         for test, variant_rows in self.sensitivity.items():
             fixes = [row.variant.label for row in variant_rows if row.reproduces]
             lines.append(
-                f"  {test}: no single variant brings every value within 5 %"
+                f"  {test} (sensitivity study): no single variant brings every value within "
+                f"{100 * FLAG_THRESHOLD:g} %"
                 if not fixes
-                else f"  {test}: within 5 % under {'; '.join(fixes)} (diagnosis only)"
+                else f"  {test} (sensitivity study): every value ok under {'; '.join(fixes)} "
+                "(diagnosis only)"
             )
         return lines
 
@@ -783,14 +899,15 @@ def _fmt(value: float | None, digits: int = 4) -> str:
 def _comparison_table(rows: Sequence[Comparison], *, by_test: bool = False) -> list[str]:
     """A Markdown table of ``rows``; ``by_test`` names each row's test (Table 9)."""
     head = (
-        "| test | index | paper [%] | reproduced [%] | rel. diff. [%] | |"
+        "| test | index | paper [%] | reproduced [%] | difference [pp] | |"
         if by_test
-        else ("| controller | quantity | paper | reproduced | rel. diff. [%] | |")
+        else ("| controller | quantity | paper | reproduced | difference | |")
     )
     lines = [head, "|---|---|---:|---:|---:|---|"]
     for row in rows:
-        relative = row.relative_difference
-        diff = "–" if relative is None else f"{100 * relative:+.1f}"
+        diff = row.shown_difference
+        if by_test:  # the header carries the unit
+            diff = diff.removesuffix(" pp")
         flag = "**≠**" if row.flagged else "ok"
         if row.chaotic:
             flag += " (chaotic)"
@@ -802,43 +919,83 @@ def _comparison_table(rows: Sequence[Comparison], *, by_test: bool = False) -> l
     return lines
 
 
-def assumptions(experiments: dict[str, Experiment], fit: dict[str, float]) -> list[str]:
-    """Every choice the paper leaves open, with the value used."""
-    step = experiments["step"].config
-    rbf = step.controllers["pdg_rbfnn"]
-    layout = getattr(rbf, "layout", "?")
-    alpha = getattr(rbf, "alpha", float("nan"))
-    amplitude = ", ".join(f"{a:g}" for a in np.atleast_1d(step.reference.amplitude))
-    period_ms = step.control_period * 1e3
-    return [
-        "Dynamics: rigid-body dynamics of `urdf/arm2dof.urdf` (Table 1) by Pinocchio. Eq. (2) "
+def _vec(values: Sequence[float] | np.ndarray) -> str:
+    return "[" + ", ".join(f"{float(v):g}" for v in values) + "]"
+
+
+def assumptions(
+    experiments: dict[str, Experiment], fit: dict[str, float], setups: Mapping[str, Setup]
+) -> list[str]:
+    """Every choice the paper leaves open, with the value used (read from the setups)."""
+    first = setups["step"]
+    steps = first.reference
+    amplitude, instants = (
+        (_vec(steps.amplitude), _vec(steps.step_time))
+        if isinstance(steps, StepReference)
+        else ("?", "?")
+    )
+    gravity = float(np.linalg.norm(first.nominal.model.gravity.linear))
+    others = ", ".join(
+        f"{test} {setup.settings.duration:g} s" for test, setup in setups.items() if test != "step"
+    )
+    initial = {
+        (_vec(np.zeros(s.plant.n) if s.q0 is None else s.q0),
+         _vec(np.zeros(s.plant.n) if s.v0 is None else s.v0))
+        for s in setups.values()
+    }  # fmt: skip
+    starts = "; ".join(f"q(0) = {q} rad, q̇(0) = {v} rad/s" for q, v in sorted(initial))
+    period_ms = ", ".join(
+        sorted({f"{1e3 * s.settings.control_period:g}" for s in setups.values()})
+    )
+    saturated = [test for test, s in setups.items() if s.actuators.saturation]
+    friction = [test for test, s in setups.items() if s.actuators.friction]
+    sensed = [test for test, s in setups.items() if s.sensing is not None]
+    effort = _vec(first.plant.model.effortLimit)
+    coulomb = _vec(first.plant.model.friction)
+    aggregations = ", ".join(sorted({s.config.aggregation for s in setups.values()}))
+    out = [
+        "Dynamics: rigid-body dynamics of the URDFs (*Parameters used*) by Pinocchio. Eq. (2) "
         "as printed omits I2 from D11; the simulation uses the rigid-body D11 "
         "(docs/paper-notes.md).",
-        "Joint axes: θ = 0 horizontal, positive angles lift the arm; g = 9.81 m/s² (eq. 4).",
-        "Out-of-plane link inertia (ixx = 0.002 kg·m², izz = iyy): no effect on planar motion.",
-        f"Step amplitudes: [{amplitude}] rad at t = [0, 5] s, fitted to Table 4's PD+G row "
-        f"(RMS log-residual {fit['rms_log']:.3g}); the arm starts at rest at q = 0.",
-        f"Run lengths: step test {step.duration:g} s (RMSE²·T = ISE in Table 4); others 20 s.",
-        "Sinusoid test (eqs. 41-42): θ1d = 0.5 sin(2πt), θ2d = 0.5 sin(2πt + π/2); the arm "
-        "starts at rest at q = 0.",
-        "Disturbance test: the step test's staggered steps; [3, 3] N·m added to the "
-        "controller's torque from t = 8 s.",
-        "Model-uncertainty test: staggered steps; the plant is `urdf/arm2dof_table7.urdf` "
-        "(Table 7); the controllers keep the nominal model (Ĝ of Table 1).",
-        f"Controller: discrete, sampled every {period_ms:g} ms, torque held between samples; "
-        "RK4 plant integration at the same step.",
-        "Actuators: no torque saturation (`[actuators] saturation = false`: the paper does "
-        "not saturate; the arm's URDF effort limit is 200 N·m) and no Coulomb friction (the "
-        "URDF's friction is 0); ideal sensors (the controller sees the true q, q̇).",
-        f"RBFNN: layout `{layout}` (one 5-neuron network per joint on [e_j, ė_j]), Table 3's "
-        "centres (columns = neurons), σ = 1, initial weights 0 (Table 3 lists none), "
-        f"α = {alpha:g} per control sample, W updated after each sample's torque.",
-        "Indices: trapezoidal rule on the control-rate samples over [0, T]; ITAE, ISE, IAE "
-        "summed over the joints, RMSE = √(ISE/T) (the aggregation that fits Table 4).",
-        "Settling time: 2 % band of the step amplitude, from each joint's step instant, within "
-        "the window before the next step; overshoot relative to the step amplitude.",
-        "Table 9: improvement = 100·(PD+G − proposed)/PD+G of the aggregate indices.",
+        f"Joint axes: θ = 0 horizontal, positive angles lift the arm; g = {gravity:g} m/s² "
+        "(eq. (4)). The links' out-of-plane inertias do not enter planar motion.",
+        f"Step amplitudes: {amplitude} rad at t = {instants} s, fitted "
+        f"to Table 4's PD+G row (RMS log-residual {fit['rms_log']:.3g}).",
+        f"Run lengths: step test {first.settings.duration:g} s (RMSE²·T = ISE in Table 4); "
+        f"{others}.",
+        f"Initial state: {starts} (the paper does not say).",
     ]
+    disturbed = setups.get("disturbance")
+    if disturbed is not None and isinstance(disturbed.disturbance, StepDisturbance):
+        d = disturbed.disturbance
+        out.append(
+            f"Disturbance test: τ_d = {_vec(d.amplitude)} N·m added to the controller's torque "
+            f"from t = {d.time:g} s (eq. (1))."
+        )
+    uncertain = setups.get("uncertainty")
+    if uncertain is not None:
+        out.append(
+            f"Model-uncertainty test: the plant is `{uncertain.plant.source.urdf.name}` "
+            f"(Table 7); the controllers keep `{uncertain.nominal.source.urdf.name}` (their Ĝ "
+            "is Table 1's)."
+        )
+    out += [
+        f"Controller: discrete, sampled every {period_ms} ms, torque held between samples; "
+        f"the plant integrated by `{first.settings.integrator}`, {first.step_note}.",
+        "Actuators: "
+        + (f"torque saturation in {', '.join(saturated)}" if saturated else "no torque saturation")
+        + f" (the URDF's effort limits are {effort} N·m), "
+        + (f"Coulomb friction in {', '.join(friction)}" if friction else "no Coulomb friction")
+        + f" (the URDF's friction is {coulomb} N·m); "
+        + (
+            f"sensor models in {', '.join(sensed)}."
+            if sensed
+            else "ideal sensors (the controller sees the true q, q̇)."
+        ),
+        f"Indices: aggregation `{aggregations}` over the joints (*Glossary*); `sum` is the "
+        "one that fits Table 4 (`pdrbf fit-steps --aggregation all`).",
+    ]
+    return out
 
 
 def _roundoff_assumption(result: Reproduction) -> list[str]:
@@ -871,15 +1028,15 @@ def _table_section(result: Reproduction, table: PaperTable) -> list[str]:
         f"![Figure {number}](figure{number}_{test}.png)",
         "",
         *([f"**What Figure {number} shows.** {' '.join(shows)}", ""] if shows else []),
-        f"Run details and the other figures (error, torque, weights): "
-        f"[`{test}/`]({test}/README.md).",
+        # Plain text, not a link: the page must stand alone when copied without the folder.
+        f"Run details and the other figures (error, torque, weights) are in the results "
+        f"folder beside `report.md`: `{test}/README.md` (not part of this page).",
         "",
     ]
 
 
 def _fit_section(result: Reproduction, experiments: dict[str, Experiment]) -> list[str]:
     fit = result.fit
-    deviations = ", ".join(f"{key.upper()} {100 * fit[key]:+.2f} %" for key in FIT_INDICES)
     if not math.isfinite(fit["rms_log"]):
         return [
             "## Step amplitudes (fit to Table 4, PD+G row only)",
@@ -888,12 +1045,15 @@ def _fit_section(result: Reproduction, experiments: dict[str, Experiment]) -> li
             ": no residual.",
             "",
         ]
+    amplitude = _vec(np.atleast_1d(experiments["step"].config.reference.amplitude))
     return [
         "## Step amplitudes (fit to Table 4, PD+G row only)",
         "",
-        f"Amplitudes used: {experiments['step'].config.reference.amplitude} rad. Relative "
-        f"difference of the PD+G row at these values: {deviations}; RMS log-residual "
-        f"{fit['rms_log']:.4f}. Refit with `pdrbf fit-steps experiments/paper/step.toml`.",
+        "The paper does not print the step amplitudes; the step file's were fitted to Table "
+        "4's PD+G row (least squares on log ITAE, ISE, IAE). Amplitudes used: "
+        f"{amplitude} rad. Relative difference of the PD+G row at these values: "
+        f"{fit_summary(fit)}. `pdrbf fit-steps` refits them, and prints these same numbers "
+        "for the file's amplitudes (one computation for both).",
         "",
     ]
 
@@ -1015,21 +1175,43 @@ def _write(result: Reproduction, experiments: dict[str, Experiment]) -> None:
         results = {name: controller_run.result for name, controller_run in run.runs.items()}
         title = f"Figure {FIGURES[test]} (reproduced): {run.experiment.config.title}"
         save_figure(tracking_figure(results, title), out / f"figure{FIGURES[test]}_{test}.png")
+    tolerances = {
+        "flag_threshold": FLAG_THRESHOLD,
+        "zero_tolerance": ZERO_TOLERANCE,
+        "points_tolerance": POINTS_TOLERANCE,
+        "chaos_threshold": CHAOS_THRESHOLD,
+    }
+    tests = ", ".join(TESTS)
+    source = result.setups["step"].source if "step" in result.setups else None
+    folder = (
+        "experiments/paper"
+        if source is None or source.parent.resolve() == default_experiments_dir().resolve()
+        else str(source.parent)
+    )
     lines = [
         "# Reproduction of the paper's Tables 4, 5, 6, 8, 9 and Figures 5-8",
         "",
-        "Generated by `pdrbf reproduce` from `experiments/paper/*.toml`. *paper* columns are",
-        "the published values (`pdrbf_pin/paper.py`); *reproduced* columns are computed here.",
-        f"A value is flagged **≠** when it differs by more than {FLAG_THRESHOLD:.0%} (published",
-        f"zeros: by more than {ZERO_TOLERANCE} in absolute terms).",
+        f"Generated by `pdrbf reproduce` from the experiment files of the paper's four tests "
+        f"({tests}; `{folder}/*.toml`). Each table puts the value the paper prints "
+        "(*paper*, `pdrbf_pin/paper.py`) beside the one computed here from the runs "
+        f"(*reproduced*); a value is *ok* when it differs by at most {FLAG_THRESHOLD:.0%} "
+        f"(a percentage near zero: {ZERO_TOLERANCE:g} percentage points; Table 9: "
+        f"{POINTS_TOLERANCE:g} pp), else flagged **≠**. The names, indices, units and words "
+        "of the tables: [Glossary](#glossary); the arms, gains and network the runs used: "
+        "[Parameters used](#parameters-used); the equations cited: "
+        "[Equations cited](#equations-cited).",
         "",
+        *glossary(result.setups, **tolerances),
         "## Summary",
         "",
         *[f"- {line.strip()}" for line in result.summary_lines()],
         "",
+        *parameter_tables(result.setups),
+        *tests_table(result.setups, TABLE_OF),
+        *equations(result.setups),
         "## Assumptions",
         "",
-        *[f"- {item}" for item in assumptions(experiments, result.fit)],
+        *[f"- {item}" for item in assumptions(experiments, result.fit, result.setups)],
         *[f"- {item}" for item in _roundoff_assumption(result)],
         "",
     ]
@@ -1041,7 +1223,9 @@ def _write(result: Reproduction, experiments: dict[str, Experiment]) -> None:
     lines += [
         "## Table 9: % improvement of the proposed controller over PD+G",
         "",
-        "Improvement = 100·(PD+G − proposed)/PD+G of each aggregate index, per test.",
+        "Improvement = 100·(PD+G − proposed)/PD+G of each aggregate index, per test; "
+        "*difference* = reproduced − paper in percentage points (pp), flagged beyond "
+        f"{POINTS_TOLERANCE:g} pp.",
         "",
         *_comparison_table(result.improvements, by_test=True),
         "",

@@ -160,11 +160,20 @@ def test_figures_are_described(reproduction):
 def test_table9_names_its_tests_and_units(reproduction):
     report = (reproduction.out_dir / "report.md").read_text()
     table9 = _section(report, "## Table 9")
-    assert "| test | index | paper [%] | reproduced [%] | rel. diff. [%] |" in table9
+    assert "| test | index | paper [%] | reproduced [%] | difference [pp] |" in table9
     rows = [line for line in table9.splitlines() if line.startswith("| ") and "ITAE" in line]
     assert [row.split("|")[1].strip() for row in rows] == list(TESTS)
     for number in (4, 5, 6, 8):
-        assert "rel. diff. [%]" in _section(report, f"## Table {number}")
+        section = _section(report, f"## Table {number}")
+        assert "| controller | quantity | paper | reproduced | difference | |" in section
+        # Each difference carries its unit: % (relative) or pp (a percentage near zero).
+        cells = [
+            line.split("|")[5].strip()
+            for line in section.splitlines()
+            if line.startswith(("| PD+G", "| Proposed"))
+        ]
+        assert cells
+        assert all(re.fullmatch(r"[+-]\d+\.\d+ (%|pp)|–", cell) for cell in cells)
 
 
 def test_chaotic_and_reproducible_runs_are_told_apart(reproduction):
