@@ -1,9 +1,11 @@
 """The reproduction report: the paper's four tests, side by side with Tables 4, 5, 6, 8, 9.
 
 ``reproduce()`` runs ``experiments/paper/*.toml``, compares every published number with the
-computed one (relative difference, flagged beyond 5 %), and, for each test that does not
-reproduce, runs a sensitivity study over the choices the paper leaves open. A variant that
-brings a test within 5 % is reported as a *diagnosis*; it never replaces the as-printed result.
+computed one (relative difference, flagged beyond 5 %; Table 9's percentages and published
+percentages near zero by their difference in percentage points), and, for each test that
+does not reproduce, runs a sensitivity study over the choices the paper leaves open. A
+variant that brings a test within 5 % is reported as a *diagnosis*; it never replaces the
+as-printed result.
 """
 
 from __future__ import annotations
@@ -1073,12 +1075,12 @@ def _sensitivity_section(result: Reproduction) -> list[str]:
         "## Sensitivity study (diagnosis only)",
         "",
         "For each test that does not reproduce, each alternative reading of an open choice is",
-        "run (both controllers) and compared with the published table. *within* counts values",
-        "within 5 %; *worst* is the largest relative difference, in %. A variant that",
-        "reproduces a table hints at what the authors did; it does not replace the as-printed",
-        "result above. Where a controller's own run is chaotic, its run of every variant is",
-        "a round-off ensemble too: *round-off* is the relative half-range of the ITAEs so",
-        "measured, and chaotic values are shown as mean ± half-range.",
+        "run (both controllers) and compared with the published table. *within* counts the",
+        "values that are *ok* (*Glossary*); *worst* is the largest relative difference, in %.",
+        "A variant that reproduces a table hints at what the authors did; it does not replace",
+        "the as-printed result above. Where a controller's own run is chaotic, its run of",
+        "every variant is a round-off ensemble too: *round-off* is the relative half-range of",
+        "the ITAEs so measured, and chaotic values are shown as mean ± half-range.",
         "",
     ]
     for test, rows in result.sensitivity.items():
@@ -1088,7 +1090,8 @@ def _sensitivity_section(result: Reproduction) -> list[str]:
         lines += [
             f"### {test} (Table {TABLE_OF[test]})",
             "",
-            "| choice | variant | within 5 % | worst rel. diff. [%] | PD+G ITAE | proposed ITAE |"
+            f"| choice | variant | within {100 * FLAG_THRESHOLD:g} % | worst rel. diff. [%] | "
+            f"{CONTROLLER_LABELS['pdg']} ITAE | {CONTROLLER_LABELS['pdg_rbfnn']} ITAE |"
             + extra[0],
             "|---|---|---:|---:|---:|---:|" + extra[1],
             _sensitivity_row("(as in the file)", "—", base, measured),
@@ -1160,6 +1163,10 @@ def _comparison_json(row: Comparison) -> dict[str, Any]:
         "paper": row.paper,
         "reproduced": row.ours,
         "relative_difference": row.relative_difference,
+        # reproduced − paper in the value's unit (pp for percentages), and how it was judged.
+        "difference": row.difference,
+        "compared": "absolute" if row.absolute else "relative",
+        "tolerance": row.tolerance if row.absolute else FLAG_THRESHOLD,
         "flagged": row.flagged,
         "diverged": row.note,
         "roundoff": None if row.spread is None else row.spread.to_dict(),
