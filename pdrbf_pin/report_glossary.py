@@ -441,7 +441,7 @@ def equations(setups: Mapping[str, Setup]) -> list[str]:
     lines.append(
         "- **(12)** the learning law: W ← W + α · (K_p e + K_d ė) · φ(x), once per control "
         "sample, after the torque; no leakage term, so nothing pulls W back (see the "
-        "*Glossary* for (6)-(13))."
+        "*Glossary* for the laws it belongs to)."
     )
     sine = setups.get("sinusoid")
     if sine is not None and isinstance(sine.reference, SinusoidReference):
