@@ -50,6 +50,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ._version import __version__
 from .errors import PdrbfError
 
 #: The marker file of a results directory.
@@ -133,8 +134,6 @@ def writes_name(name: str) -> bool:
 
 
 def toolkit_version() -> str:
-    from . import __version__
-
     return __version__
 
 

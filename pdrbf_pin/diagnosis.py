@@ -11,23 +11,21 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .agreement import CONTROLLER_LABELS, FLAG_THRESHOLD, closest_variant
 from .controllers.pd import PDController
 from .experiments import ControllerRun, Setup
 from .metrics import integral_indices
 from .references import SinusoidReference
-from .reproduction import (
-    CONTROLLER_LABELS,
-    FLAG_THRESHOLD,
-    Comparison,
-    Reproduction,
-    SensitivityRow,
-    _closest,
-)
 from .roundoff import CHAOS_THRESHOLD, RoundoffEnsemble
 from .simulation import RunResult, StepDisturbance
+
+if TYPE_CHECKING:
+    # Annotations only: the reproduction calls these diagnoses, never the other way.
+    from .reproduction import Comparison, Reproduction, SensitivityRow
 
 #: Flagged values named in a table's diagnosis, the largest differences first.
 MISSES_SHOWN = 2
@@ -338,7 +336,7 @@ def sensitivity_sentence(result: Reproduction, test: str) -> list[str]:
             f"The sensitivity study reproduces the table under: {'; '.join(fixes)} "
             "(a hint at what the authors did, not a replacement of the result above)."
         ]
-    best = _closest(rows)
+    best = closest_variant(rows)
     if best is None:
         return [f"Every one of the {len(rows)} sensitivity variants diverged."]
     text = (

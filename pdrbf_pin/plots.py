@@ -14,7 +14,6 @@ import numpy as np
 from ._io import atomic_write_bytes
 
 if TYPE_CHECKING:
-    from .experiments import ExperimentRun
     from .simulation import RunResult
 
 #: Characters per line of the divergence notes in figure titles.
@@ -331,14 +330,6 @@ def plot_result(result: RunResult, joints: list[int] | None = None) -> Any:
     if title:
         figure.suptitle(title)
     return figure
-
-
-def save_experiment_figures(run: ExperimentRun, directory: str | Path) -> list[Path]:
-    """tracking.png, error.png and torque.png of an experiment's runs (and weights.png,
-    parameters.png for learning runs): :func:`save_result_figures`."""
-    results = {name: controller_run.result for name, controller_run in run.runs.items()}
-    title = run.experiment.config.title or run.experiment.name
-    return save_result_figures(results, directory, title)
 
 
 def save_result_figures(

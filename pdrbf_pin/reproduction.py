@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ._io import atomic_write_text
+from .agreement import CONTROLLER_LABELS, FLAG_THRESHOLD, closest_variant
 from .controllers.rbf import PAPER_ALPHA
 from .errors import ConfigError
 from .executors import Executor, SerialExecutor, make_executor
@@ -45,14 +46,11 @@ from .roundoff import (
     verdict,
 )
 
-#: Relative difference beyond which a value is flagged as not reproduced.
-FLAG_THRESHOLD = 0.05
 #: For published zeros (overshoot 0.00 %), the absolute difference flagged instead.
 ZERO_TOLERANCE = 0.05
 TESTS = ("step", "sinusoid", "disturbance", "uncertainty")
 TABLE_OF = {table.experiment: table.number for table in RESULT_TABLES}
 INDEX_LABELS = {"itae": "ITAE", "ise": "ISE", "iae": "IAE", "rmse": "RMSE"}
-CONTROLLER_LABELS = {"pdg": "PD+G", "pdg_rbfnn": "Proposed"}
 
 
 def default_experiments_dir() -> Path:
@@ -943,7 +941,7 @@ def _sensitivity_section(result: Reproduction) -> list[str]:
             if fixes
             else "no single variant reproduces the table"
         )
-        best = _closest(rows)
+        best = closest_variant(rows)
         closest = (
             "none (every variant diverged)"
             if best is None
@@ -954,12 +952,6 @@ def _sensitivity_section(result: Reproduction) -> list[str]:
         left_out = f"; {skipped} diverged {plural} left out" if skipped and best else ""
         lines += ["", f"Verdict: {verdict}; closest: {closest}{left_out}.", ""]
     return lines
-
-
-def _closest(rows: Sequence[SensitivityRow]) -> SensitivityRow | None:
-    """The variant closest to the table among those that did not diverge (None: all did)."""
-    candidates = [row for row in rows if not row.diverged]
-    return min(candidates, key=lambda row: (-row.within, row.worst), default=None)
 
 
 def _sensitivity_row(

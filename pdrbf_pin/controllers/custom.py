@@ -48,6 +48,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import ConfigDict, Field
 
+from ..digests import check_digest, module_file
 from ..errors import ConfigError, PdrbfError
 from ..model import ArmModel
 from .base import Controller
@@ -292,8 +293,6 @@ def _probe(controller: Controller, spec: str, context: BuildContext) -> None:
 
 def _check_class_digest(spec: str, expected: str) -> None:
     """Refuse a class file (or module file) whose content is not the one recorded."""
-    from ..experiments.portable import check_digest, module_file
-
     where, _, is_file = split_spec(spec)
     path = Path(where) if is_file else module_file(where)
     if path is None:

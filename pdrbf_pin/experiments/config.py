@@ -62,6 +62,7 @@ from .. import integrators
 from ..controllers import Controller, registry
 from ..controllers.custom import resolve_class_path, resolve_table_paths
 from ..controllers.registry import BuildContext, ControllerSettings
+from ..digests import check_digest
 from ..errors import ConfigError, MissingFileError, PdrbfError
 from ..model import ArmModel
 from ..references import Reference, SinusoidReference, StepReference
@@ -118,8 +119,6 @@ class ModelSourceConfig(_Strict):
 
     def load(self) -> ArmModel:
         if self.urdf is not None:
-            from .portable import check_digest
-
             check_digest(self.urdf, self.sha256, field="sha256")
         arm = ArmModel.load(urdf=self.urdf, robot=self.robot, locked_joints=self.lock or ())
         if not (self.set or self.scale):

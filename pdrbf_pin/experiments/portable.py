@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import importlib.util
 import json
 import os
 import tempfile
@@ -34,8 +33,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .._io import atomic_write_bytes, file_sha256, writing
-from ..errors import ConfigError, MissingFileError
+from .._io import atomic_write_bytes, writing
+from ..controllers.custom import split_spec
+from ..digests import module_file, sha256_bytes, sha256_file
+from ..errors import MissingFileError
 
 if TYPE_CHECKING:
     from .config import Experiment, Setup
@@ -44,51 +45,6 @@ if TYPE_CHECKING:
 INPUTS = "inputs"
 #: Setups a worker process keeps built, by digest (tuning evaluates one setup many times).
 CACHED_SETUPS = 8
-
-
-def sha256_bytes(data: bytes) -> str:
-    """The SHA-256 of ``data``, hexadecimal."""
-    return hashlib.sha256(data).hexdigest()
-
-
-def sha256_file(path: str | Path) -> str:
-    """The SHA-256 of the file at ``path``, hexadecimal.
-
-    Raises:
-        MissingFileError: no such file.
-    """
-    try:
-        return file_sha256(Path(path))
-    except FileNotFoundError as exc:
-        raise MissingFileError("file not found", source=path) from exc
-
-
-def check_digest(path: str | Path, expected: str | None, *, field: str) -> None:
-    """Refuse a file whose content is not the one recorded (``expected``; ``None``: no
-    record, nothing to check).
-
-    Raises:
-        ConfigError: the file changed since its digest was recorded.
-    """
-    if expected is None:
-        return
-    actual = sha256_file(path)
-    if actual != expected:
-        raise ConfigError(
-            f"{path} does not match its recorded SHA-256 (recorded {expected[:12]}…, the file "
-            f"has {actual[:12]}…): it changed since the experiment was written",
-            field=field,
-        )
-
-
-def module_file(module: str) -> Path | None:
-    """The file of an importable module, or ``None`` (not found, or not from a file)."""
-    try:
-        spec = importlib.util.find_spec(module)
-    except (ImportError, ValueError):
-        return None
-    origin = getattr(spec, "origin", None)
-    return Path(origin) if origin and Path(origin).is_file() else None
 
 
 def _unique(name: str, taken: dict[str, str], digest: str) -> str:
@@ -124,8 +80,6 @@ class PortableExperiment:
         Raises:
             MissingFileError: a file it names is gone.
         """
-        from ..controllers.custom import split_spec
-
         raw = experiment.to_dict()
         contents: dict[str, bytes] = {}
         taken: dict[str, str] = {}

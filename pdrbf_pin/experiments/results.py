@@ -8,6 +8,7 @@ from pathlib import Path
 
 from .._io import atomic_write_text, results_directory
 from ..errors import MissingResultsError, ResultsError
+from ..plots import save_result_figures
 from ..simulation import RunResult
 from .config import Experiment
 from .portable import PortableExperiment
@@ -43,9 +44,10 @@ def save_run(
         for name, controller_run in run.runs.items():
             controller_run.result.to_npz(staging / "trajectories" / f"{name}.npz")
         if figures:
-            from ..plots import save_experiment_figures
-
-            save_experiment_figures(run, staging / "figures")
+            # tracking, error and torque (and weights, parameters for learning runs).
+            results = {name: controller.result for name, controller in run.runs.items()}
+            title = run.experiment.config.title or run.experiment.name
+            save_result_figures(results, staging / "figures", title)
         atomic_write_text(staging / "README.md", run_summary_markdown(run))
     return out_dir
 
