@@ -15,12 +15,14 @@ Shapes: joint vectors ``(n,)``, matrices ``(n, n)``; units SI, angles in rad.
 
 from __future__ import annotations
 
+import io
 import math
 import numbers
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -171,26 +173,6 @@ def _floats(text: str | None, count: int, where: str, path: Path, default: str) 
     return values
 
 
-def _origin(element: ET.Element, where: str, path: Path) -> tuple[list[float], list[float]]:
-    """(xyz [m], rpy [rad]) of ``element``'s ``<origin>`` (zeros where absent)."""
-    origin = element.find("origin")
-    xyz = _floats(
-        origin.get("xyz") if origin is not None else None,
-        3,
-        f"{where} <origin> xyz",
-        path,
-        "0 0 0",
-    )
-    rpy = _floats(
-        origin.get("rpy") if origin is not None else None,
-        3,
-        f"{where} <origin> rpy",
-        path,
-        "0 0 0",
-    )
-    return xyz, rpy
-
-
 def inertia_matrix(element: ET.Element, where: str, path: Path) -> FloatArray:
     """The 3×3 inertia tensor [kg·m²] of an ``<inertia>`` element."""
     names = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
@@ -319,6 +301,71 @@ def validate_urdf(root: ET.Element, path: Path, locked_joints: Sequence[str] = (
         )
 
 
+def load_urdf_robot(source: Path | ET.Element, path: Path) -> Any:
+    """The URDF read by yourdfpy (no meshes, no scene graph): the toolkit's one reader of
+    parameters, and the tree that :mod:`pdrbf_pin.urdf_tools` writes perturbed files from.
+
+    ``source`` is the file, or the already parsed (and validated) tree of ``path``. Checked
+    first with :func:`parse_urdf`, so that a missing or malformed file gets its one-line
+    error.
+
+    Raises:
+        UrdfError: missing or malformed file, or one yourdfpy cannot read.
+    """
+    import yourdfpy
+
+    if isinstance(source, Path):
+        parse_urdf(source)
+        data: str | io.BytesIO = str(source)
+    else:
+        data = io.BytesIO(ET.tostring(source, encoding="utf-8"))
+    try:
+        return yourdfpy.URDF.load(
+            data,
+            build_scene_graph=False,
+            load_meshes=False,
+            build_collision_scene_graph=False,
+            load_collision_meshes=False,
+            # Identity: keep package:// and relative mesh paths as written (yourdfpy's default
+            # handler would write absolute paths of this machine into the output).
+            filename_handler=yourdfpy.filename_handler_null,
+        )
+    except Exception as exc:  # yourdfpy raises bare Exceptions of several kinds
+        raise UrdfError(f"yourdfpy cannot read the file ({exc})", source=path) from None
+
+
+def urdf_parameters(robot: Any) -> dict[str, float]:
+    """Every perturbable parameter of a URDF read by :func:`load_urdf_robot` (its ``.robot``),
+    by flat name (see :mod:`pdrbf_pin.urdf_tools`): per link with an ``<inertial>``, mass
+    [kg], centre of mass ``com_x/y/z`` [m] and the six inertia moments [kg·m²], in file
+    order; then per joint, damping [N·m·s/rad] and Coulomb friction [N·m] (moving joints)
+    and ``origin_x/y/z`` [m]."""
+    values: dict[str, float] = {}
+    for link in robot.links:
+        if link.inertial is None:
+            continue
+        inertial = link.inertial
+        values[f"{link.name}.mass"] = float(inertial.mass)
+        for axis, coordinate in zip("xyz", inertial.origin[:3, 3], strict=True):
+            values[f"{link.name}.com_{axis}"] = float(coordinate)
+        for param, (row, column) in zip(_INERTIA_PARAMS, _INERTIA_INDEX, strict=True):
+            values[f"{link.name}.{param}"] = float(inertial.inertia[row, column])
+    for joint in robot.joints:
+        if joint.type != "fixed":
+            dynamics = joint.dynamics
+            values[f"{joint.name}.damping"] = float(dynamics.damping or 0.0) if dynamics else 0.0
+            values[f"{joint.name}.friction"] = float(dynamics.friction or 0.0) if dynamics else 0.0
+        for axis, coordinate in zip("xyz", _joint_origin(joint)[:3, 3], strict=True):
+            values[f"{joint.name}.origin_{axis}"] = float(coordinate)
+    return values
+
+
+def _joint_origin(joint: Any) -> FloatArray:
+    """A yourdfpy joint's ``<origin>`` as a 4×4 homogeneous transform (identity where
+    absent)."""
+    return np.asarray(joint.origin) if joint.origin is not None else np.eye(4)
+
+
 def _continuous_as_revolute(root: ET.Element) -> bool:
     """Rewrite continuous joints as unbounded revolute ones, so that nq == nv (angles)."""
     changed = False
@@ -437,85 +484,42 @@ class _Derived:
 
 
 def _describe(
-    root: ET.Element, model: pin.Model, path: Path, locked_joints: Sequence[str]
+    robot: Any, model: pin.Model, path: Path, locked_joints: Sequence[str]
 ) -> tuple[_Description, dict[str, float]]:
-    """The description of ``model``, built from the (validated) URDF tree ``root``, and the
-    per-link and per-joint values of the file by flat name.
+    """The description of ``model``, built from the (validated) URDF as yourdfpy read it
+    (``robot``: :func:`load_urdf_robot`'s ``.robot``), and its parameters by flat name
+    (:func:`urdf_parameters`).
 
     Raises:
-        ModelError: the model lacks a joint or frame that the tree implies.
+        ModelError: the model lacks a joint or frame that the URDF implies.
     """
-    values: dict[str, float] = {}
-    joint_elements = root.findall("joint")
+    values = urdf_parameters(robot)
     kinds: dict[str, str] = {}
     parent_joint: dict[str, str] = {}
-    child_link: dict[str, str] = {}
-    children: dict[str, list[ET.Element]] = {}
-    for element in joint_elements:
-        name = str(element.get("name"))
-        parent = element.find("parent")
-        child = element.find("child")
-        if parent is None or child is None:
-            raise ModelError("joint without <parent> or <child>", source=path, field=name)
+    children: dict[str, list[Any]] = {}
+    for joint in robot.joints:
+        name = str(joint.name)
         kinds[name] = (
             "fixed"
-            if element.get("type") == "fixed"
+            if joint.type == "fixed"
             else ("locked" if name in locked_joints else "actuated")
         )
-        child_link[name] = str(child.get("link"))
-        parent_joint[child_link[name]] = name
-        children.setdefault(str(parent.get("link")), []).append(element)
+        parent_joint[str(joint.child)] = name
+        children.setdefault(str(joint.parent), []).append(joint)
 
     links: list[_LinkPart] = []
-    for element in root.findall("link"):
-        name = str(element.get("name"))
+    for link in robot.links:
+        name = str(link.name)
         if not model.existFrame(name, pin.FrameType.BODY):
             raise ModelError(f"the model has no body frame {name!r}", source=path)
-        inertial = element.find("inertial")
         rotation: FloatArray | None = None
-        if inertial is not None:
-            where = f"link {name!r} <inertial>"
-            mass_element = inertial.find("mass")
-            mass = _floats(
-                mass_element.get("value") if mass_element is not None else None,
-                1,
-                f"{where} <mass>",
-                path,
-                "",
-            )[0]
-            xyz, rpy = _origin(inertial, where, path)
-            if any(rpy):
-                rotation = np.array(pin.rpy.rpyToMatrix(*rpy))
-            inertia_element = inertial.find("inertia")
-            tensor = (
-                inertia_matrix(inertia_element, f"{where} <inertia>", path)
-                if inertia_element is not None
-                else np.zeros((3, 3))
-            )
-            values[f"{name}.mass"] = mass
-            for axis, coordinate in zip("xyz", xyz, strict=True):
-                values[f"{name}.com_{axis}"] = coordinate
-            for param, (row, column) in zip(_INERTIA_PARAMS, _INERTIA_INDEX, strict=True):
-                values[f"{name}.{param}"] = float(tensor[row, column])
+        if link.inertial is not None:
+            turned = np.asarray(link.inertial.origin)[:3, :3]
+            if not np.array_equal(turned, np.eye(3)):  # <inertial><origin rpy> is not zero
+                rotation = np.array(turned, dtype=float)
         moved = kinds.get(parent_joint.get(name, ""), "") == "actuated"
         frame = int(model.getFrameId(name, pin.FrameType.BODY))
-        links.append(_LinkPart(name, inertial is not None, rotation, moved, frame))
-
-    rotations: dict[str, FloatArray] = {}
-    for element in joint_elements:
-        name = str(element.get("name"))
-        where = f"joint {name!r}"
-        if kinds[name] != "fixed":
-            dynamics = element.find("dynamics")
-            for attribute in ("damping", "friction"):
-                text = dynamics.get(attribute) if dynamics is not None else None
-                values[f"{name}.{attribute}"] = _floats(
-                    text, 1, f"{where} <dynamics> {attribute}", path, "0"
-                )[0]
-        xyz, rpy = _origin(element, where, path)
-        rotations[name] = np.array(pin.rpy.rpyToMatrix(*rpy))
-        for axis, coordinate in zip("xyz", xyz, strict=True):
-            values[f"{name}.origin_{axis}"] = coordinate
+        links.append(_LinkPart(name, link.inertial is not None, rotation, moved, frame))
 
     roots = [link.name for link in links if link.name not in parent_joint]
     if len(roots) != 1:
@@ -525,7 +529,7 @@ def _describe(
     while pending:
         link_name = pending.pop(0)
         for element in children.get(link_name, []):
-            name = str(element.get("name"))
+            name = str(element.name)
             kind = kinds[name]
             joint_id, idx_v, frame = 0, -1, -1
             if kind == "actuated":
@@ -542,14 +546,14 @@ def _describe(
                     name,
                     kind,
                     link_name,
-                    child_link[name],
-                    rotations[name],
+                    str(element.child),
+                    np.array(_joint_origin(element)[:3, :3], dtype=float),
                     joint_id,
                     idx_v,
                     frame,
                 )
             )
-            pending.append(child_link[name])
+            pending.append(str(element.child))
     description = _Description(
         root=roots[0],
         links=tuple(links),
@@ -1063,9 +1067,9 @@ class ArmModel:
             if root is None:
                 root = parse_urdf(path)
                 validate_urdf(root, path, self.source.locked_joints)
-                _continuous_as_revolute(root)
+            robot = load_urdf_robot(root, path).robot
             self._description, self._values = _describe(
-                root, self.model, path, self.source.locked_joints
+                robot, self.model, path, self.source.locked_joints
             )
             self._tree = None
         if not self._checked:
