@@ -8,16 +8,18 @@ import glob
 import json
 import tomllib
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import jsonschema
 import pytest
 from conftest import REPO, pdrbf
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 
 from pdrbf_pin import schema_docs
+from pdrbf_pin.controllers import registry
 from pdrbf_pin.errors import ConfigError
 from pdrbf_pin.experiments import Experiment
+from pdrbf_pin.field_meta import about
 
 DOC = REPO / "docs" / "experiment-files.md"
 STEP = REPO / "experiments" / "paper" / "step.toml"
@@ -45,7 +47,7 @@ def test_experiment_files_doc_is_current():
 
 def test_every_numeric_field_has_a_unit():
     assert schema_docs.missing_units() == [], (
-        "give these fields a [unit] in their comment, or an entry in schema_docs.UNITS"
+        "give these fields a unit in their metadata: Annotated[float, about(..., unit=...)]"
     )
 
 
@@ -59,8 +61,6 @@ def test_every_table_and_controller_type_is_documented():
         assert f"`{header}`" in text
     for kind in ('kind "step"', 'kind "sinusoid"', 'kind "none"'):
         assert kind in text
-    from pdrbf_pin.controllers import registry
-
     for name in registry.names():
         assert f'"{name}"' in text, name
     assert "| `kp` | list of numbers or number | N·m/rad |" in text
@@ -127,44 +127,79 @@ def test_the_json_schema_rejects_what_the_loader_rejects(validator, change, mess
 def test_the_json_schema_carries_units_and_untyped_tables(validator):
     schema = schema_docs.experiment_schema()
     assert schema["$schema"].endswith("2020-12/schema")
-    assert "[s]" in schema["properties"]["duration"]["description"]
-    pd = schema["$defs"]["PDConfigUntyped"]["properties"]["kp"]["description"]
-    assert "[N·m/rad]" in pd
+    duration = schema["properties"]["duration"]
+    assert (duration["unit"], duration["description"]) == ("s", "length of the run")
+    pd = schema["$defs"]["PDConfigUntyped"]["properties"]["kp"]
+    assert pd["unit"] == "N·m/rad"
+    assert pd["description"].startswith("K_p")
+    # default_factory defaults are in the schema too (the reference shows every default)
+    assert schema["$defs"]["RBFNNConfig"]["properties"]["centres"]["default"][0][0] == 1.0
     raw = minimal()
     raw["controllers"] = {"pdg_rbfnn": {"alpha": 0.02}, "custom": {"class": "m.py:C", "k": 1}}
     assert list(validator.iter_errors(raw)) == []
 
 
 class _Sample(BaseModel):
-    """Comments in every place the parser must handle."""
+    """Metadata in each form a field may carry it."""
 
-    plain: float = 1.0  # [m/s] a speed
-    #: A block comment above
-    #: a field, in two lines [kg].
-    above: float = 2.0
-    spread: list[float] = [  # [rad]; across lines
-        1.0,
-        2.0,
-    ]
-    mode: Literal["a", "b"] = "a"  # no unit [N·m] for a string
+    plain: Annotated[float, about("a speed", unit="m/s")] = 1.0
+    pydantic_only: float = Field(2.0, description="a mass", json_schema_extra={"unit": "kg"})
+    spread: Annotated[list[float], about(unit="rad")] = [1.0, 2.0]
+    mode: Annotated[Literal["a", "b"], about("a string")] = "a"
     nothing: int = 0
 
-    def method(self) -> int:
-        inner: int = 3  # [s] not a field
-        return inner
 
-
-def test_field_comments_are_read_from_the_source():
-    comments = schema_docs.field_comments(_Sample)
-    assert comments == {
-        "plain": "[m/s] a speed",
-        "above": "A block comment above a field, in two lines [kg].",
-        "spread": "[rad]; across lines",
-        "mode": "no unit [N·m] for a string",
+def test_field_metadata_is_the_json_schemas():
+    properties = _Sample.model_json_schema()["properties"]
+    described = {
+        name: (node.get("unit"), node.get("description")) for name, node in properties.items()
     }
-    assert schema_docs.split_unit("K_p [N·m/rad]; default ω²") == ("N·m/rad", "K_p; default ω²")
-    assert schema_docs.split_unit("[0.5, 0.3] then [rad]") == ("rad", "[0.5, 0.3] then")
-    assert schema_docs.split_unit("no unit") == (None, "no unit")
+    assert described == {
+        "plain": ("m/s", "a speed"),
+        "pydantic_only": ("kg", "a mass"),
+        "spread": ("rad", None),
+        "mode": (None, "a string"),
+        "nothing": (None, None),
+    }
+
+
+class _Bare(registry.ControllerSettings):
+    type: Literal["bare"]
+    gain: float = 2.5
+    gains: list[float] | float | None = None
+    label: str
+
+
+def test_a_user_type_without_metadata_is_documented_by_type_and_default():
+    registry.register("bare", _Bare, lambda config, nominal, context: None)
+    try:
+        schema = schema_docs.experiment_schema()
+        (section,) = [
+            section
+            for section in schema_docs.sections(schema, builtin_only=False)
+            if section.key == "controllers._Bare"
+        ]
+        docs = {doc.key: doc for doc in schema_docs.field_docs(schema, section)}
+        assert [docs[key].type for key in ("gain", "gains", "label")] == [
+            "number",
+            "list of numbers or number",
+            "string",
+        ]
+        assert [docs[key].default for key in ("type", "gain", "gains", "label")] == [
+            "the table's NAME",
+            "`2.5`",
+            "unset",
+            "*required*",
+        ]
+        assert docs["gain"].unit == "?"  # unknown, and said so
+        assert docs["gain"].description == ""
+        assert docs["type"].description == "the controller type (default: the table's key)"
+        text = schema_docs.experiment_files_markdown(builtin_only=False)
+        assert "| `gain` | number | ? | `2.5` | `2.5` |  |" in text
+        assert schema_docs.missing_units(builtin_only=False) == ["_Bare.gain", "_Bare.gains"]
+        assert schema_docs.missing_units() == []  # the built-in tables: complete
+    finally:
+        registry.unregister("bare")
 
 
 def test_pdrbf_schema_prints_the_schema_and_the_reference(tmp_path):

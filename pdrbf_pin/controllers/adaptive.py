@@ -15,12 +15,13 @@ law (13); only the learning law differs (eq. 30 uses s, eq. 12 uses the PD torqu
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import Field, field_validator
 
 from ..errors import ConfigError
+from ..field_meta import about
 from ..laws import LawProgram, ProgramBuilder
 from ..laws import filtered as law_filtered
 from ..laws import pd as law_pd
@@ -148,14 +149,24 @@ class FilteredRBFConfig(ControllerSettings):
     """``[controllers.NAME]`` of ``type = "rbfnn_filtered"`` (eqs. 15, 24-33)."""
 
     type: Literal["rbfnn_filtered"]
-    kd: Gains = None  # K_d [N·m·s/rad]; default 2ζω·D_ii(q0)
-    lam: list[float] | float | None = None  # Λ [1/s]; default K_p/K_d of the default gains
-    gamma: float = 10.0  # Γ, learning rate [N·m/(rad/s)/s per unit φ]
-    sigma: float = 0.0  # σ-modification leakage [1/s per unit Γ]; 0 = the paper's law
-    centres: Centres = Field(default_factory=paper_centres)  # [-] (scaled e, ė)
-    widths: list[float] | float | list[list[float]] = 1.0  # [-] (scaled units)
-    error_scale: ErrorScale = "auto"  # [rad, rad/s] per joint; "auto": expected error range
-    initial_weights: float | list[list[float]] = 0.0  # W(0) [N·m]
+    kd: Annotated[Gains, about("K_d; default 2ζω·D_ii(q0)", unit="N·m·s/rad")] = None
+    lam: Annotated[
+        list[float] | float | None, about("Λ; default K_p/K_d of the default gains", unit="1/s")
+    ] = None
+    gamma: Annotated[float, about("Γ, learning rate", unit="N·m/(rad/s)/s per unit φ")] = 10.0
+    sigma: Annotated[
+        float, about("σ-modification leakage; 0 = the paper's law", unit="1/s per unit Γ")
+    ] = 0.0
+    centres: Annotated[Centres, about("(scaled e, ė)", unit="dimensionless")] = Field(
+        default_factory=paper_centres
+    )
+    widths: Annotated[
+        list[float] | float | list[list[float]], about("(scaled units)", unit="dimensionless")
+    ] = 1.0
+    error_scale: Annotated[
+        ErrorScale, about('per joint; "auto": expected error range', unit="rad, rad/s")
+    ] = "auto"
+    initial_weights: Annotated[float | list[list[float]], about("W(0)", unit="N·m")] = 0.0
 
     @field_validator("centres", "widths", "initial_weights")
     @classmethod

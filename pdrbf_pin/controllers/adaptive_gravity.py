@@ -25,11 +25,12 @@ adaptive term then acts like an integral gain of the PD loop's own time scale.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 
 from ..errors import ConfigError
+from ..field_meta import about
 from ..laws import LawProgram, ProgramBuilder
 from ..laws import adaptive as law_adaptive
 from ..laws import pd as law_pd
@@ -223,13 +224,19 @@ class AdaptiveGravityConfig(ControllerSettings):
     """``[controllers.NAME]`` of ``type = "adaptive_gravity"``."""
 
     type: Literal["adaptive_gravity"]
-    kp: Gains = None  # K_p [N·m/rad]; default ω²·D_ii(q0)
-    kd: Gains = None  # K_d [N·m·s/rad]; default 2ζω·D_ii(q0)
-    lam: Gains = None  # Λ [1/s] of s = ė + Λe; default K_p/K_d
-    rate: float | None = None  # κ [1/s]: Y_g Γ Y_gᵀ ≈ κ·K_d on average; default mean Λ
-    gamma: float | list[float] | None = None  # diag Γ [θ_k²/J], 1 or 10·n; default from rate
-    initial_parameters: Initial = "nominal"  # θ̂(0): nominal θ, zeros, or 10·n numbers
-    physical: bool = False  # project θ̂ onto physical bodies after each update
+    kp: Annotated[Gains, about("K_p; default ω²·D_ii(q0)", unit="N·m/rad")] = None
+    kd: Annotated[Gains, about("K_d; default 2ζω·D_ii(q0)", unit="N·m·s/rad")] = None
+    lam: Annotated[Gains, about("Λ of s = ė + Λe; default K_p/K_d", unit="1/s")] = None
+    rate: Annotated[
+        float | None, about("κ: Y_g Γ Y_gᵀ ≈ κ·K_d on average; default mean Λ", unit="1/s")
+    ] = None
+    gamma: Annotated[
+        float | list[float] | None, about("diag Γ, 1 or 10·n; default from rate", unit="θ_k²/J")
+    ] = None
+    initial_parameters: Annotated[
+        Initial, about("θ̂(0): nominal θ, zeros, or 10·n numbers", unit="θ's (kg, kg·m, kg·m²)")
+    ] = "nominal"
+    physical: Annotated[bool, about("project θ̂ onto physical bodies after each update")] = False
 
 
 def build_adaptive_gravity(

@@ -7,10 +7,11 @@ per joint; K_p [1/s²] and K_d [1/s] are accelerations gains, not torque gains.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 
+from ..field_meta import about
 from ..laws import LawProgram, ProgramBuilder
 from ..laws import ctc as law_ctc
 from ..laws import pd as law_pd
@@ -70,8 +71,8 @@ class ComputedTorqueConfig(ControllerSettings):
     """``[controllers.NAME]`` of ``type = "ctc"``."""
 
     type: Literal["ctc"]
-    kp: Gains = None  # outer-loop K_p [1/s²]; default ω² = 100
-    kd: Gains = None  # outer-loop K_d [1/s]; default 2ζω = 20
+    kp: Annotated[Gains, about("outer-loop K_p; default ω² = 100", unit="1/s²")] = None
+    kd: Annotated[Gains, about("outer-loop K_d; default 2ζω = 20", unit="1/s")] = None
 
 
 def build_ctc(

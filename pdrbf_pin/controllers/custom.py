@@ -43,13 +43,14 @@ import sys
 from collections.abc import Mapping
 from pathlib import Path
 from types import ModuleType
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import ConfigDict, Field
 
 from ..digests import check_digest, module_file
 from ..errors import ConfigError, PdrbfError
+from ..field_meta import about
 from ..model import ArmModel
 from .base import Controller
 from .registry import BuildContext, ControllerSettings, ControllerType
@@ -66,9 +67,15 @@ class CustomConfig(ControllerSettings):
     )
 
     type: Literal["custom"]
-    class_: str = Field(alias="class")  # "file.py:Class" (relative to the file) or "module:Class"
-    #: the class file's (or module file's) SHA-256 (hex), as a results directory records it
-    sha256: str | None = None
+    class_: Annotated[
+        str, about('"file.py:Class" (a file relative to the experiment file) or "module:Class"')
+    ] = Field(alias="class")
+    sha256: Annotated[
+        str | None,
+        about(
+            "the class file's (or module file's) SHA-256 (hex), as a results directory records it"
+        ),
+    ] = None
 
     @property
     def keywords(self) -> dict[str, Any]:

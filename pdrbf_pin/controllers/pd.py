@@ -3,10 +3,11 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 
+from ..field_meta import about
 from ..laws import LawProgram, ProgramBuilder
 from ..laws import pd as law_pd
 from ..laws.program import LAW_PD, LAW_PDG, SERVICE_GRAVITY
@@ -99,8 +100,10 @@ class PDConfig(ControllerSettings):
     """``[controllers.NAME]`` of ``type = "pd"`` (eq. 6) or ``"pdg"`` (eq. 7)."""
 
     type: Literal["pd", "pdg"]
-    kp: Gains = None  # K_p [N·m/rad]; default ω²·D_ii(q0) (default_joint_gains)
-    kd: Gains = None  # K_d [N·m·s/rad]; default 2ζω·D_ii(q0)
+    kp: Annotated[
+        Gains, about("K_p; default ω²·D_ii(q0) (default_joint_gains)", unit="N·m/rad")
+    ] = None
+    kd: Annotated[Gains, about("K_d; default 2ζω·D_ii(q0)", unit="N·m·s/rad")] = None
 
 
 def build_pd(config: PDConfig, nominal: ArmModel, context: BuildContext) -> Controller:

@@ -19,11 +19,12 @@ poles −13.8 and −3.1 ± 2.2j rad/s.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 
 from ..errors import ConfigError
+from ..field_meta import about
 from ..laws import LawProgram, ProgramBuilder
 from ..laws import pid as law_pid
 from ..laws.program import LAW_PID, LAW_PIDG
@@ -131,10 +132,12 @@ class PIDConfig(ControllerSettings):
     """``[controllers.NAME]`` of ``type = "pid"`` or ``"pidg"`` (PID, PID+G)."""
 
     type: Literal["pid", "pidg"]
-    kp: Gains = None  # K_p [N·m/rad]; default ω²·D_ii(q0)
-    kd: Gains = None  # K_d [N·m·s/rad]; default 2ζω·D_ii(q0)
-    ki: Gains = None  # K_i [N·m/(rad·s)]; default 0.4·K_p²/K_d
-    integral_limit: Gains = None  # τ̄_I [N·m], |K_i z| ≤ τ̄_I; default max |Ĝ_i| (≥ 0.1·K_p)
+    kp: Annotated[Gains, about("K_p; default ω²·D_ii(q0)", unit="N·m/rad")] = None
+    kd: Annotated[Gains, about("K_d; default 2ζω·D_ii(q0)", unit="N·m·s/rad")] = None
+    ki: Annotated[Gains, about("K_i; default 0.4·K_p²/K_d", unit="N·m/(rad·s)")] = None
+    integral_limit: Annotated[
+        Gains, about("τ̄_I, |K_i z| ≤ τ̄_I; default max |Ĝ_i| (≥ 0.1·K_p)", unit="N·m")
+    ] = None
 
 
 def build_pid(config: PIDConfig, nominal: ArmModel, context: BuildContext) -> Controller:

@@ -25,12 +25,13 @@ Two network layouts:
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field, field_validator
 
 from ..errors import ConfigError
+from ..field_meta import about
 from ..laws import LawProgram
 from ..laws import rbf as law_rbf
 from ..laws.program import LAW_RBF_PER_JOINT, LAW_RBF_STACKED
@@ -262,15 +263,31 @@ class RBFNNConfig(ControllerSettings):
     """``[controllers.NAME]`` of ``type = "pdg_rbfnn"`` (eqs. 8-13)."""
 
     type: Literal["pdg_rbfnn"]
-    kp: Gains = None  # K_p [N·m/rad]; default ω²·D_ii(q0)
-    kd: Gains = None  # K_d [N·m·s/rad]; default 2ζω·D_ii(q0)
-    alpha: float = PAPER_ALPHA  # α, adaptation gain per control sample [-]
-    centres: Centres = Field(default_factory=paper_centres)  # [-] (scaled e, ė)
-    widths: list[float] | float | list[list[float]] = 1.0  # σ [-] (scaled units)
-    layout: Literal["per_joint", "stacked"] = "per_joint"
-    initial_weights: float | list[list[float]] = 0.0  # W(0) [N·m]
-    leakage: float = 0.0  # σ-modification [-]; 0 = the paper's law
-    error_scale: ErrorScale = "auto"  # [rad, rad/s] per joint; "auto": expected error range
+    kp: Annotated[Gains, about("K_p; default ω²·D_ii(q0)", unit="N·m/rad")] = None
+    kd: Annotated[Gains, about("K_d; default 2ζω·D_ii(q0)", unit="N·m·s/rad")] = None
+    alpha: Annotated[
+        float, about("α, adaptation gain per control sample", unit="dimensionless")
+    ] = PAPER_ALPHA
+    centres: Annotated[Centres, about("(scaled e, ė)", unit="dimensionless")] = Field(
+        default_factory=paper_centres
+    )
+    widths: Annotated[
+        list[float] | float | list[list[float]], about("σ (scaled units)", unit="dimensionless")
+    ] = 1.0
+    layout: Annotated[
+        Literal["per_joint", "stacked"],
+        about(
+            "`per_joint`: one network per joint on x_j = [e_j, ė_j]; `stacked`: one network on x "
+            "= [e; ė]"
+        ),
+    ] = "per_joint"
+    initial_weights: Annotated[float | list[list[float]], about("W(0)", unit="N·m")] = 0.0
+    leakage: Annotated[
+        float, about("σ-modification; 0 = the paper's law", unit="dimensionless")
+    ] = 0.0
+    error_scale: Annotated[
+        ErrorScale, about('per joint; "auto": expected error range', unit="rad, rad/s")
+    ] = "auto"
 
     @field_validator("centres", "widths", "initial_weights")
     @classmethod

@@ -8,12 +8,15 @@ registry::
 
     class MyConfig(ControllerSettings):
         type: Literal["mine"]
-        gain: float = 1.0  # [N·m/rad]
+        gain: Annotated[float, about("the gain", unit="N·m/rad")] = 1.0
 
     register("mine", MyConfig, lambda config, nominal, context: MyController(nominal, ...))
 
 after which ``[controllers.x] type = "mine"`` is valid in any experiment file (the experiment
-schema's discriminated union is built from the registry when a file is validated).
+schema's discriminated union is built from the registry when a file is validated). The
+meaning and unit (:func:`pdrbf_pin.field_meta.about`, or pydantic's own ``Field(description=…,
+json_schema_extra={"unit": …})``) go into ``pdrbf schema`` and the experiment-file reference;
+a field without them is listed with its type and default.
 """
 
 from __future__ import annotations
@@ -57,7 +60,8 @@ class ControllerSettings(BaseModel):
     """Base of controller tables: strict (unknown keys are errors) and frozen.
 
     Subclasses declare ``type`` first, as a ``Literal`` of the names they are registered
-    under, then their fields with units in a comment beside each.
+    under, then their fields, each with its meaning and unit as metadata
+    (:func:`pdrbf_pin.field_meta.about`).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True, strict=False)

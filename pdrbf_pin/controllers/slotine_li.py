@@ -32,10 +32,11 @@ Carlo) is outside the parametrisation, and no θ̂ makes the model exact.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 
+from ..field_meta import about
 from ..laws import LawProgram, ProgramBuilder
 from ..laws import adaptive as law_adaptive
 from ..laws import pd as law_pd
@@ -193,13 +194,22 @@ class SlotineLiConfig(ControllerSettings):
     """``[controllers.NAME]`` of ``type = "slotine_li"``."""
 
     type: Literal["slotine_li"]
-    kd: Gains = None  # K_D [N·m·s/rad]; default 2ζω·D_ii(q0)
-    lam: Gains = None  # Λ [1/s]; default ω/(2ζ) = K_p/K_d of the default gains
-    rate: float | None = None  # κ [1/s]: Y Γ Yᵀ ≈ κ·K_D on average; default mean Λ
-    gamma: float | list[float] | None = None  # diag Γ [θ_k²/J]; default from rate
-    adapt_damping: bool = False  # adapt the joints' viscous damping too
-    initial_parameters: Initial = "nominal"  # θ̂(0): nominal θ, zeros, or the numbers
-    physical: bool = False  # project θ̂ onto physical bodies after each update
+    kd: Annotated[Gains, about("K_D; default 2ζω·D_ii(q0)", unit="N·m·s/rad")] = None
+    lam: Annotated[
+        Gains, about("Λ; default ω/(2ζ) = K_p/K_d of the default gains", unit="1/s")
+    ] = None
+    rate: Annotated[
+        float | None, about("κ: Y Γ Yᵀ ≈ κ·K_D on average; default mean Λ", unit="1/s")
+    ] = None
+    gamma: Annotated[
+        float | list[float] | None, about("diag Γ; default from rate", unit="θ_k²/J")
+    ] = None
+    adapt_damping: Annotated[bool, about("adapt the joints' viscous damping too")] = False
+    initial_parameters: Annotated[
+        Initial,
+        about("θ̂(0): nominal θ, zeros, or the numbers", unit="θ's (kg, kg·m, kg·m², N·m·s/rad)"),
+    ] = "nominal"
+    physical: Annotated[bool, about("project θ̂ onto physical bodies after each update")] = False
 
 
 def build_slotine_li(

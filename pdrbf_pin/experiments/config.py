@@ -64,6 +64,7 @@ from ..controllers.custom import resolve_class_path, resolve_table_paths
 from ..controllers.registry import BuildContext, ControllerSettings
 from ..digests import check_digest
 from ..errors import ConfigError, MissingFileError, PdrbfError
+from ..field_meta import about
 from ..model import ArmModel
 from ..references import Reference, SinusoidReference, StepReference
 from ..sensing import Sensing
@@ -103,13 +104,31 @@ class ModelSourceConfig(_Strict):
     perturbed on load: ``set`` / ``scale`` tables as in perturbation spec files, e.g. an
     unknown payload ``set = {ee_link = {mass = 2.0}}`` on the plant only."""
 
-    urdf: str | None = None
-    robot: str | None = None
-    set: dict[str, dict[str, float]] | None = None
-    scale: dict[str, dict[str, float]] | None = None
-    lock: list[str] | None = None  # joints held at q = 0 (besides a named robot's grippers)
-    #: the urdf file's SHA-256 (hex), as a results directory records it: other content is refused
-    sha256: str | None = None
+    urdf: Annotated[str | None, about("a URDF file (relative to the experiment file)")] = None
+    robot: Annotated[
+        str | None, about("an example-robot-data arm (`pdrbf robots` lists them)")
+    ] = None
+    set: Annotated[
+        dict[str, dict[str, float]] | None,
+        about(
+            "values set on load, ELEMENT = {PARAM = VALUE} as in perturbation spec files",
+            unit="the parameter's own (kg, m, kg·m², N·m·s/rad, N·m)",
+        ),
+    ] = None
+    scale: Annotated[
+        dict[str, dict[str, float]] | None,
+        about("factors applied on load, ELEMENT = {PARAM = FACTOR}", unit="dimensionless"),
+    ] = None
+    lock: Annotated[
+        list[str] | None, about("joints held at q = 0 (besides a named robot's grippers)")
+    ] = None
+    sha256: Annotated[
+        str | None,
+        about(
+            "the urdf file's SHA-256 (hex), as a results directory records it: other content is "
+            "refused"
+        ),
+    ] = None
 
     @model_validator(mode="after")
     def _exactly_one(self) -> ModelSourceConfig:
@@ -141,8 +160,13 @@ def perturbed_arm(arm: ArmModel, perturbation: Perturbation) -> ArmModel:
 
 
 class InitialConfig(_Strict):
-    q: Vector | None = None  # [rad]
-    v: Vector | None = None  # [rad/s]
+    q: Annotated[
+        Vector | None, about("initial joint positions, one per joint (default: zeros)", unit="rad")
+    ] = None
+    v: Annotated[
+        Vector | None,
+        about("initial joint velocities, one per joint (default: zeros)", unit="rad/s"),
+    ] = None
 
 
 PerJoint = Vector | float  # a number applies to every joint
@@ -150,18 +174,26 @@ PerJoint = Vector | float  # a number applies to every joint
 
 class StepReferenceConfig(_Strict):
     kind: Literal["step"]
-    amplitude: PerJoint  # [rad]
-    step_time: PerJoint  # [s]
-    initial: PerJoint | None = None  # [rad]
+    amplitude: Annotated[PerJoint, about("step heights", unit="rad")]
+    step_time: Annotated[
+        PerJoint, about("step instants (a step at t = 0 is on from the start)", unit="s")
+    ]
+    initial: Annotated[
+        PerJoint | None, about("value before the step (default: 0)", unit="rad")
+    ] = None
 
 
 class SinusoidReferenceConfig(_Strict):
     kind: Literal["sinusoid"]
-    amplitude: PerJoint  # [rad]
-    frequency: PerJoint  # [Hz]
-    phase: PerJoint | None = None  # [rad]
-    phase_per_joint: float = 0.0  # [rad] added to joint j's phase j times
-    offset: PerJoint | Literal["initial"] | None = None  # [rad]; "initial": around initial.q
+    amplitude: Annotated[
+        PerJoint, about("q_d = offset + amplitude·sin(2π·frequency·t + phase)", unit="rad")
+    ]
+    frequency: Annotated[PerJoint, about("per joint", unit="Hz")]
+    phase: Annotated[PerJoint | None, about("per joint (default: 0)", unit="rad")] = None
+    phase_per_joint: Annotated[float, about("added to joint j's phase j times", unit="rad")] = 0.0
+    offset: Annotated[
+        PerJoint | Literal["initial"] | None, about('"initial": around initial.q', unit="rad")
+    ] = None
 
 
 class NoDisturbanceConfig(_Strict):
@@ -170,76 +202,135 @@ class NoDisturbanceConfig(_Strict):
 
 class StepDisturbanceConfig(_Strict):
     kind: Literal["step"]
-    time: float  # [s]
-    amplitude: Vector  # [N·m]
+    time: Annotated[float, about("onset: the torque is added from this instant on", unit="s")]
+    amplitude: Annotated[Vector, about("torque added at each joint", unit="N·m")]
 
 
 class SinusoidDisturbanceConfig(_Strict):
     kind: Literal["sinusoid"]
-    amplitude: Vector  # [N·m]
-    frequency: float  # [Hz]
-    phase: float = 0.0  # [rad]
+    amplitude: Annotated[
+        Vector, about("τ_dist = amplitude·sin(2π·frequency·t + phase)", unit="N·m")
+    ]
+    frequency: Annotated[float, about(unit="Hz")]
+    phase: Annotated[float, about(unit="rad")] = 0.0
 
 
 class ActuatorsConfig(_Strict):
     """``[actuators]``: what the plant's joints do beyond the rigid-body dynamics."""
 
-    saturation: bool = _ACTUATORS["saturation"]  # clip the applied torque to the effort limits
-    effort_limit: Vector | float | None = None  # [N·m]; default: the URDF's <limit effort>
-    #: the URDF's <dynamics friction> f [N·m] as f·tanh(q̇ / v_s)
-    friction: bool = _ACTUATORS["friction"]
-    friction_velocity: float = _ACTUATORS["friction_velocity"]  # v_s [rad/s]
+    saturation: Annotated[bool, about("clip the applied torque to the effort limits")] = (
+        _ACTUATORS["saturation"]
+    )
+    effort_limit: Annotated[
+        Vector | float | None, about("default: the URDF's <limit effort>", unit="N·m")
+    ] = None
+    friction: Annotated[
+        bool, about("the URDF's <dynamics friction> f [N·m] as f·tanh(q̇ / v_s)")
+    ] = _ACTUATORS["friction"]
+    friction_velocity: Annotated[float, about("v_s", unit="rad/s")] = _ACTUATORS[
+        "friction_velocity"
+    ]
 
 
 class SensingConfig(_Strict):
     """``[sensing]``: what the controller measures (default: the true state)."""
 
-    #: σ_q [rad], Gaussian, per sample
-    position_noise: Vector | float = _SENSING["position_noise"]
-    #: σ_q̇ [rad/s] of a measured velocity
-    velocity_noise: Vector | float = _SENSING["velocity_noise"]
-    #: encoder resolution [counts/rev]
-    counts_per_revolution: int | None = _SENSING["counts_per_revolution"]
-    #: or the position's difference
-    velocity: Literal["measured", "difference"] = _SENSING["velocity"]
-    #: [Hz] first-order low-pass of the differenced velocity
-    cutoff_hz: float | None = _SENSING["cutoff_hz"]
-    #: noise seed (run b of a sweep: child b of SeedSequence(seed))
-    seed: int = _SENSING["seed"]
+    position_noise: Annotated[Vector | float, about("σ_q, Gaussian, per sample", unit="rad")] = (
+        _SENSING["position_noise"]
+    )
+    velocity_noise: Annotated[
+        Vector | float, about("σ_q̇ of a measured velocity", unit="rad/s")
+    ] = _SENSING["velocity_noise"]
+    counts_per_revolution: Annotated[
+        int | None, about("encoder resolution", unit="counts/rev")
+    ] = _SENSING["counts_per_revolution"]
+    velocity: Annotated[
+        Literal["measured", "difference"], about("or the position's difference")
+    ] = _SENSING["velocity"]
+    cutoff_hz: Annotated[
+        float | None, about("first-order low-pass of the differenced velocity", unit="Hz")
+    ] = _SENSING["cutoff_hz"]
+    seed: Annotated[
+        int,
+        about(
+            "noise seed (run b of a sweep: child b of SeedSequence(seed))", unit="dimensionless"
+        ),
+    ] = _SENSING["seed"]
 
 
 class ExperimentConfig(_Strict):
     """A validated experiment (see the module docstring for the file format)."""
 
-    name: str
-    title: str = ""
-    description: str = ""
-    duration: float  # [s]
-    control_period: float = _SETTINGS["control_period"]  # [s]
-    #: [s]; None: = control_period
-    plant_step: float | Literal["auto"] | None = _SETTINGS["plant_step"]
-    integrator: IntegratorName = _SETTINGS["integrator"]
-    max_speed: float = _SETTINGS["max_speed"]  # [rad/s]
-    delay_samples: int = _SETTINGS["delay_samples"]
-    aggregation: Literal["sum", "mean", "norm"] = "sum"
-    plant: ModelSourceConfig
-    nominal: ModelSourceConfig
-    initial: InitialConfig = InitialConfig()
-    actuators: ActuatorsConfig = ActuatorsConfig()
-    sensing: SensingConfig = SensingConfig()
+    name: Annotated[str, about("results go to `results/NAME` by default")]
+    title: Annotated[str, about("shown in reports, summaries and figure titles")] = ""
+    description: Annotated[str, about("free text for the results directory's README")] = ""
+    duration: Annotated[float, about("length of the run", unit="s")]
+    control_period: Annotated[
+        float,
+        about(
+            "T_c: the controllers' sample period (their torque is held between samples)", unit="s"
+        ),
+    ] = _SETTINGS["control_period"]
+    # None (from Python; TOML has no null) means the control period.
+    plant_step: Annotated[
+        float | Literal["auto"] | None,
+        about(
+            '`"auto"`: the largest T_c/m whose h·λ stays within half the integrator\'s stability '
+            "bound (λ: the arm's stiffest joint); a number: that step, refused if unstable",
+            unit="s",
+        ),
+    ] = _SETTINGS["plant_step"]
+    integrator: Annotated[IntegratorName, about("the plant's integrator")] = _SETTINGS[
+        "integrator"
+    ]
+    max_speed: Annotated[
+        float, about("a run whose |q̇| exceeds this stops as diverged", unit="rad/s")
+    ] = _SETTINGS["max_speed"]
+    delay_samples: Annotated[
+        int,
+        about(
+            "sensor-to-actuator delay: the controllers see the state this many periods late",
+            unit="control periods",
+        ),
+    ] = _SETTINGS["delay_samples"]
+    aggregation: Annotated[
+        Literal["sum", "mean", "norm"],
+        about(
+            "how the per-joint indices are combined into the aggregate ones (sum, mean, or "
+            "Euclidean norm over the joints)"
+        ),
+    ] = "sum"
+    plant: Annotated[ModelSourceConfig, about("the “real” arm that is integrated")]
+    nominal: Annotated[ModelSourceConfig, about("the model the controllers believe")]
+    initial: Annotated[InitialConfig, about("the initial state (default: at rest at q = 0)")] = (
+        InitialConfig()
+    )
+    actuators: Annotated[
+        ActuatorsConfig, about("saturation and friction of the plant's joints")
+    ] = ActuatorsConfig()
+    sensing: Annotated[
+        SensingConfig, about("what the controllers measure (default: the true state)")
+    ] = SensingConfig()
     reference: Annotated[
-        StepReferenceConfig | SinusoidReferenceConfig, Field(discriminator="kind")
+        StepReferenceConfig | SinusoidReferenceConfig,
+        Field(discriminator="kind"),
+        about("the desired trajectory"),
     ]
     disturbance: Annotated[
         NoDisturbanceConfig | StepDisturbanceConfig | SinusoidDisturbanceConfig,
         Field(discriminator="kind"),
+        about("a torque added at the plant's joints"),
     ] = NoDisturbanceConfig()
-    #: Tables validated by the registry's discriminated union on ``type`` (built-ins and
-    #: any type registered with :func:`pdrbf_pin.controllers.registry.register`).
-    controllers: dict[str, SerializeAsAny[ControllerSettings]]
-    provenance: dict[str, str | float | int | list[float] | list[str]] = Field(
-        default_factory=dict
-    )
+    # Tables validated by the registry's discriminated union on ``type`` (built-ins and any
+    # type registered with :func:`pdrbf_pin.controllers.registry.register`).
+    controllers: Annotated[
+        dict[str, SerializeAsAny[ControllerSettings]],
+        about("one table per controller; its key is its name in every output"),
+    ]
+    provenance: Annotated[
+        dict[str, str | float | int | list[float] | list[str]],
+        about("free notes carried into the report (strings, numbers, lists)"),
+    ] = Field(default_factory=dict)
 
     @field_validator("controllers", mode="before")
     @classmethod
