@@ -47,4 +47,4 @@ docs-schema: $(STAMP)
 	$(BIN)/pdrbf schema --markdown --out docs/experiment-files.md
 
 clean:
-	rm -rf $(VENV) results .mypy_cache .ruff_cache .pytest_cache
+	rm -rf $(VENV) results .mypy_cache .ruff_cache .pytest_cache .import_linter_cache
