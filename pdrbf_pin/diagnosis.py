@@ -11,24 +11,22 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .agreement import FLAG_THRESHOLD, closest_variant, label
 from .controllers.pd import PDController
 from .experiments import ControllerRun, Setup
 from .metrics import integral_indices
 from .references import SinusoidReference
 from .report_glossary import total_mass
-from .reproduction import (
-    CONTROLLER_LABELS,
-    FLAG_THRESHOLD,
-    Comparison,
-    Reproduction,
-    SensitivityRow,
-    _closest,
-)
 from .roundoff import CHAOS_THRESHOLD, RoundoffEnsemble
 from .simulation import RunResult, StepDisturbance
+
+if TYPE_CHECKING:
+    # Annotations only: the reproduction calls these diagnoses, never the other way.
+    from .reproduction import Comparison, Reproduction, SensitivityRow
 
 #: Flagged values named in a table's diagnosis, the largest differences first.
 MISSES_SHOWN = 2
@@ -41,10 +39,6 @@ LEARNED_FRACTION = 0.1
 #: The last part of a run taken as its end state [s].
 END_WINDOW = 1.0
 WITHIN = f"{100 * FLAG_THRESHOLD:g} %"
-
-
-def _name(controller: str) -> str:
-    return CONTROLLER_LABELS.get(controller, controller)
 
 
 def _g(value: float, digits: int = 4) -> str:
@@ -88,7 +82,7 @@ def agreement(rows: Sequence[Comparison]) -> str:
         ok = sum(not row.flagged for row in own)
         gaps = [abs(row.relative_difference) for row in own if row.relative_difference is not None]
         largest = f", largest relative difference {100 * max(gaps):.3g} %" if gaps else ""
-        parts.append(f"{_name(controller)} {ok}/{len(own)}{largest}")
+        parts.append(f"{label(controller)} {ok}/{len(own)}{largest}")
     near_zero = [row for row in rows if row.absolute and row.percent]
     criterion = f"within {WITHIN}" + (
         f" (percentages near zero: within {_g(near_zero[0].tolerance)} pp)" if near_zero else ""
@@ -112,7 +106,7 @@ def misses(rows: Sequence[Comparison], shown: int = MISSES_SHOWN) -> str | None:
         gap = f" ({_pct(relative, 3)})" if relative is not None else f" ({row.shown_difference})"
         mean = " (round-off ensemble mean)" if row.chaotic else ""
         texts.append(
-            f"{_name(row.controller)} {_quantity_value(row, row.value)}{mean} against "
+            f"{label(row.controller)} {_quantity_value(row, row.value)}{mean} against "
             f"{_paper_value(row)}{gap}"
         )
     more = len(flagged) - shown
@@ -355,7 +349,7 @@ def sensitivity_sentence(result: Reproduction, test: str) -> list[str]:
             f"The sensitivity study reproduces the table under: {'; '.join(fixes)} "
             "(a hint at what the authors did, not a replacement of the result above)."
         ]
-    best = _closest(rows)
+    best = closest_variant(rows)
     if best is None:
         return [f"Every one of the {len(rows)} sensitivity variants diverged."]
     text = (
@@ -395,7 +389,7 @@ def _range_over_variants(worst: Comparison, rows: Sequence[SensitivityRow]) -> s
     parts = _UNIT.match(worst.quantity)
     name, unit = (worst.quantity, "") if parts is None else (parts.group(1), f" {parts.group(2)}")
     return (
-        f"{_name(worst.controller)}'s {name}, the value furthest from the paper, ranges over "
+        f"{label(worst.controller)}'s {name}, the value furthest from the paper, ranges over "
         f"{_g(low)}–{_g(high)}{unit} across the {len(values)} variants that ran (paper "
         f"{_g(worst.paper)}{unit}; nearest: “{closest_label}”, {_g(closest_value)}{unit})"
     )
@@ -416,7 +410,7 @@ def roundoff_sentence(result: Reproduction, test: str) -> list[str]:
     steady = [item for name, item in ensembles.items() if name not in lost and name not in chaotic]
     out = []
     if lost:
-        names = " and ".join(_name(name) for name in lost)
+        names = " and ".join(label(name) for name in lost)
         out.append(f"Round-off: every one of {who} diverges too for {names}.")
     out += [chaotic_sentence(name, item, who) for name, item in chaotic.items()]
     if steady and not chaotic:
@@ -433,12 +427,12 @@ def chaotic_sentence(name: str, ensemble: RoundoffEnsemble, who: str) -> str:
     """``"chaotic: the value is reproducible only to ±x %"``, with the range that shows it."""
     if ensemble.diverged:
         return (
-            f"Round-off: {_name(name)} is chaotic: of {who}, {ensemble.diverged} diverged; "
+            f"Round-off: {label(name)} is chaotic: of {who}, {ensemble.diverged} diverged; "
             "its values are not reproducible."
         )
     key, spread = ensemble.worst()
     return (
-        f"Round-off: {_name(name)} is **chaotic: the value is reproducible only to "
+        f"Round-off: {label(name)} is **chaotic: the value is reproducible only to "
         f"±{100 * spread.relative:.2g} %** — {who} give {key.upper()} {_g(spread.low)}–"
         f"{_g(spread.high)} (more than the {100 * CHAOS_THRESHOLD:g} % this report calls "
         "reproducible); its cells show the ensemble's mean ± half-range."
@@ -511,14 +505,14 @@ def step_figure(result: Reproduction, test: str) -> list[str]:
         parts = []
         for name, run in runs.runs.items():
             if run.diverged:
-                parts.append(f"{_name(name)} {run.note}")
+                parts.append(f"{label(name)} {run.note}")
                 continue
             metrics = run.metrics.joints[joint]
             settle = metrics.settling_time_s
             settling = "does not settle" if settle is None else f"settles in {_g(settle)} s"
             overshoot = metrics.overshoot_pct
             over = "" if overshoot is None else f" ({_g(overshoot, 2)} % overshoot)"
-            parts.append(f"{_name(name)} {settling}{over}")
+            parts.append(f"{label(name)} {settling}{over}")
         texts.append(f"θ{joint + 1} steps at t = {_g(float(instant))} s: {', '.join(parts)}")
     return ["; ".join(texts) + "."] if texts else []
 
@@ -616,7 +610,7 @@ def final_errors(result: Reproduction, test: str) -> list[str]:
     if runs is None:
         return []
     parts = [
-        f"{_name(name)} {_vector(_end_mean(run.result, run.result.error), 2)} rad"
+        f"{label(name)} {_vector(_end_mean(run.result, run.result.error), 2)} rad"
         for name, run in runs.runs.items()
         if not run.diverged
     ]
@@ -655,8 +649,8 @@ def table_paragraph(result: Reproduction, test: str) -> list[str]:
     runs = result.runs.get(test)
     diverged = {} if runs is None else runs.diverged
     if diverged:
-        who = " and ".join(_name(name) for name in diverged)
-        when = "; ".join(f"{_name(name)} {note}" for name, note in diverged.items())
+        who = " and ".join(label(name) for name in diverged)
+        when = "; ".join(f"{label(name)} {note}" for name, note in diverged.items())
         sentences.append(f"{who} diverged ({when}): no value of theirs is a result.")
     reason = REASONS.get(test)
     if reason is not None:

@@ -20,6 +20,7 @@ from collections.abc import Iterable, Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
+from .agreement import label
 from .controllers.pd import PDController, PDGravityController
 from .controllers.rbf import RBFNNController
 from .engine.disturbances import StepDisturbance
@@ -28,19 +29,10 @@ from .metrics import SETTLING_BAND
 from .model import ArmModel
 from .references import SinusoidReference, StepReference
 
-#: How the tables name the controllers (the experiment files' keys otherwise).
-CONTROLLER_LABELS = {"pdg": "PD+G", "pdg_rbfnn": "Proposed"}
-#: How the tables name the aggregate indices.
-INDEX_LABELS = {"itae": "ITAE", "ise": "ISE", "iae": "IAE", "rmse": "RMSE"}
 #: Unit of each index per joint (and for every aggregation: sum, mean and norm keep them).
 INDEX_UNITS = {"itae": "rad·s²", "ise": "rad²·s", "iae": "rad·s", "rmse": "rad"}
 #: Which arm each parameter table of the paper is: (test, role in its setup) → table number.
 ARM_TABLES = {("step", "nominal"): 1, ("uncertainty", "plant"): 7}
-
-
-def label(controller: str) -> str:
-    """The display name of ``controller`` in every table of the report."""
-    return CONTROLLER_LABELS.get(controller, controller)
 
 
 def _g(value: float, digits: int = 4) -> str:

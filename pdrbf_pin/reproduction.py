@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from ._io import atomic_write_text
+from .agreement import CONTROLLER_LABELS, FLAG_THRESHOLD, INDEX_LABELS, closest_variant
 from .controllers.rbf import PAPER_ALPHA
 from .engine.disturbances import StepDisturbance
 from .errors import ConfigError
@@ -40,8 +41,6 @@ from .model import ArmModel
 from .paper import FIGURES, INDICES, RESULT_TABLES, TABLE4, TABLE9, PaperTable
 from .references import StepReference
 from .report_glossary import (
-    CONTROLLER_LABELS,
-    INDEX_LABELS,
     equations,
     glossary,
     parameter_tables,
@@ -58,8 +57,6 @@ from .roundoff import (
     verdict,
 )
 
-#: Relative difference beyond which a value is flagged as not reproduced.
-FLAG_THRESHOLD = 0.05
 #: For published values near zero (an overshoot of 0.00 % or 0.07 %), the absolute difference
 #: flagged instead, in the value's unit (percentage points for a percentage): 5 % of such a
 #: value is below the paper's printed resolution, so a relative difference says nothing.
@@ -1106,7 +1103,7 @@ def _sensitivity_section(result: Reproduction) -> list[str]:
             if fixes
             else "no single variant reproduces the table"
         )
-        best = _closest(rows)
+        best = closest_variant(rows)
         closest = (
             "none (every variant diverged)"
             if best is None
@@ -1117,12 +1114,6 @@ def _sensitivity_section(result: Reproduction) -> list[str]:
         left_out = f"; {skipped} diverged {plural} left out" if skipped and best else ""
         lines += ["", f"Verdict: {verdict}; closest: {closest}{left_out}.", ""]
     return lines
-
-
-def _closest(rows: Sequence[SensitivityRow]) -> SensitivityRow | None:
-    """The variant closest to the table among those that did not diverge (None: all did)."""
-    candidates = [row for row in rows if not row.diverged]
-    return min(candidates, key=lambda row: (-row.within, row.worst), default=None)
 
 
 def _sensitivity_row(
