@@ -21,7 +21,7 @@ def check_bound_in_results(
     For ``pdg_rbfnn`` runs, K_d and Λ = K_d⁻¹K_p come from its PD gains (its torque is
     K_d s + Ĝ + Wᵀφ with that Λ); its learning law is eq. (12), not the analysed eq. (30).
     """
-    from .plots import line_figure, save_figure
+    from .plots import label, line_figure, save_figure
 
     directory = Path(directory)
     experiment, runs = load_results(directory)
@@ -57,7 +57,10 @@ def check_bound_in_results(
         s_norm = np.linalg.norm(result.v_d - result.v + lam * (result.q_d - result.q), axis=1)
         figure = line_figure(
             result.t,
-            {f"‖s(t)‖ {name}": s_norm, "ε̄ / λmin(K_d)": np.full_like(s_norm, report.s_bound)},
+            {
+                f"‖s(t)‖ {label(name)}": s_norm,
+                "ε̄ / λmin(K_d)": np.full_like(s_norm, report.s_bound),
+            },
             xlabel="t [s]",
             ylabel="[rad/s]",
             title=f"{experiment.name}: filtered error against the ultimate bound (eq. 35)",

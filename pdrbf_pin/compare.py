@@ -350,7 +350,7 @@ def comparison_figure(comparison: Comparison) -> Any:
     from matplotlib.figure import Figure
     from matplotlib.transforms import blended_transform_factory
 
-    from .plots import COLOURS, label
+    from .plots import COLOURS, label, set_titles
 
     figure = Figure(figsize=(9.0, 2.3 * len(INDICES) + 0.6), layout="constrained")
     axes = figure.subplots(len(INDICES), 1, sharex=True, squeeze=False)[:, 0]
@@ -407,17 +407,12 @@ def comparison_figure(comparison: Comparison) -> Any:
         axis.set_ylabel(INDEX_NAMES[index])
         axis.grid(alpha=0.3, axis="y")
     axes[-1].set_xticks(positions, [label(name) for name in comparison.controllers])
-    axes[0].legend(
-        fontsize=8,
-        loc="upper left",
-        bbox_to_anchor=(1.01, 1.0),
-        title="results directory",
-        title_fontsize=8,
-    )
+    axes[0].legend(fontsize=8, loc="best", title="results directory", title_fontsize=8)
     experiments = ", ".join(dict.fromkeys(entry.experiment for entry in comparison.entries))
-    figure.suptitle(
+    set_titles(
+        figure,
         f"Aggregate indices ({experiments}); labels: difference to "
-        f"{comparison.entries[0].label} [%]"
+        f"{comparison.entries[0].label} [%]",
     )
     return figure
 

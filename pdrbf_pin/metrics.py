@@ -280,6 +280,53 @@ def torque_indices(
     )
 
 
+#: The share of a run, at its end, over which :func:`weight_drift` measures the growth of ‖W‖.
+DRIFT_WINDOW = 0.5
+
+
+def weight_norm(result: RunResult) -> np.ndarray | None:
+    """‖W(t)‖_F [N·m] ``(K,)`` of a learning run's logged weights (``signals["weights"]``,
+    output weights of the RBF network: N·m per unit of the dimensionless basis); ``None``:
+    the run logs no weights."""
+    if "weights" not in result.signals:
+        return None
+    return np.asarray(np.linalg.norm(result.signals["weights"].reshape(len(result.t), -1), axis=1))
+
+
+@dataclass(frozen=True)
+class WeightDrift:
+    """How ‖W(t)‖_F of a learning run ends: the numbers behind "the weights drift".
+
+    Attributes:
+        final: ‖W(T)‖_F at the last sample [N·m].
+        peak: max over the run of ‖W(t)‖_F [N·m].
+        rate: least-squares slope of ‖W(t)‖_F over the last :data:`DRIFT_WINDOW` of the run
+            [N·m/s]: near 0 when the weights stay bounded, positive while they drift.
+    """
+
+    final: float
+    peak: float
+    rate: float
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+def weight_drift(result: RunResult, window: float = DRIFT_WINDOW) -> WeightDrift | None:
+    """The :class:`WeightDrift` of ``result`` from its logged weights (``None``: it logs
+    none, or has fewer than two samples in the window); ``window``: the share of the run, at
+    its end, over which the slope is fitted."""
+    norm = weight_norm(result)
+    if norm is None or norm.size < 2:
+        return None
+    t = np.asarray(result.t, dtype=float)
+    late = (t >= t[-1] - window * (t[-1] - t[0])) & np.isfinite(norm)
+    if int(late.sum()) < 2:
+        return None
+    rate = float(np.polyfit(t[late], norm[late], 1)[0])
+    return WeightDrift(final=float(norm[-1]), peak=float(np.nanmax(norm)), rate=rate)
+
+
 def _joints(
     per_joint: dict[str, np.ndarray], steps: list[tuple[float | None, float | None]]
 ) -> tuple[JointMetrics, ...]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import math
 import textwrap
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -12,16 +13,35 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ._io import atomic_write_bytes
+from .metrics import weight_norm as weight_norm  # the diagnoses read ‖W‖ from here
 
 if TYPE_CHECKING:
     from .experiments import ExperimentRun
     from .simulation import RunResult
 
-#: Characters per line of the divergence notes in figure titles.
+#: Characters per line of a figure title (matplotlib's default suptitle size, 12 pt) on a
+#: figure 8 in wide; titles of other widths scale with it (:func:`title_width`).
 TITLE_WIDTH = 84
+#: Characters per line of a figure caption (8 pt) on a figure 8 in wide.
+CAPTION_WIDTH = 130
+#: Lines a figure title may take; what does not fit goes to the caption.
+TITLE_LINES = 2
 #: Line colours per controller position (matplotlib's tab10 order).
 COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
-LABELS = {"pd": "PD", "pdg": "PD+G", "pdg_rbfnn": "PD+G+RBFNN (proposed)"}
+#: The display name of each built-in controller ``type``, by the table key the experiment
+#: files give it (the key is the type in every file the toolkit ships). The one mapping of
+#: controller keys to names: figures, legends and pages all go through :func:`label`.
+LABELS = {
+    "pd": "PD",
+    "pdg": "PD+G",
+    "ctc": "computed torque",
+    "pdg_rbfnn": "PD+G+RBFNN (proposed)",
+    "rbfnn_filtered": "K_d s+Ĝ+RBFNN (eq. 30)",
+    "pid": "PID",
+    "pidg": "PID+G",
+    "adaptive_gravity": "PD+adaptive G",
+    "slotine_li": "Slotine–Li",
+}
 
 
 def _figure(rows: int, width: float = 8.0, height: float = 2.6) -> Any:
@@ -42,6 +62,8 @@ def save_figure(figure: Any, path: str | Path, dpi: int = 110) -> Path:
 
 
 def label(name: str) -> str:
+    """The display name of the controller keyed ``name`` in an experiment file (``"pdg"`` →
+    ``"PD+G"``, see :data:`LABELS`); a key of the user's own is shown as it is."""
     return LABELS.get(name, name)
 
 
@@ -50,20 +72,41 @@ def _run_label(name: str, result: RunResult) -> str:
     return f"{label(name)} (diverged)" if result.diverged else label(name)
 
 
-def diverged_title(title: str, results: Mapping[str, RunResult]) -> str:
-    """``title`` with one line per diverged run: ``LABEL diverged at t = … s (reason)``, the
-    run named as in the legend (:func:`label`)."""
+def diverged_notes(results: Mapping[str, RunResult]) -> list[str]:
+    """One note per diverged run, ``LABEL diverged at t = … s (reason)``, the run named as in
+    the legend (:func:`label`): the caption of the figures that show them."""
     from .metrics import divergence_note
 
-    notes = [
-        line
+    return [
+        f"{label(name)} {divergence_note(result.diverged_at, result.reason)}"
         for name, result in results.items()
         if result.diverged
-        for line in textwrap.wrap(
-            f"{label(name)} {divergence_note(result.diverged_at, result.reason)}", TITLE_WIDTH
-        )
     ]
-    return "\n".join([title, *notes] if title else notes)
+
+
+def title_width(figure: Any, width: int = TITLE_WIDTH) -> int:
+    """Characters per line that fit across ``figure`` for a text ``width`` characters per
+    line fits on 8 in (the figures' default width)."""
+    return max(20, int(width * float(figure.get_figwidth()) / 8.0))
+
+
+def set_titles(figure: Any, title: str = "", notes: Sequence[str] = ()) -> None:
+    """``title`` as the figure's title, wrapped to its width in at most :data:`TITLE_LINES`
+    lines, and ``notes`` (detail: divergences, findings) as a caption at its foot, one
+    paragraph each, wrapped to the width: a long note never pushes the panels down."""
+    lines = textwrap.wrap(title, title_width(figure)) if title else []
+    overflow = " ".join(lines[TITLE_LINES:])
+    if lines:
+        figure.suptitle("\n".join(lines[:TITLE_LINES]))
+    paragraphs = [overflow, *notes] if overflow else list(notes)
+    caption = [
+        line
+        for paragraph in paragraphs
+        for line in textwrap.wrap(paragraph, title_width(figure, CAPTION_WIDTH))
+    ]
+    if caption:
+        # supxlabel: the caption is laid out by the constrained layout, below the x label.
+        figure.supxlabel("\n".join(caption), fontsize=8, ha="left", x=0.01)
 
 
 @dataclass(frozen=True)
@@ -191,9 +234,7 @@ def _per_joint_figure(
         axis.grid(alpha=0.3)
     axes[0].legend(loc="best", fontsize=7)
     axes[-1].set_xlabel("t [s]")
-    title = diverged_title(title, results)
-    if title:
-        figure.suptitle(title)
+    set_titles(figure, title, diverged_notes(results))
     return figure
 
 
@@ -237,11 +278,90 @@ def error_figure(
     return _per_joint_figure(results, error, "e{} [rad]", title, events=events)
 
 
+#: The gid of the effort-limit lines of :func:`torque_figure` (one artist per joint panel).
+EFFORT_LIMIT_GID = "effort-limit"
+#: A joint's torque panel spans its effort limit when the torque reaches this share of it;
+#: below, the panel keeps the torque's range (a 200 N·m limit would flatten 10 N·m of
+#: torque) and says where the limit lies instead.
+LIMIT_IN_RANGE = 0.2
+
+
+def effort_limits(results: Mapping[str, RunResult]) -> np.ndarray | None:
+    """The plant's effort limit per joint [N·m] ``(n,)`` (``inf``: none) of a set of runs of
+    one experiment, from the first run that carries one; ``None`` when none does."""
+    for result in results.values():
+        if result.effort_limit is not None:
+            return np.asarray(result.effort_limit, dtype=float)
+    return None
+
+
+def _torque_range(results: Mapping[str, RunResult], joint: int) -> tuple[float, float]:
+    """The lowest and highest torque [N·m] a torque panel shows for ``joint`` (τ, τ_NN and
+    the applied torque of every run; finite values only)."""
+    values = []
+    for result in results.values():
+        values.append(result.tau[:, joint])
+        if "tau_nn" in result.signals:
+            values.append(result.signals["tau_nn"][:, joint])
+        if result.tau_applied is not None:
+            values.append(result.tau_applied[:, joint])
+    pooled = np.concatenate(values) if values else np.zeros(0)
+    pooled = pooled[np.isfinite(pooled)]
+    return (float(pooled.min()), float(pooled.max())) if pooled.size else (0.0, 0.0)
+
+
+def _draw_effort_limit(axis: Any, bound: float, low: float, high: float) -> None:
+    """± ``bound`` [N·m] as dash-dotted lines across ``axis`` (one artist), labelled; the
+    panel's range spans them when the torque (from ``low`` to ``high``) comes within
+    :data:`LIMIT_IN_RANGE` of the limit, else it keeps the torque's range and the label says
+    how far off the limit is."""
+    lines = axis.get_yaxis_transform()  # x across the panel, y in N·m
+    axis.hlines(
+        [bound, -bound],
+        0.0,
+        1.0,
+        transform=lines,
+        colors="0.35",
+        lw=0.8,
+        ls="-.",
+        gid=EFFORT_LIMIT_GID,
+    )
+    peak = max(abs(low), abs(high))
+    if peak >= LIMIT_IN_RANGE * bound:
+        low, high = min(low, -bound), max(high, bound)
+        pad = 0.06 * (high - low)
+        axis.set_ylim(low - pad, high + pad)
+        axis.text(
+            0.005,
+            bound,
+            f"effort limit ±{bound:g} N·m",
+            transform=lines,
+            va="top",
+            fontsize=7,
+            color="0.25",
+        )
+        return
+    pad = 0.06 * (high - low) if high > low else max(1e-3, 0.1 * peak)
+    axis.set_ylim(low - pad, high + pad)
+    axis.text(
+        0.005,
+        0.97,
+        f"effort limit ±{bound:g} N·m, off the scale (peak |τ| = "
+        f"{100.0 * peak / bound:.0f} % of it)",
+        transform=axis.transAxes,
+        va="top",
+        fontsize=7,
+        color="0.25",
+    )
+
+
 def torque_figure(
     results: Mapping[str, RunResult], title: str = "", events: Sequence[Event] | None = None
 ) -> Any:
     """Total torque per controller (solid) and the network's share τ_NN (dotted)
-    (``events``: as :func:`tracking_figure`)."""
+    (``events``: as :func:`tracking_figure`), with ± the effort limit [N·m] on every joint
+    that has one (dash-dotted, one :data:`EFFORT_LIMIT_GID` artist per panel; see
+    :func:`_draw_effort_limit` for the panel's range)."""
 
     def torque(axis: Any, joint: int, colour: str, result: RunResult, name: str) -> None:
         axis.plot(
@@ -263,18 +383,14 @@ def torque_figure(
                 ls="--",
                 label=f"τ applied {label(name)}",
             )
-        limits = result.effort_limit
-        if limits is not None and np.isfinite(limits[joint]):
-            bound = float(limits[joint])
-            peak = float(np.nanmax(np.abs(result.tau[:, joint]))) if result.tau.size else 0.0
-            if peak > 0.5 * bound:  # draw the limit where the torque comes near it
-                for sign in (1.0, -1.0):
-                    axis.axhline(sign * bound, color="0.35", lw=0.8, ls="-.")
-                axis.text(
-                    result.t[0], bound, f" effort limit ±{bound:g} N·m", va="bottom", fontsize=7
-                )
 
-    return _per_joint_figure(results, torque, "τ{} [N·m]", title, events=events)
+    figure = _per_joint_figure(results, torque, "τ{} [N·m]", title, events=events)
+    limits = effort_limits(results)
+    if limits is not None:
+        for joint, axis in enumerate(figure.axes[: len(limits)]):
+            if np.isfinite(limits[joint]):
+                _draw_effort_limit(axis, float(limits[joint]), *_torque_range(results, joint))
+    return figure
 
 
 def weights_figure(results: Mapping[str, RunResult], title: str = "") -> Any:
@@ -288,13 +404,6 @@ def weights_figure(results: Mapping[str, RunResult], title: str = "") -> Any:
     return _finish_over_time(figure, axis, "‖W‖ [N·m]", title, results)
 
 
-def weight_norm(result: RunResult) -> np.ndarray | None:
-    """‖W(t)‖_F [N·m] ``(K,)`` of a learning run (``None``: the run logs no weights)."""
-    if "weights" not in result.signals:
-        return None
-    return np.asarray(np.linalg.norm(result.signals["weights"].reshape(len(result.t), -1), axis=1))
-
-
 def _finish_over_time(
     figure: Any, axis: Any, ylabel: str, title: str, results: Mapping[str, RunResult]
 ) -> Any:
@@ -303,10 +412,8 @@ def _finish_over_time(
     axis.set_xlabel("t [s]")
     axis.set_ylabel(ylabel)
     axis.grid(alpha=0.3)
-    axis.legend(fontsize=8)
-    title = diverged_title(title, results)
-    if title:
-        figure.suptitle(title)
+    axis.legend(loc="best", fontsize=8)
+    set_titles(figure, title, diverged_notes(results))
     return figure
 
 
@@ -323,13 +430,11 @@ def plot_result(result: RunResult, joints: list[int] | None = None) -> Any:
         err.set_ylabel(f"e{joint + 1} [rad]")
         torque.plot(result.t, result.tau[:, joint], lw=1)
         torque.set_ylabel(f"τ{joint + 1} [N·m]")
-    axes[0].legend(fontsize=8)
+    axes[0].legend(loc="best", fontsize=8)
     axes[-1].set_xlabel("t [s]")
     for axis in axes:
         axis.grid(alpha=0.3)
-    title = diverged_title("", {result.controller: result})
-    if title:
-        figure.suptitle(title)
+    set_titles(figure, "", diverged_notes({result.controller: result}))
     return figure
 
 
@@ -381,12 +486,18 @@ def parameters_figure(results: Mapping[str, RunResult], title: str = "") -> Any:
 
 
 def histogram_figure(
-    series: Mapping[str, np.ndarray], *, xlabel: str, title: str = "", bins: int = 40
+    series: Mapping[str, np.ndarray],
+    *,
+    xlabel: str,
+    title: str = "",
+    bins: int = 40,
+    notes: Sequence[str] = (),
 ) -> Any:
     """Overlaid histograms of named samples on shared bins, one count per bin (integer
     ticks), each with its median as a labelled dashed line; NaN values (diverged runs) are
     left out and counted in the legend. Where the samples straddle zero, a labelled line
-    marks 0."""
+    marks 0. The legend is inside the panel, above the bars (:func:`legend_above_data`);
+    ``notes``: the caption's paragraphs (see :func:`set_titles`)."""
     from matplotlib.ticker import MaxNLocator
 
     figure, axes = _figure(1, height=3.6)
@@ -410,12 +521,34 @@ def histogram_figure(
     axis.set_xlabel(xlabel)
     axis.set_ylabel("plants per bin")
     axis.grid(alpha=0.3)
-    entries = len(axis.get_legend_handles_labels()[0])
-    # Column-major: each sample's histogram above its median, side by side.
-    figure.legend(fontsize=8, loc="outside lower center", ncols=max(1, (entries + 1) // 2))
-    if title:
-        figure.suptitle(title)
+    set_titles(figure, title, notes)
+    legend_above_data(figure, axis)
     return figure
+
+
+def legend_above_data(figure: Any, axis: Any, fontsize: float = 7) -> Any:
+    """A legend inside ``axis`` across its top, in as few rows as fit its width, and the
+    panel's y range raised so that the legend covers none of the data (for panels whose data
+    fill the width: histograms). Entries are laid out column-major in an even number of rows,
+    so that consecutive pairs (a sample and its median) stay one above the other. Returns
+    the legend."""
+    count = len(axis.get_legend_handles_labels()[1])
+    legend = None
+    frame = box = None
+    for rows in range(2, count + 2, 2):
+        columns = max(1, math.ceil(count / rows))
+        legend = axis.legend(loc="upper center", ncols=columns, fontsize=fontsize)
+        # The layout is computed without drawing to measure the legend against the panel.
+        figure.draw_without_rendering()
+        box, frame = legend.get_window_extent(), axis.get_window_extent()
+        if box.width <= 0.98 * frame.width or columns == 1:
+            break
+    if legend is None or box is None or frame is None:
+        return legend
+    share = (frame.y1 - box.y0) / max(frame.height, 1e-9)  # of the panel, from its top
+    low, high = axis.get_ylim()
+    axis.set_ylim(low, low + (high - low) / max(0.25, 1.0 - share - 0.03))
+    return legend
 
 
 def line_figure(
@@ -427,16 +560,18 @@ def line_figure(
     title: str = "",
     logy: bool = False,
     missing: str = "diverged",
+    notes: Sequence[str] = (),
 ) -> Any:
     """A single-panel line plot of several named series against ``x``.
 
     The x axis spans all of ``x``, also where a series has no value: NaN values are gaps,
     marked ``missing`` (the toolkit's convention: a diverged run) by a cross at the foot of
-    the panel, labelled in the legend.
+    the panel, labelled in the legend. ``title``: at most two lines (see :func:`set_titles`);
+    ``notes``: the caption's paragraphs.
     """
     from matplotlib.transforms import blended_transform_factory
 
-    figure, axes = _figure(1, height=3.2 + 0.22 * title.count("\n"))
+    figure, axes = _figure(1, height=3.2)
     axis = axes[0]
     x = np.asarray(x, dtype=float)
     marker = "o" if x.size <= 200 else None
@@ -481,7 +616,6 @@ def line_figure(
     axis.set_xlabel(xlabel)
     axis.set_ylabel(ylabel)
     axis.grid(alpha=0.3)
-    axis.legend(fontsize=8)
-    if title:
-        figure.suptitle(title)
+    axis.legend(loc="best", fontsize=8)
+    set_titles(figure, title, notes)
     return figure

@@ -171,29 +171,35 @@ def _write_delay_sweep(sweep: DelaySweep, out_dir: str | Path) -> Path:
     import json
 
     from ._io import atomic_write_text
-    from .plots import line_figure, save_figure
+    from .plots import save_figure
 
     out_dir = Path(out_dir)
     atomic_write_text(out_dir / "delay_sweep.json", json.dumps(sweep.to_dict(), indent=2) + "\n")
-    import textwrap
+    figure = delay_sweep_figure(sweep)
+    return save_figure(figure, out_dir / "delay_sweep.png")
 
-    from .plots import TITLE_WIDTH, label
 
-    title = f"{sweep.experiment}: ITAE against delay (gaps: diverged)"
+def delay_sweep_figure(sweep: DelaySweep) -> Any:
+    """ITAE against delay [ms] per controller (log scale; gaps and crosses: diverged), the
+    first divergence of each controller, when and why, in the caption."""
+    from .plots import label, line_figure
+
+    # The title names the figure; when and why each controller first diverged is detail,
+    # in the caption (one paragraph per controller).
+    notes = []
     for name in sweep.itae:
         first = sweep.first_divergence(name)
         if first is not None:
-            note = f"{label(name)} from {first[0]:g} ms: {first[1]}"
-            title += "\n" + "\n".join(textwrap.wrap(note, TITLE_WIDTH))
-    figure = line_figure(
+            notes.append(f"{label(name)} from {first[0]:g} ms: {first[1]}")
+    return line_figure(
         sweep.delays_ms,
         sweep.itae,
         xlabel="sensor-to-actuator delay [ms]",
         ylabel="ITAE (aggregate)",
-        title=title,
+        title=f"{sweep.experiment}: ITAE against delay (gaps: diverged)",
         logy=True,
+        notes=notes,
     )
-    return save_figure(figure, out_dir / "delay_sweep.png")
 
 
 # ---------------------------------------------------------------------------- Monte Carlo
@@ -633,7 +639,7 @@ def _write_montecarlo(result: MonteCarlo, out_dir: Path) -> None:
     import json
 
     from ._io import atomic_write_text
-    from .plots import histogram_figure, label, save_figure
+    from .plots import save_figure
 
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=list(result.rows[0]), lineterminator="\n")
@@ -644,24 +650,30 @@ def _write_montecarlo(result: MonteCarlo, out_dir: Path) -> None:
     atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     atomic_write_text(out_dir / "summary.md", montecarlo_markdown(summary))
     if len(result.controllers) > 1:
-        base = result.controllers[0]
-        series = {}
-        for name in result.controllers[1:]:
-            before, after = result.column(f"{base}.itae"), result.column(f"{name}.itae")
-            series[name] = 100.0 * (before - after) / before
-        title = f"{result.experiment}: {result.count} plants, ±{100 * result.fraction:g} %"
-        counts = {
-            name: int(result.column(f"{name}.diverged").astype(bool).sum())
-            for name in result.controllers
-        }
-        if any(counts.values()):
-            diverged = ", ".join(
-                f"{label(name)} {count}" for name, count in counts.items() if count
-            )
-            title += f"\ndiverged (left out): {diverged} of {result.count}"
-        xlabel = f"ITAE improvement over {label(base)} [%]"
-        figure = histogram_figure(series, xlabel=xlabel, title=title)
-        save_figure(figure, out_dir / "improvement.png")
+        save_figure(improvement_figure(result), out_dir / "improvement.png")
+
+
+def improvement_figure(result: MonteCarlo) -> Any:
+    """Histograms of each controller's ITAE improvement [%] over the first one, per plant
+    (needs at least two controllers); the divergences, by controller, in the caption."""
+    from .plots import histogram_figure, label
+
+    base = result.controllers[0]
+    series = {}
+    for name in result.controllers[1:]:
+        before, after = result.column(f"{base}.itae"), result.column(f"{name}.itae")
+        series[name] = 100.0 * (before - after) / before
+    title = f"{result.experiment}: {result.count} plants, ±{100 * result.fraction:g} %"
+    counts = {
+        name: int(result.column(f"{name}.diverged").astype(bool).sum())
+        for name in result.controllers
+    }
+    notes = []
+    if any(counts.values()):
+        diverged = ", ".join(f"{label(name)} {count}" for name, count in counts.items() if count)
+        notes.append(f"diverged (left out): {diverged} of {result.count} plants")
+    xlabel = f"ITAE improvement over {label(base)} [%]"
+    return histogram_figure(series, xlabel=xlabel, title=title, notes=notes)
 
 
 def montecarlo_markdown(summary: dict[str, Any]) -> str:

@@ -171,11 +171,16 @@ def test_continuous_controller_refuses_a_delay(paper_arm):
         )[0]
 
 
-def test_sigma_modification_stops_weight_drift():
-    """Plain eq. (30): ‖W‖ keeps growing under a persistent disturbance; σ-mod: bounded."""
-    run = run_experiment(
+@pytest.fixture(scope="module")
+def sigma_run():
+    return run_experiment(
         Experiment.load(REPO / "experiments/robustness/sigma_modification.toml", ["duration=8.0"])
     )
+
+
+def test_sigma_modification_stops_weight_drift(sigma_run):
+    """Plain eq. (30): ‖W‖ keeps growing under a persistent disturbance; σ-mod: bounded."""
+    run = sigma_run
     norms = {}
     for name, controller_run in run.runs.items():
         weights = controller_run.result.signals["weights"]
@@ -186,6 +191,39 @@ def test_sigma_modification_stops_weight_drift():
     assert plain[late].max() > 1.6 * plain[early].max()  # the plain law drifts
     assert sigma[late].max() < 1.05 * sigma[early].max()  # σ-modification: no growth
     assert sigma.max() < 0.5 * plain[-1]
+
+
+def test_sigma_modification_table_shows_the_weight_drift(sigma_run, tmp_path):
+    """The table the experiment's title promises: ‖W(T)‖, max ‖W‖ and the late slope of ‖W‖
+    per run, computed from the logged weights, in the printed table, README and JSON."""
+    from pdrbf_pin.experiments import format_table, metrics_table, metrics_table_notes
+
+    rows = metrics_table(sigma_run)
+    header = rows[0]
+    columns = ["‖W(T)‖ [N·m]", "max ‖W‖ [N·m]", "d‖W‖/dt [N·m/s]"]
+    assert header[5:8] == columns
+    shown = {row[0]: dict(zip(header, row, strict=True)) for row in rows[1:]}
+    for name, controller_run in sigma_run.runs.items():
+        result = controller_run.result
+        weights = result.signals["weights"]
+        norm = np.linalg.norm(weights.reshape(len(result.t), -1), axis=1)
+        late = result.t >= result.t[-1] / 2
+        slope = np.polyfit(result.t[late], norm[late], 1)[0]
+        assert float(shown[name]["‖W(T)‖ [N·m]"]) == pytest.approx(norm[-1], rel=1e-3)
+        assert float(shown[name]["max ‖W‖ [N·m]"]) == pytest.approx(norm.max(), rel=1e-3)
+        assert float(shown[name]["d‖W‖/dt [N·m/s]"]) == pytest.approx(slope, rel=1e-2, abs=1e-5)
+    plain, sigma = (float(shown[n]["d‖W‖/dt [N·m/s]"]) for n in ("plain", "sigma_mod"))
+    assert plain > 0.1  # the plain law drifts: ‖W‖ still grows at the end [N·m/s]
+    assert abs(sigma) < 0.1 * plain  # the σ-modification holds it
+    notes = metrics_table_notes(rows)
+    assert [note.split(":")[0] for note in notes] == columns  # each column is explained
+    save_run(sigma_run, tmp_path / "sigma", figures=False)
+    readme = (tmp_path / "sigma" / "README.md").read_text()
+    assert format_table(rows) in readme
+    assert all(f"- {note}" in readme for note in notes)
+    payload = json.loads((tmp_path / "sigma" / "metrics.json").read_text())
+    drift = payload["controllers"]["plain"]["weight_norm"]
+    assert drift["rate"] == pytest.approx(plain, rel=1e-2)
 
 
 def test_discrete_leakage_bounds_weights(paper_arm):

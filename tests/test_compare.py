@@ -199,7 +199,8 @@ def test_histograms_count_whole_plants_and_say_what_was_left_out():
     figure.canvas.draw()
     ticks = axis.get_yticks()
     assert np.allclose(ticks, np.round(ticks)), ticks
-    labels = [text.get_text() for text in figure.legends[0].get_texts()]
+    assert figure.legends == []  # the legend is the panel's, inside it
+    labels = [text.get_text() for text in axis.get_legend().get_texts()]
     assert labels[0] == "PD+G+RBFNN (proposed): 4 plants (1 diverged, left out)"
     assert any(text.startswith("median 1.5") for text in labels), labels
     assert "0 (no difference)" in labels

@@ -113,9 +113,10 @@ def test_metrics_table_and_figure_titles_say_diverged():
     from pdrbf_pin.plots import tracking_figure
 
     results = {name: item.result for name, item in run.runs.items()}
-    title = tracking_figure(results, "step")._suptitle.get_text()
-    assert title.startswith("step\n")
-    assert "PD+G diverged at t = " in title  # named as in the legend
+    figure = tracking_figure(results, "step")
+    assert figure._suptitle.get_text() == "step"  # the title stays short: the note is below
+    caption = figure._supxlabel.get_text()
+    assert caption.startswith("PD+G diverged at t = ")  # named as in the legend
 
 
 def test_loaded_results_keep_the_divergence(tmp_path):

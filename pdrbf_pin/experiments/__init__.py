@@ -27,7 +27,14 @@ from .config import (
     perturbed_arm,
 )
 from .portable import PortableExperiment
-from .results import format_table, load_results, metrics_table, run_summary_markdown, save_run
+from .results import (
+    format_table,
+    load_results,
+    metrics_table,
+    metrics_table_notes,
+    run_summary_markdown,
+    save_run,
+)
 from .runner import (
     ControllerRun,
     ControllerTask,
@@ -69,6 +76,7 @@ __all__ = [
     "improvement",
     "load_results",
     "metrics_table",
+    "metrics_table_notes",
     "parse_value",
     "perturbed_arm",
     "run_controller",

@@ -50,18 +50,37 @@ def save_run(
     return out_dir
 
 
+#: The weight columns of :func:`metrics_table` (runs that log RBF weights), with what each
+#: means: printed under the table (:func:`metrics_table_notes`).
+WEIGHT_COLUMNS = {
+    "‖W(T)‖ [N·m]": "the Frobenius norm of the network's output weights at the end of the run",
+    "max ‖W‖ [N·m]": "its largest value over the run",
+    "d‖W‖/dt [N·m/s]": (
+        "its least-squares slope over the last half of the run: about 0 when the weights "
+        "stay bounded, positive while they drift"
+    ),
+}
+
+
 def metrics_table(run: ExperimentRun) -> list[list[str]]:
     """Rows of the per-controller metrics table (header first), for printing.
 
     A diverged run has no numbers (they are not a result): its row says
-    ``diverged at t = … s (reason)`` instead.
+    ``diverged at t = … s (reason)`` instead. When any run logs RBF weights, the table
+    has the :data:`WEIGHT_COLUMNS` (``-`` for a run without weights).
     """
+    from ..metrics import weight_drift
+
     steps = any(
         joint.settling_time_s is not None or joint.overshoot_pct is not None
         for controller_run in run.runs.values()
         for joint in controller_run.metrics.joints
     )
+    drifts = {name: weight_drift(item.result) for name, item in run.runs.items()}
+    weights = any(drift is not None for drift in drifts.values())
     rows = [["controller", "ITAE", "ISE", "IAE", "RMSE"]]
+    if weights:
+        rows[0] += list(WEIGHT_COLUMNS)
     if steps:
         rows[0] += ["joint", "settling [s]", "overshoot [%]"]
     for name, controller_run in run.runs.items():
@@ -69,16 +88,31 @@ def metrics_table(run: ExperimentRun) -> list[list[str]]:
             rows.append([name, controller_run.note])
             continue
         aggregate = controller_run.metrics.aggregate
+        values = (aggregate.itae, aggregate.ise, aggregate.iae, aggregate.rmse)
+        head = [name, *(f"{v:.4g}" for v in values)]
+        if weights:
+            drift = drifts[name]
+            head += (
+                ["-"] * len(WEIGHT_COLUMNS)
+                if drift is None
+                else [f"{drift.final:.4g}", f"{drift.peak:.4g}", f"{drift.rate:+.3g}"]
+            )
         if not steps:
-            values = (aggregate.itae, aggregate.ise, aggregate.iae, aggregate.rmse)
-            rows.append([name, *(f"{v:.4g}" for v in values)])
+            rows.append(head)
         for index, joint in enumerate(controller_run.metrics.joints if steps else ()):
-            values = (aggregate.itae, aggregate.ise, aggregate.iae, aggregate.rmse)
-            head = [name, *(f"{v:.4g}" for v in values)] if index == 0 else [""] * 5
             settling = "-" if joint.settling_time_s is None else f"{joint.settling_time_s:.3f}"
             overshoot = "-" if joint.overshoot_pct is None else f"{joint.overshoot_pct:.2f}"
-            rows.append([*head, f"q{index + 1}", settling, overshoot])
+            first = head if index == 0 else [""] * len(head)
+            rows.append([*first, f"q{index + 1}", settling, overshoot])
     return rows
+
+
+def metrics_table_notes(rows: list[list[str]]) -> list[str]:
+    """What the less common columns of a :func:`metrics_table` mean, one line each (empty
+    when it has none of them)."""
+    return [
+        f"{column}: {meaning}." for column, meaning in WEIGHT_COLUMNS.items() if column in rows[0]
+    ]
 
 
 def format_table(rows: list[list[str]]) -> str:
@@ -99,6 +133,7 @@ def format_table(rows: list[list[str]]) -> str:
 def run_summary_markdown(run: ExperimentRun) -> str:
     """A short Markdown report of one experiment's results directory."""
     config = run.experiment.config
+    table = metrics_table(run)
     lines = [f"# {config.title or config.name}", ""]
     if config.description:
         lines += [config.description, ""]
@@ -107,9 +142,11 @@ def run_summary_markdown(run: ExperimentRun) -> str:
         f"integrator {config.integrator}, aggregation over joints: {config.aggregation}.",
         "",
         "```",
-        format_table(metrics_table(run)),
+        format_table(table),
         "```",
         "",
+        *(f"- {line}" for line in metrics_table_notes(table)),
+        *([""] if metrics_table_notes(table) else []),
         *(
             f"**{name} {note}: its indices are not a result.**\n"
             for name, note in run.diverged.items()

@@ -16,7 +16,7 @@ import numpy as np
 from ..controllers.regressor import add_parameter_error
 from ..executors import Executor, SerialExecutor, make_executor
 from ..limits import LimitReport, limit_report
-from ..metrics import Metrics, compute_metrics, mark_divergence
+from ..metrics import Metrics, compute_metrics, mark_divergence, weight_drift
 from ..model import ArmModel
 from ..simulation import RunResult, SimulationResult, simulate
 from .config import Experiment, Setup, as_setup
@@ -64,6 +64,9 @@ class ExperimentRun:
         for name, run in self.runs.items():
             entry = run.metrics.to_dict()
             entry["adaptation_steps"] = run.result.adaptation_steps
+            drift = weight_drift(run.result)
+            if drift is not None:  # a learning run: how its weights end (see WeightDrift)
+                entry["weight_norm"] = drift.to_dict()
             if run.limits is not None:
                 entry["limits"] = run.limits.to_dict()
             entry["plant_step"] = run.plant_step
