@@ -154,6 +154,8 @@ class ViewerServer:
         note: A message for the user when the default port was busy.
         overlay: HTML added at the end of the served page's body (the :class:`Viewer` puts
             its legend and controls there); read at each request.
+        title: The served page's document title (``""``: meshcat's own); read at each
+            request.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int | None = None):
@@ -161,15 +163,16 @@ class ViewerServer:
         self.port, self.note = choose_port(host, port)
         self.zmq_url = f"tcp://127.0.0.1:{_free_loopback_port()}"
         self.overlay = ""
+        self.title = ""
         self._thread: threading.Thread | None = None
         self._bridge: Any = None
 
     def index_page(self) -> str:
-        """meshcat's page with :attr:`overlay` at the end of its body."""
+        """meshcat's page titled :attr:`title`, with :attr:`overlay` at the end of its body."""
         from meshcat.servers import zmqserver
 
         page = (Path(zmqserver.VIEWER_ROOT) / zmqserver.VIEWER_HTML).read_text(encoding="utf-8")
-        return _with_overlay(page, self.overlay)
+        return _with_overlay(_titled(page, self.title), self.overlay)
 
     @property
     def web_url(self) -> str:
@@ -552,6 +555,8 @@ class Recording:
     arm: ArmModel
     runs: dict[str, RunResult]
     directory: Path | None = None
+    #: The experiment's name (``""``: results not read from a results directory).
+    experiment: str = ""
 
     @classmethod
     def load(cls, directory: str | Path) -> Recording:
@@ -567,7 +572,7 @@ class Recording:
                     f"trajectory {name} has {run.q.shape[1]} joints, the arm {plant.n}",
                     source=directory,
                 )
-        return cls(plant, runs, directory)
+        return cls(plant, runs, directory, experiment.name)
 
     def tracks(self) -> tuple[list[Track], Track]:
         tracks = [
@@ -609,6 +614,32 @@ def legend_entries(recording: Recording) -> list[dict[str, str]]:
         }
     )
     return entries
+
+
+def page_title(recording: Recording) -> str:
+    """The document title of a page of ``recording``: ``EXPERIMENT: LABEL vs LABEL`` (the
+    runs named as in the legend; the results folder's name, or ``pdrbf view``, when the
+    experiment is not known)."""
+    what = recording.experiment or (
+        recording.directory.name if recording.directory is not None else "pdrbf view"
+    )
+    return f"{what}: {' vs '.join(label(name) for name in recording.runs)}"
+
+
+def _titled(page: str, title: str) -> str:
+    """``page`` with ``title`` (escaped) as its document title, replacing meshcat's
+    ``<title>MeshCat</title>``, or in a new title element at the start of its head;
+    ``title`` empty: ``page`` as it is."""
+    if not title:
+        return page
+    element = f"<title>{html_text.escape(title)}</title>"
+    start, end = page.find("<title>"), page.find("</title>")
+    if 0 <= start < end:
+        return page[:start] + element + page[end + len("</title>") :]
+    head = page.find("<head>")
+    if head < 0:
+        return element + page
+    return page[: head + len("<head>")] + element + page[head + len("<head>") :]
 
 
 def overlay_html(recording: Recording, *, live: bool, autoplay: bool) -> str:
@@ -935,6 +966,7 @@ class Viewer:
         import meshcat
 
         self.server.overlay = overlay_html(self.recording, live=True, autoplay=False)
+        self.server.title = page_title(self.recording)
         self.server.start()
         try:
             with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL
@@ -985,12 +1017,12 @@ class Viewer:
 
     def html(self, fps: float = HTML_FPS) -> str:
         """A self-contained page of the scene with the whole run as an animation at ``fps``
-        frames per second, with the legend, time readout and controls; it plays when
-        opened."""
+        frames per second, with the legend, time readout and controls, titled
+        :func:`page_title`; it plays when opened."""
         _check_fps(fps)
         self._show_animation(fps)
         page = _with_overlay(
-            str(self._visualizer.static_html()),
+            _titled(str(self._visualizer.static_html()), page_title(self.recording)),
             overlay_html(self.recording, live=False, autoplay=True),
         )
         return _signed(page)

@@ -335,6 +335,8 @@ def test_cli_html_and_bad_input(results_dir, tmp_path):
 # ---------------------------------------------------------------------------- the overlay
 
 LABELS = ("PD+G", "PD+G+RBFNN (proposed)")
+#: The document title of both pages of the step runs: the experiment, then the controllers.
+TITLE = "step: PD+G vs PD+G+RBFNN (proposed)"
 #: Two renders show different poses when more than DIFFERENT_PIXELS pixels differ by more
 #: than CHANGED (0-1 per channel; the arms sweep thousands of pixels between the scrubbed
 #: times); two renders of the same time may differ by SAME_MAX at most (a PNG level or two).
@@ -382,6 +384,7 @@ def readout(page) -> float:
 
 
 def assert_legend(page):
+    assert page.title() == TITLE  # the browser's tab names the experiment and controllers
     legend = page.inner_text("#pdrbf-legend")
     for name in (*LABELS, "desired trajectory"):
         assert name in legend, legend
@@ -470,6 +473,31 @@ def test_overlay_marks_diverged_runs_and_escapes_names(results_dir):
     assert "diverged at t = 0.75 s (|q̇| too large)" in page
     assert "&lt;b&gt;mine&lt;/b&gt;" in page
     assert "<b>mine</b>" not in page
+
+
+def test_pages_are_titled_with_the_experiment_and_the_controllers(results_dir):
+    import re
+
+    with Viewer(Recording.load(results_dir)) as viewer:
+        saved, live = viewer.html(), viewer.server.index_page()
+    for page in (saved, live):
+        assert re.findall(r"<title>(.*?)</title>", page, flags=re.S) == [TITLE]
+        assert "MeshCat</title>" not in page
+
+
+def test_page_title_escapes_names_and_falls_back_to_the_folder(results_dir):
+    from pdrbf_pin.viewer import _titled, page_title
+
+    recording = Recording.load(results_dir)
+    assert page_title(recording) == TITLE
+    recording.runs = {"<b>mine</b>": recording.runs["pdg"], "slotine_li": recording.runs["pdg"]}
+    recording.experiment = ""
+    assert page_title(recording) == "step: <b>mine</b> vs Slotine–Li"  # the folder's name
+    page = _titled("<html><head><title>MeshCat</title></head></html>", page_title(recording))
+    assert "<title>step: &lt;b&gt;mine&lt;/b&gt; vs Slotine–Li</title>" in page
+    assert (
+        _titled("<html><head></head></html>", "x") == "<html><head><title>x</title></head></html>"
+    )
 
 
 def test_bad_frame_rate(results_dir, tmp_path):
