@@ -282,7 +282,7 @@ def verify_skew(
 
     Exit 0 when every residual is within tolerance, 1 when not.
     """
-    from .verification import check_skew_symmetry, counterexample_coriolis
+    from .verification import check_skew_symmetry, counterexample_coriolis, skew_lines
 
     arm = _load_arm(urdf, robot)
     report = check_skew_symmetry(arm, samples=samples, seed=seed, speed=speed, tolerance=tolerance)
@@ -305,20 +305,8 @@ def verify_skew(
             payload["counterexample"] = reports[1].to_dict()
         click.echo(json.dumps(payload, indent=2))
     else:
-        click.echo(
-            f"{arm.name}: {arm.n} DOF, {samples} states (seed {seed}, |q̇| ≤ {speed:g} rad/s), "
-            f"Ḋ by 4th-order central differences (step {report.fd_step:.2e})"
-        )
-        for item in reports:
-            verdict = "PASS" if item.passed else "FAIL"
-            click.echo(f"  C = {item.coriolis}: {verdict} (tolerance {item.tolerance:g})")
-            click.echo(f"    max |xᵀ(Ḋ-2C)x|/(‖x‖²‖Ḋ‖) = {item.quadratic:.3e}")
-            click.echo(f"    max ‖N+Nᵀ‖/‖Ḋ‖            = {item.antisymmetry:.3e}")
-            click.echo(f"    max ‖Ḋ-(C+Cᵀ)‖/‖Ḋ‖        = {item.identity:.3e}")
-            click.echo(f"    max ‖Ḋ_analytic-Ḋ_fd‖/‖Ḋ‖  = {item.analytic_vs_fd:.3e}")
-        if demo_counterexample:
-            rejected = not reports[1].passed
-            click.echo(f"  counterexample {'rejected' if rejected else 'NOT rejected'}")
+        for line in skew_lines(arm, reports):
+            click.echo(line)
     if not report.passed or (demo_counterexample and reports[1].passed):
         sys.exit(EXIT_CHECK_FAILED)
 
@@ -791,7 +779,14 @@ def run_command(
     simulated, a step after the end) is one line on stderr; --strict makes it exit 2.
     """
     from .controllers.custom import imports
-    from .experiments import Experiment, format_table, metrics_table, run_experiment, save_run
+    from .experiments import (
+        Experiment,
+        format_table,
+        metrics_table,
+        metrics_table_notes,
+        run_experiment,
+        save_run,
+    )
     from .roundoff import ensemble_summary, ensemble_tasks, run_ensemble_task, verdict
     from .run_warnings import run_warnings, setup_warnings
 
@@ -830,7 +825,10 @@ def run_command(
         click.echo(json.dumps(payload, indent=2))
     else:
         click.echo(f"{experiment.config.title or experiment.name}")
-        click.echo(format_table(metrics_table(run)))
+        table = metrics_table(run)
+        click.echo(format_table(table))
+        for line in metrics_table_notes(table):
+            click.echo(line)
         if by_name:
             offset = next(iter(by_name.values())).offset
             click.echo(f"round-off ({roundoff} runs, q(0) offset by up to {offset:g} rad):")

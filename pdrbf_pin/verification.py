@@ -9,7 +9,7 @@ RNEA derivatives.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -66,6 +66,7 @@ class SkewReport:
         analytic_vs_fd: max ‖Ḋ_analytic - Ḋ_fd‖ / ‖Ḋ‖ (agreement of the two Ḋ).
         tolerance: Pass threshold of the first three.
         coriolis: Which C was checked (``"pinocchio"`` or ``"counterexample"``).
+        speed: Bound of the sampled joint speeds [rad/s].
     """
 
     robot: str
@@ -79,10 +80,17 @@ class SkewReport:
     analytic_vs_fd: float
     tolerance: float
     coriolis: str
+    speed: float = DEFAULT_SPEED
 
     @property
     def passed(self) -> bool:
         return max(self.quadratic, self.antisymmetry, self.identity) <= self.tolerance
+
+    @property
+    def symbol(self) -> str:
+        """The name of the C checked in :func:`skew_lines`: ``C`` (Pinocchio's), ``C′``
+        (any other, e.g. the counterexample)."""
+        return "C" if self.coriolis == "pinocchio" else "C′"
 
     def to_dict(self) -> dict[str, Any]:
         return {**asdict(self), "passed": self.passed}
@@ -173,7 +181,85 @@ def check_skew_symmetry(
         analytic_vs_fd=worst["analytic"],
         tolerance=tolerance,
         coriolis=label,
+        speed=speed,
     )
+
+
+#: Each symbol :func:`skew_lines` prints, with its meaning and unit (the ``where:`` block
+#: that ends its output).
+SKEW_SYMBOLS = {
+    "q, q̇": "a sampled state: joint positions [rad] (uniform within the joint limits, clipped "
+    "to ±π) and velocities [rad/s] (uniform within ±the speed bound)",
+    "D": "the joint-space mass matrix D(q) [kg·m²]",
+    "Ḋ": "dD/dt = (∂D/∂q)·q̇ [kg·m²/s], by the finite difference Ḋ_fd (independent of C)",
+    "Ḋ_fd": "Ḋ by a 4th-order central difference of D(q) along q̇/‖q̇‖, times ‖q̇‖",
+    "h": "the step of that difference [rad]: ε_mach^(1/5) (ε_mach the float64 machine epsilon), "
+    "which balances its truncation and rounding errors",
+    "Ḋ_analytic": "Ḋ from Pinocchio's analytical derivatives of the dynamics (checks Ḋ_fd)",
+    "C": "Pinocchio's Coriolis matrix C(q, q̇) [kg·m²/s] (Christoffel symbols of D)",
+    "C′": "the counterexample C + e₁wᵀ [kg·m²/s]: C′q̇ = Cq̇ (the same Coriolis torque), "
+    "though Ḋ - 2C′ is not skew-symmetric",
+    "e₁, w": "the first unit vector; a vector ⊥ q̇ (so that e₁wᵀq̇ = 0), scaled to ‖C‖",
+    "N": "Ḋ - 2C (Ḋ - 2C′ in C′'s rows) [kg·m²/s]: skew-symmetric exactly when N + Nᵀ = 0, "
+    "i.e. xᵀNx = 0 for every x (eq. 28)",
+    "x": f"a random vector, standard normal ({PROBES_PER_STATE} per state)",
+    "ᵀ": "transpose",
+    "‖·‖, |·|": "Frobenius norm of a matrix, Euclidean norm of a vector; absolute value",
+    "max": "the largest value over the sampled states (and the vectors x); every ratio is "
+    "relative, without unit; PASS: the first three within the tolerance",
+}
+
+
+def _shown_width(text: str) -> int:
+    """Columns ``text`` takes in a terminal (combining marks, as in q̇, take none)."""
+    import unicodedata
+
+    return sum(not unicodedata.combining(char) for char in text)
+
+
+def _aligned(pairs: Sequence[tuple[str, str]], gap: str) -> list[str]:
+    """``left``, padded to the widest left (as shown), ``gap``, ``right``, per pair."""
+    width = max(_shown_width(left) for left, _ in pairs)
+    return [f"{left}{' ' * (width - _shown_width(left))}{gap}{right}" for left, right in pairs]
+
+
+def skew_lines(arm: ArmModel, reports: Sequence[SkewReport]) -> list[str]:
+    """The text of ``pdrbf verify skew``: the states sampled, each report's verdict and
+    worst residuals, and a ``where:`` block defining every symbol printed
+    (:data:`SKEW_SYMBOLS`; C′ only when a report checks a C other than Pinocchio's)."""
+    first = reports[0]
+    lines = [
+        f"{arm.name}: {arm.n} DOF, {first.samples} states q, q̇ (seed {first.seed}, "
+        f"|q̇| ≤ {first.speed:g} rad/s), Ḋ by 4th-order central differences "
+        f"(step h = {first.fd_step:.2e} rad)"
+    ]
+    for item in reports:
+        c = item.symbol
+        what = "Pinocchio's" if c == "C" else f"C + e₁wᵀ (the {item.coriolis})"
+        verdict = "PASS" if item.passed else "FAIL"
+        lines.append(f"  {c} = {what}, N = Ḋ-2{c}: {verdict} (tolerance {item.tolerance:g})")
+        rows = [
+            (f"    max |xᵀ(Ḋ-2{c})x|/(‖x‖²‖Ḋ‖)", item.quadratic),
+            ("    max ‖N+Nᵀ‖/‖Ḋ‖", item.antisymmetry),
+            (f"    max ‖Ḋ-({c}+{c}ᵀ)‖/‖Ḋ‖", item.identity),
+            ("    max ‖Ḋ_analytic-Ḋ_fd‖/‖Ḋ‖", item.analytic_vs_fd),
+        ]
+        lines += _aligned([(formula, f"{value:.3e}") for formula, value in rows], " = ")
+    others = [item for item in reports if item.symbol != "C"]
+    for item in others:
+        lines.append(
+            f"  {item.coriolis} rejected: C′q̇ = Cq̇ (the same Coriolis torque), yet Ḋ-2C′ is "
+            "not skew-symmetric: the proof (eqs. 27-28) needs Pinocchio's C"
+            if not item.passed
+            else f"  {item.coriolis} NOT rejected: Ḋ-2C′ passed as skew-symmetric"
+        )
+    symbols = dict(SKEW_SYMBOLS)
+    if not others:
+        del symbols["C′"], symbols["e₁, w"]
+        symbols["N"] = symbols["N"].replace(" (Ḋ - 2C′ in C′'s rows)", "")
+    lines.append("where:")
+    lines += _aligned([(f"  {symbol}", meaning) for symbol, meaning in symbols.items()], "  ")
+    return lines
 
 
 # ---------------------------------------------------------------------------- along runs
