@@ -578,7 +578,14 @@ def tune_command(
     rerun with the tuned gains diverged.
     """
     from .executors import make_executor
-    from .experiments import Experiment, format_table, metrics_table, run_experiment, save_run
+    from .experiments import (
+        Experiment,
+        format_table,
+        metrics_table,
+        metrics_table_notes,
+        run_experiment,
+        save_run,
+    )
     from .run_warnings import run_warnings, setup_warnings, tuning_warnings
     from .tuning import plan, search_centre, tune
 
@@ -626,7 +633,10 @@ def tune_command(
         after = ", ".join(f"{v:.5g}" for v in result.best[key])
         click.echo(f"  {key}: [{before}] -> [{after}]")
     click.echo("best objective per generation: " + ", ".join(shown(v) for v in result.history))
-    click.echo(format_table(metrics_table(run)))
+    table = metrics_table(run)
+    click.echo(format_table(table))
+    for line in metrics_table_notes(table):
+        click.echo(line)
     click.echo(f"results: {target} (tuning.json, the rerun with the tuned gains)")
     if result.all_diverged:
         click.echo(

@@ -28,9 +28,10 @@ CAPTION_WIDTH = 130
 TITLE_LINES = 2
 #: Line colours per controller position (matplotlib's tab10 order).
 COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
-#: The display name of each built-in controller ``type``, by the table key the experiment
-#: files give it (the key is the type in every file the toolkit ships). The one mapping of
-#: controller keys to names: figures, legends and pages all go through :func:`label`.
+#: The display name of each built-in controller ``type``, keyed by the type's name: the
+#: table key of the controllers of the toolkit's experiment files (``[controllers.pidg]``).
+#: The one mapping of controller keys to names: figures, legends and pages all go through
+#: :func:`label`; a table named otherwise (``[controllers.plain]``) is shown by its key.
 LABELS = {
     "pd": "PD",
     "pdg": "PD+G",
