@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pdrbf_pin.controllers.registry import names as controller_types
 from pdrbf_pin.plots import (
     EFFORT_LIMIT_GID,
     LABELS,
@@ -60,8 +59,23 @@ def title_fits(figure) -> None:
     assert inside(box, figure.bbox), (box, figure.bbox)
 
 
+def built_in_types() -> list[str]:
+    """The types the toolkit registers itself (not those other tests may add)."""
+    import importlib
+
+    from pdrbf_pin.controllers.registry import BUILTIN_MODULES
+
+    return [
+        entry.name
+        for module in BUILTIN_MODULES
+        for entry in importlib.import_module(f"pdrbf_pin.controllers.{module}").CONTROLLER_TYPES
+    ]
+
+
 def test_every_built_in_controller_type_has_a_display_name():
-    missing = [name for name in controller_types() if name not in LABELS and name != "custom"]
+    types = built_in_types()
+    assert "slotine_li" in types
+    missing = [name for name in types if name not in LABELS and name != "custom"]
     assert missing == []
     assert len(set(LABELS.values())) == len(LABELS)  # no two types shown alike
 
