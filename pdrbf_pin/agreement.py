@@ -12,16 +12,6 @@ from typing import Protocol, TypeVar
 #: Relative difference beyond which a value is flagged as not reproduced (a fraction: 0.05 is
 #: 5 %).
 FLAG_THRESHOLD = 0.05
-#: The report's names of the paper's controllers.
-CONTROLLER_LABELS = {"pdg": "PD+G", "pdg_rbfnn": "Proposed"}
-#: The report's names of the aggregate indices.
-INDEX_LABELS = {"itae": "ITAE", "ise": "ISE", "iae": "IAE", "rmse": "RMSE"}
-
-
-def label(controller: str) -> str:
-    """The display name of ``controller`` in every table of the report (the experiment
-    files' key where the paper has no name for it)."""
-    return CONTROLLER_LABELS.get(controller, controller)
 
 
 class _Agreement(Protocol):

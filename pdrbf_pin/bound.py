@@ -21,7 +21,8 @@ def check_bound_in_results(
     For ``pdg_rbfnn`` runs, K_d and Λ = K_d⁻¹K_p come from its PD gains (its torque is
     K_d s + Ĝ + Wᵀφ with that Λ); its learning law is eq. (12), not the analysed eq. (30).
     """
-    from .plots import label, line_figure, save_figure
+    from .names import label
+    from .plots import line_figure, save_figure
 
     directory = Path(directory)
     experiment, runs = load_results(directory)

@@ -350,7 +350,8 @@ def comparison_figure(comparison: Comparison) -> Any:
     from matplotlib.figure import Figure
     from matplotlib.transforms import blended_transform_factory
 
-    from .plots import COLOURS, label, set_titles
+    from .names import label
+    from .plots import COLOURS, set_titles
 
     figure = Figure(figsize=(9.0, 2.3 * len(INDICES) + 0.6), layout="constrained")
     axes = figure.subplots(len(INDICES), 1, sharex=True, squeeze=False)[:, 0]

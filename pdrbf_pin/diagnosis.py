@@ -15,10 +15,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .agreement import FLAG_THRESHOLD, closest_variant, label
+from .agreement import FLAG_THRESHOLD, closest_variant
 from .controllers.pd import PDController
 from .experiments import ControllerRun, Setup
 from .metrics import integral_indices
+from .names import label
 from .references import SinusoidReference
 from .report_glossary import total_mass
 from .roundoff import CHAOS_THRESHOLD, RoundoffEnsemble

@@ -14,6 +14,7 @@ import numpy as np
 
 from ._io import atomic_write_bytes
 from .metrics import weight_norm as weight_norm  # the diagnoses read ‖W‖ from here
+from .names import label
 
 if TYPE_CHECKING:
     from .simulation import RunResult
@@ -31,17 +32,6 @@ COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:
 #: table key of the controllers of the toolkit's experiment files (``[controllers.pidg]``).
 #: The one mapping of controller keys to names: figures, legends and pages all go through
 #: :func:`label`; a table named otherwise (``[controllers.plain]``) is shown by its key.
-LABELS = {
-    "pd": "PD",
-    "pdg": "PD+G",
-    "ctc": "computed torque",
-    "pdg_rbfnn": "PD+G+RBFNN (proposed)",
-    "rbfnn_filtered": "K_d s+Ĝ+RBFNN (eq. 30)",
-    "pid": "PID",
-    "pidg": "PID+G",
-    "adaptive_gravity": "PD+adaptive G",
-    "slotine_li": "Slotine–Li",
-}
 
 
 def _figure(rows: int, width: float = 8.0, height: float = 2.6) -> Any:
@@ -59,12 +49,6 @@ def save_figure(figure: Any, path: str | Path, dpi: int = 110) -> Path:
     buffer = io.BytesIO()
     figure.savefig(buffer, format=suffix if suffix in ("svg", "pdf") else "png", dpi=dpi)
     return atomic_write_bytes(path, buffer.getvalue())
-
-
-def label(name: str) -> str:
-    """The display name of the controller keyed ``name`` in an experiment file (``"pdg"`` →
-    ``"PD+G"``, see :data:`LABELS`); a key of the user's own is shown as it is."""
-    return LABELS.get(name, name)
 
 
 def _run_label(name: str, result: RunResult) -> str:

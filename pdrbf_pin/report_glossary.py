@@ -20,13 +20,13 @@ from collections.abc import Iterable, Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
-from .agreement import label
 from .controllers.pd import PDController, PDGravityController
 from .controllers.rbf import RBFNNController
 from .engine.disturbances import StepDisturbance
 from .experiments import Setup
 from .metrics import SETTLING_BAND
 from .model import ArmModel
+from .names import label
 from .references import SinusoidReference, StepReference
 
 #: Unit of each index per joint (and for every aggregation: sum, mean and norm keep them).
@@ -173,7 +173,7 @@ def glossary(
         "step's target) until the next step of any joint or the end of the run.",
         "- **overshoot** [%] of θ_j: 100 · max(0, max over the same window of (q_j − r_j) · "
         "sign(A_j)) / |A_j|, a percentage of the step amplitude.",
-        "- **improvement** [%] (Table 9): 100 · (PD+G's index − Proposed's index) / PD+G's "
+        "- **improvement** [%] (Table 9): 100 · (PD+G's index − PD+G+RBFNN's index) / PD+G's "
         "index, of the same test; positive: the proposed controller has the smaller index.",
         "",
         "**The report's words:**",

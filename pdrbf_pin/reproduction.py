@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ._io import atomic_write_text
-from .agreement import CONTROLLER_LABELS, FLAG_THRESHOLD, INDEX_LABELS, closest_variant
+from .agreement import FLAG_THRESHOLD, closest_variant
 from .controllers.rbf import PAPER_ALPHA
 from .engine.disturbances import StepDisturbance
 from .errors import ConfigError
@@ -38,6 +38,7 @@ from .experiments import (
 )
 from .metrics import Metrics, aggregate_indices
 from .model import ArmModel
+from .names import INDEX_LABELS, label
 from .paper import FIGURES, INDICES, RESULT_TABLES, TABLE4, TABLE9, PaperTable
 from .references import StepReference
 from .report_glossary import (
@@ -680,7 +681,7 @@ class Reproduction:
             for name, ensemble in ensembles.items():
                 if ensemble.chaotic or ensemble.diverged:
                     lines.append(
-                        f"{test}: {CONTROLLER_LABELS.get(name, name)}: {verdict(ensemble)} "
+                        f"{test}: {label(name)}: {verdict(ensemble)} "
                         f"({ensemble.size} runs, q(0) moved by up to {ensemble.offset:g} rad)"
                     )
         for test, variant_rows in self.sensitivity.items():
@@ -910,7 +911,7 @@ def _comparison_table(rows: Sequence[Comparison], *, by_test: bool = False) -> l
         flag = "**≠**" if row.flagged else "ok"
         if row.chaotic:
             flag += " (chaotic)"
-        first = row.test if by_test else CONTROLLER_LABELS.get(row.controller, row.controller)
+        first = row.test if by_test else label(row.controller)
         lines.append(
             f"| {first} | {row.quantity} | {_fmt(row.paper)} | {_cell(row.shown)} | {diff} | "
             f"{flag} |"
@@ -1088,15 +1089,14 @@ def _sensitivity_section(result: Reproduction) -> list[str]:
             f"### {test} (Table {TABLE_OF[test]})",
             "",
             f"| choice | variant | within {100 * FLAG_THRESHOLD:g} % | worst rel. diff. [%] | "
-            f"{CONTROLLER_LABELS['pdg']} ITAE | {CONTROLLER_LABELS['pdg_rbfnn']} ITAE |"
-            + extra[0],
+            f"{label('pdg')} ITAE | {label('pdg_rbfnn')} ITAE |" + extra[0],
             "|---|---|---:|---:|---:|---:|" + extra[1],
             _sensitivity_row("(as in the file)", "—", base, measured),
         ]
         for row in rows:
             note = f" (diverged: {', '.join(row.diverged)})" if row.diverged else ""
-            label = f"{row.variant.label}{note}"
-            lines.append(_sensitivity_row(row.variant.choice, label, row.comparisons, measured))
+            shown = f"{row.variant.label}{note}"
+            lines.append(_sensitivity_row(row.variant.choice, shown, row.comparisons, measured))
         fixes = [row.variant.label for row in rows if row.reproduces]
         verdict = (
             f"within 5 % under {'; '.join(fixes)}"

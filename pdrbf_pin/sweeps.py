@@ -182,7 +182,8 @@ def _write_delay_sweep(sweep: DelaySweep, out_dir: str | Path) -> Path:
 def delay_sweep_figure(sweep: DelaySweep) -> Any:
     """ITAE against delay [ms] per controller (log scale; gaps and crosses: diverged), the
     first divergence of each controller, when and why, in the caption."""
-    from .plots import label, line_figure
+    from .names import label
+    from .plots import line_figure
 
     # The title names the figure; when and why each controller first diverged is detail,
     # in the caption (one paragraph per controller).
@@ -656,7 +657,8 @@ def _write_montecarlo(result: MonteCarlo, out_dir: Path) -> None:
 def improvement_figure(result: MonteCarlo) -> Any:
     """Histograms of each controller's ITAE improvement [%] over the first one, per plant
     (needs at least two controllers); the divergences, by controller, in the caption."""
-    from .plots import histogram_figure, label
+    from .names import label
+    from .plots import histogram_figure
 
     base = result.controllers[0]
     series = {}

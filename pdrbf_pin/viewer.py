@@ -46,7 +46,7 @@ from ._io import SIGNATURE, check_output, toolkit_version, write_file
 from .errors import ModelError, PdrbfError, ResultsError
 from .metrics import divergence_note
 from .model import ArmModel
-from .plots import label
+from .names import label
 from .simulation import RunResult
 
 #: RGBA colour of each controller's arm, by position in the run (matplotlib's tab10).

@@ -6,12 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pdrbf_pin.names import LABELS, label
 from pdrbf_pin.plots import (
     EFFORT_LIMIT_GID,
-    LABELS,
     TITLE_LINES,
     histogram_figure,
-    label,
     line_figure,
     set_titles,
     torque_figure,

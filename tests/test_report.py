@@ -87,12 +87,12 @@ def test_every_name_and_index_of_a_table_is_in_the_glossary(short):
                 controllers |= cells
             elif title in ("quantity", "index"):
                 quantities |= {_name(cell) for cell in cells}
-    assert controllers == {"PD+G", "Proposed"}
+    assert controllers == {"PD+G", "PD+G+RBFNN (proposed)"}
     assert {"ITAE", "ISE", "IAE", "RMSE", "settling time", "overshoot"} <= quantities
     for name in controllers | quantities:
         assert f"**{name}**" in glossary, name
     # Each controller with its law, each index with its definition and its unit.
-    assert "**Proposed** (`pdg_rbfnn`" in glossary
+    assert "**PD+G+RBFNN (proposed)** (`pdg_rbfnn`" in glossary
     assert "τ = K_p e + K_d ė + Ĝ(q) **(7)**" in glossary
     for index, unit in (("ITAE", "rad·s²"), ("ISE", "rad²·s"), ("IAE", "rad·s"), ("RMSE", "rad")):
         line = next(line for line in glossary.splitlines() if line.startswith(f"- **{index}**"))

@@ -123,7 +123,8 @@ def test_every_table_is_followed_by_a_diagnosis_with_numbers(reproduction):
     report = (reproduction.out_dir / "report.md").read_text()
     for number in (4, 5, 6, 8, 9):
         text = _diagnosis(_section(report, f"## Table {number}"))
-        sentences = re.split(r"(?<=[.)])\s+(?=[A-Z])", text)
+        # A sentence ends at "." (or ")") before a capital; "(proposed) ITAE" does not.
+        sentences = re.split(r"(?<=\.)\s+(?=[A-Z])|(?<=\))\s+(?=[A-Z][a-z])", text)
         assert 2 <= len(sentences) <= 5, (number, sentences)
         assert len(re.findall(r"\d+\.\d+", text)) >= 3, text
     assert "Conclusions: see" not in report
@@ -170,7 +171,7 @@ def test_table9_names_its_tests_and_units(reproduction):
         cells = [
             line.split("|")[5].strip()
             for line in section.splitlines()
-            if line.startswith(("| PD+G", "| Proposed"))
+            if line.startswith("| PD+G")  # PD+G and PD+G+RBFNN (proposed)
         ]
         assert cells
         assert all(re.fullmatch(r"[+-]\d+\.\d+ (%|pp)|–", cell) for cell in cells)
@@ -234,13 +235,13 @@ def test_a_diverged_test_is_reported_as_such(tmp_path):
     rows = [
         line
         for line in table5.splitlines()
-        if line.startswith("| PD+G") or line.startswith("| Proposed")
+        if line.startswith("| PD+G")  # PD+G and PD+G+RBFNN (proposed)
     ]
     assert len(rows) == 8
     assert all("diverged at t = " in row and "**≠**" in row for row in rows)
     text = _diagnosis(table5)
     assert text.startswith("0 of 8 values are within 5 % of the paper")
-    assert "PD+G and Proposed diverged (PD+G diverged at t = " in text
+    assert "PD+G and PD+G+RBFNN (proposed) diverged (PD+G diverged at t = " in text
     assert "no value of theirs is a result" in text
     assert (
         "Round-off: every one of 3 runs whose q(0) differs by up to 1e-12 rad diverges too" in text
