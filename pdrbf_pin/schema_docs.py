@@ -122,11 +122,15 @@ EXAMPLES: dict[str, list[dict[str, Any]]] = {
     ],
     "controllers.PDConfig": [
         {"type": "pdg", "kp": [49.8072, 18.4379], "kd": [16.0914, 19.6671]},
+        {"type": "pd", "label": "PD without gravity", "kp": 60.0, "kd": 8.0},
     ],
-    "controllers.ComputedTorqueConfig": [{"type": "ctc", "kp": 100.0, "kd": 20.0}],
+    "controllers.ComputedTorqueConfig": [
+        {"type": "ctc", "label": "computed torque", "kp": 100.0, "kd": 20.0}
+    ],
     "controllers.RBFNNConfig": [
         {
             "type": "pdg_rbfnn",
+            "label": "PD+G+RBFNN, leaky",
             "kp": [49.8072, 18.4379],
             "kd": [16.0914, 19.6671],
             "alpha": 0.01,
@@ -141,6 +145,7 @@ EXAMPLES: dict[str, list[dict[str, Any]]] = {
     "controllers.FilteredRBFConfig": [
         {
             "type": "rbfnn_filtered",
+            "label": "σ-modification",
             "kd": [16.0914, 19.6671],
             "lam": [3.1, 0.94],
             "gamma": 10.0,
@@ -154,6 +159,7 @@ EXAMPLES: dict[str, list[dict[str, Any]]] = {
     "controllers.PIDConfig": [
         {
             "type": "pidg",
+            "label": "PID+G, tuned",
             "kp": [49.8072, 18.4379],
             "kd": [16.0914, 19.6671],
             "ki": [20.0, 5.0],
@@ -163,6 +169,7 @@ EXAMPLES: dict[str, list[dict[str, Any]]] = {
     "controllers.AdaptiveGravityConfig": [
         {
             "type": "adaptive_gravity",
+            "label": "PD+adaptive G",
             "kp": [49.8072, 18.4379],
             "kd": [16.0914, 19.6671],
             "lam": [3.1, 0.94],
@@ -174,6 +181,7 @@ EXAMPLES: dict[str, list[dict[str, Any]]] = {
     "controllers.SlotineLiConfig": [
         {
             "type": "slotine_li",
+            "label": "Slotine–Li",
             "kd": [16.0914, 19.6671],
             "lam": [3.1, 0.94],
             "rate": 2.0,
@@ -186,6 +194,7 @@ EXAMPLES: dict[str, list[dict[str, Any]]] = {
         {
             "type": "custom",
             "class": "my_controllers.py:MyPD",
+            "label": "my PD",
             "kp": [49.8072, 18.4379],
             "kd": [16.0914, 19.6671],
         },

@@ -54,6 +54,8 @@ class DelaySweep:
     notes: dict[str, list[str | None]] = field(default_factory=dict)
     diverged_at: dict[str, list[float | None]] = field(default_factory=dict)
     reasons: dict[str, list[str | None]] = field(default_factory=dict)
+    #: Display names by controller key (:meth:`Experiment.labels`).
+    labels: dict[str, str] = field(default_factory=dict)
 
     def first_divergence(self, name: str) -> tuple[float, str] | None:
         """(delay [ms], note) of the smallest delay at which ``name`` diverged, or ``None``."""
@@ -141,7 +143,11 @@ def delay_sweep(
     ]
     runs = run_experiments(variants, jobs=jobs, executor=executor, progress=progress)
     sweep = DelaySweep(
-        setup.name, np.array(samples) * period_ms, threshold=threshold, skipped=skipped
+        setup.name,
+        np.array(samples) * period_ms,
+        threshold=threshold,
+        skipped=skipped,
+        labels=setup.experiment.labels(),
     )
     for name in kept:
         metrics = [run.runs[name].metrics for run in runs]
@@ -191,10 +197,10 @@ def delay_sweep_figure(sweep: DelaySweep) -> Any:
     for name in sweep.itae:
         first = sweep.first_divergence(name)
         if first is not None:
-            notes.append(f"{label(name)} from {first[0]:g} ms: {first[1]}")
+            notes.append(f"{label(name, sweep.labels)} from {first[0]:g} ms: {first[1]}")
     return line_figure(
         sweep.delays_ms,
-        sweep.itae,
+        {label(name, sweep.labels): values for name, values in sweep.itae.items()},
         xlabel="sensor-to-actuator delay [ms]",
         ylabel="ITAE (aggregate)",
         title=f"{sweep.experiment}: ITAE against delay (gaps: diverged)",
@@ -267,6 +273,9 @@ class MonteCarlo:
     seed: int
     controllers: list[str]
     rows: list[dict[str, Any]]
+    #: Display names by controller key (:meth:`Experiment.labels`; missing: the built-in
+    #: name or the key).
+    labels: dict[str, str] = field(default_factory=dict)
 
     def column(self, name: str) -> np.ndarray:
         return np.array([np.nan if row[name] is None else float(row[name]) for row in self.rows])
@@ -443,7 +452,15 @@ def _montecarlo(
             field=exc.field,
         ) from exc
     all_rows = [_parsed(done[i]) if i in done else rows[i] for i in range(count)]
-    result = MonteCarlo(setup.name, count, fraction, seed, list(setup.controller_names), all_rows)
+    result = MonteCarlo(
+        setup.name,
+        count,
+        fraction,
+        seed,
+        list(setup.controller_names),
+        all_rows,
+        setup.experiment.labels(),
+    )
     _write_montecarlo(result, out_dir)
     return result
 
@@ -664,7 +681,7 @@ def improvement_figure(result: MonteCarlo) -> Any:
     series = {}
     for name in result.controllers[1:]:
         before, after = result.column(f"{base}.itae"), result.column(f"{name}.itae")
-        series[name] = 100.0 * (before - after) / before
+        series[label(name, result.labels)] = 100.0 * (before - after) / before
     title = f"{result.experiment}: {result.count} plants, ±{100 * result.fraction:g} %"
     counts = {
         name: int(result.column(f"{name}.diverged").astype(bool).sum())
@@ -672,9 +689,11 @@ def improvement_figure(result: MonteCarlo) -> Any:
     }
     notes = []
     if any(counts.values()):
-        diverged = ", ".join(f"{label(name)} {count}" for name, count in counts.items() if count)
+        diverged = ", ".join(
+            f"{label(name, result.labels)} {count}" for name, count in counts.items() if count
+        )
         notes.append(f"diverged (left out): {diverged} of {result.count} plants")
-    xlabel = f"ITAE improvement over {label(base)} [%]"
+    xlabel = f"ITAE improvement over {label(base, result.labels)} [%]"
     return histogram_figure(series, xlabel=xlabel, title=title, notes=notes)
 
 

@@ -100,7 +100,7 @@ def counterexample_coriolis(arm: ArmModel) -> CoriolisFunction:
     """A valid factorisation C′ with C′(q, q̇) q̇ = C(q, q̇) q̇ that is *not* skew-compatible.
 
     C′ = C + e₁ wᵀ with w ⊥ q̇, scaled to ‖C‖. For the 2-DOF arm, w ∝ (-q̇₂, q̇₁): the
-    family of the issue's C′ = [[-2h q̇₂, -h q̇₂], [h q̇₁, 0]].
+    family of the textbook counterexample C′ = [[-2h q̇₂, -h q̇₂], [h q̇₁, 0]].
     """
 
     def coriolis(q: np.ndarray, v: np.ndarray) -> np.ndarray:

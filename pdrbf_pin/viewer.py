@@ -35,7 +35,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -557,6 +557,8 @@ class Recording:
     directory: Path | None = None
     #: The experiment's name (``""``: results not read from a results directory).
     experiment: str = ""
+    #: Display names by controller key (:meth:`Experiment.labels`).
+    labels: dict[str, str] = field(default_factory=dict)
 
     @classmethod
     def load(cls, directory: str | Path) -> Recording:
@@ -572,7 +574,7 @@ class Recording:
                     f"trajectory {name} has {run.q.shape[1]} joints, the arm {plant.n}",
                     source=directory,
                 )
-        return cls(plant, runs, directory, experiment.name)
+        return cls(plant, runs, directory, experiment.name, experiment.labels())
 
     def tracks(self) -> tuple[list[Track], Track]:
         tracks = [
@@ -599,7 +601,7 @@ def legend_entries(recording: Recording) -> list[dict[str, str]]:
             {
                 "name": track.name,
                 "kind": "run",
-                "label": label(track.name),
+                "label": label(track.name, recording.labels),
                 "colour": _css(track.colour),
                 "note": note,
             }
@@ -623,7 +625,7 @@ def page_title(recording: Recording) -> str:
     what = recording.experiment or (
         recording.directory.name if recording.directory is not None else "pdrbf view"
     )
-    return f"{what}: {' vs '.join(label(name) for name in recording.runs)}"
+    return f"{what}: {' vs '.join(label(name, recording.labels) for name in recording.runs)}"
 
 
 def _titled(page: str, title: str) -> str:

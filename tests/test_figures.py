@@ -232,3 +232,52 @@ def test_diverged_runs_are_named_in_the_caption_not_the_title():
         "PD+G diverged at t = 0.4 s (|q̇| = 101 rad/s exceeds 100)" in figure._supxlabel.get_text()
     )
     title_fits(figure)
+
+
+def test_a_table_label_names_the_controller_everywhere(tmp_path):
+    """A controller keyed by the user (``plain``, ``sigma_mod``) shows its table's ``label``
+    in the figures' legends, the Monte Carlo figure and the playback page's title."""
+    from conftest import REPO
+
+    from pdrbf_pin.experiments import Experiment, run_experiment, save_run
+    from pdrbf_pin.sweeps import MonteCarlo, improvement_figure
+    from pdrbf_pin.viewer import Recording, page_title
+
+    sigma = REPO / "experiments" / "robustness" / "sigma_modification.toml"
+    experiment = Experiment.load(sigma, ["duration=0.2"])
+    shown = {"plain": "plain law (σ = 0)", "sigma_mod": "σ-modification"}
+    assert experiment.labels() == shown
+    paper = Experiment.load(REPO / "experiments" / "paper" / "step.toml")
+    assert paper.labels() == {"pdg": "PD+G", "pdg_rbfnn": "PD+G+RBFNN (proposed)"}
+    # The legends of a results directory's figures (figures from save_run's own call).
+    out = save_run(run_experiment(experiment), tmp_path / "sigma")
+    recording = Recording.load(out)
+    assert page_title(recording) == "sigma_modification: plain law (σ = 0) vs σ-modification"
+    rows = [
+        {"sample": 0, "plain.itae": 1.0, "plain.diverged": False,
+         "sigma_mod.itae": 0.5, "sigma_mod.diverged": False},
+    ]  # fmt: skip
+    result = MonteCarlo("sigma_modification", 1, 0.1, 0, ["plain", "sigma_mod"], rows, shown)
+    figure = rendered(improvement_figure(result))
+    texts = " ".join(text.get_text() for text in figure.axes[0].get_legend().get_texts())
+    assert "σ-modification" in texts
+    assert "sigma_mod" not in texts
+    assert figure.axes[0].get_xlabel() == "ITAE improvement over plain law (σ = 0) [%]"
+
+
+def test_save_run_draws_the_legends_in_display_names(tmp_path, monkeypatch):
+    from conftest import REPO
+
+    import pdrbf_pin.experiments.results as results
+    from pdrbf_pin.experiments import Experiment, run_experiment
+
+    drawn: list[list[str]] = []
+
+    def record(runs, directory, title="", **kwargs):
+        drawn.append(list(runs))
+        return []
+
+    monkeypatch.setattr(results, "save_result_figures", record)
+    sigma = REPO / "experiments" / "robustness" / "sigma_modification.toml"
+    results.save_run(run_experiment(Experiment.load(sigma, ["duration=0.1"])), tmp_path / "s")
+    assert drawn == [["plain law (σ = 0)", "σ-modification"]]

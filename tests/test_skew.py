@@ -42,8 +42,8 @@ def test_paper_arm_residuals(paper_arm):
     assert max(report.quadratic, report.antisymmetry, report.identity) < 1e-7
 
 
-def test_issue_counterexample_is_rejected(paper_arm):
-    """The issue's C′: same C′q̇ as C, but Ḋ - 2C′ is not skew-symmetric."""
+def test_the_counterexample_is_rejected(paper_arm):
+    """The counterexample C′: same C′q̇ as C, but Ḋ - 2C′ is not skew-symmetric."""
     p = paper.TABLE1
 
     def c_prime(q, v):

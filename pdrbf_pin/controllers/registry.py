@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal, get_args, get_origin
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
+from ..field_meta import about
 from ..references import Reference
 
 if TYPE_CHECKING:
@@ -67,6 +68,13 @@ class ControllerSettings(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
 
     type: str
+    label: Annotated[
+        str | None,
+        about(
+            "the name figures, legends and pages show (default: the built-in controller's "
+            "name, or the table's key)"
+        ),
+    ] = None
 
 
 def rectangular(value: Any) -> Any:

@@ -66,6 +66,7 @@ from ..digests import check_digest
 from ..errors import ConfigError, MissingFileError, PdrbfError
 from ..field_meta import about
 from ..model import ArmModel
+from ..names import label
 from ..references import Reference, SinusoidReference, StepReference
 from ..sensing import Sensing
 from ..simulation import (
@@ -491,6 +492,14 @@ class Experiment:
     @property
     def name(self) -> str:
         return self.config.name
+
+    def labels(self) -> dict[str, str]:
+        """The display name of each controller, by key: its table's ``label``, else the
+        built-in name of its key (:func:`pdrbf_pin.names.label`), else the key."""
+        return {
+            key: table.label if table.label is not None else label(key)
+            for key, table in self.config.controllers.items()
+        }
 
     # -- building the objects ---------------------------------------------------------------
 

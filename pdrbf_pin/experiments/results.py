@@ -45,7 +45,8 @@ def save_run(
             controller_run.result.to_npz(staging / "trajectories" / f"{name}.npz")
         if figures:
             # tracking, error and torque (and weights, parameters for learning runs).
-            results = {name: controller.result for name, controller in run.runs.items()}
+            shown = run.experiment.labels()  # legends in display names
+            results = {shown[name]: controller.result for name, controller in run.runs.items()}
             title = run.experiment.config.title or run.experiment.name
             save_result_figures(results, staging / "figures", title)
         atomic_write_text(staging / "README.md", run_summary_markdown(run))
