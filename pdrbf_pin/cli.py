@@ -147,6 +147,31 @@ def _force_option(function: F) -> F:
     )(function)
 
 
+def _controllers_option(function: F) -> F:
+    """``--controllers a,b``: run (or show) only these controllers of the file, in this order."""
+    return click.option(
+        "--controllers",
+        "controllers",
+        default=None,
+        help="Comma-separated: only these controllers of the file, in this order.",
+    )(function)
+
+
+def _chosen(text: str | None) -> list[str] | None:
+    """The names of ``--controllers`` (``None``: all of the file's)."""
+    if text is None:
+        return None
+    return [part.strip() for part in text.split(",") if part.strip()]
+
+
+def _selected(experiment: Any, text: str | None) -> Any:
+    """``experiment`` with only the controllers of ``--controllers`` (all without it)."""
+    names = _chosen(text)
+    return (
+        experiment if names is None else experiment.with_controllers(names, field="--controllers")
+    )
+
+
 def _strict_option(function: F) -> F:
     """``--strict``, on every command that runs an experiment."""
     return click.option(
@@ -395,6 +420,7 @@ def sweep_group() -> None:
 @click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
 @click.option("--json", "as_json", is_flag=True)
 @_strict_option
+@_controllers_option
 @handle_errors
 def sweep_delay(
     file: str,
@@ -408,13 +434,14 @@ def sweep_delay(
     dask: str | None,
     as_json: bool,
     strict: bool,
+    controllers: str | None,
 ) -> None:
     """For each controller of FILE, the largest sensor-to-actuator delay it tolerates."""
     from .experiments import Experiment
     from .run_warnings import setup_warnings
     from .sweeps import delay_sweep, save_delay_sweep
 
-    setup = Experiment.load(file, overrides).build()
+    setup = _selected(Experiment.load(file, overrides), controllers).build()
     target = _check_out(out or Path("results") / f"{setup.name}_delay", force)
     warnings = setup_warnings(setup)
     _warn(warnings, strict, ran=False)
@@ -461,6 +488,7 @@ def sweep_delay(
 @_force_option
 @click.option("--set", "overrides", multiple=True, help="KEY=VALUE applied to FILE.")
 @_strict_option
+@_controllers_option
 @handle_errors
 def sweep_montecarlo(
     file: str,
@@ -475,6 +503,7 @@ def sweep_montecarlo(
     force: bool,
     overrides: tuple[str, ...],
     strict: bool,
+    controllers: str | None,
 ) -> None:
     """Every controller of FILE on COUNT plants with all parameters perturbed by ±P."""
     from .executors import make_executor
@@ -482,7 +511,7 @@ def sweep_montecarlo(
     from .run_warnings import setup_warnings
     from .sweeps import check_montecarlo_target, montecarlo, montecarlo_markdown
 
-    setup = Experiment.load(file, overrides).build()
+    setup = _selected(Experiment.load(file, overrides), controllers).build()
     target = Path(out) if out else Path("results") / f"{setup.name}_mc"
     if not (resume and (target / "samples.csv").is_file()):
         _check_out(target, force)
@@ -499,9 +528,10 @@ def sweep_montecarlo(
     _warn(setup_warnings(setup), strict, ran=False)
     _note_engine()
     with make_executor(jobs, dask) as executor:
-        controllers = len(setup.controller_names)
         click.echo(
-            f"{count} plants × {controllers} controllers on {executor.description}", err=True
+            f"{count} plants × {len(setup.controller_names)} controllers on "
+            f"{executor.description}",
+            err=True,
         )
         try:
             with _progress(count, "plants") as bar:
@@ -551,6 +581,7 @@ def sweep_montecarlo(
 @_force_option
 @click.option("--set", "overrides", multiple=True, help="KEY=VALUE applied to FILE.")
 @_strict_option
+@_controllers_option
 @handle_errors
 def tune_command(
     file: str,
@@ -568,6 +599,7 @@ def tune_command(
     force: bool,
     overrides: tuple[str, ...],
     strict: bool,
+    controllers: str | None,
 ) -> None:
     """Tune gains of a controller of FILE by differential evolution; rerun with the best.
 
@@ -589,7 +621,7 @@ def tune_command(
     from .run_warnings import run_warnings, setup_warnings, tuning_warnings
     from .tuning import plan, search_centre, tune
 
-    setup = Experiment.load(file, overrides).build()
+    setup = _selected(Experiment.load(file, overrides), controllers).build()
     name = controller or setup.controller_names[-1]
     names = [part.strip() for part in params.split(",") if part.strip()]
     target = _check_out(out or Path("results") / f"{setup.name}_tuned", force)
@@ -769,6 +801,7 @@ def perturb_command(
     "1e-12 rad) and say whether its indices are reproducible [default: 0, off].",
 )
 @_strict_option
+@_controllers_option
 @handle_errors
 def run_command(
     file: str,
@@ -781,6 +814,7 @@ def run_command(
     dask: str | None,
     roundoff: int,
     strict: bool,
+    controllers: str | None,
 ) -> None:
     """Run the experiment FILE with each of its controllers and write a results directory.
 
@@ -801,6 +835,9 @@ def run_command(
     from .run_warnings import run_warnings, setup_warnings
 
     loaded = Experiment.load(file, overrides)
+    names = _chosen(controllers)
+    if names is not None:
+        loaded = loaded.with_controllers(names, field="--controllers")
     for line in imports(loaded.config.controllers):  # a user's class: its code runs
         click.echo(f"pdrbf: note: {line}", err=True)
     setup = loaded.build()
@@ -1020,6 +1057,7 @@ def fit_steps_command(file: str, aggregation: str, as_json: bool) -> None:
     help="Meshes to draw (auto: visual unless over 2 MB, then collision).",
 )
 @_force_option
+@_controllers_option
 @handle_errors
 def view_command(
     results_dir: str,
@@ -1033,6 +1071,7 @@ def view_command(
     wait: bool,
     geometry: str,
     force: bool,
+    controllers: str | None,
 ) -> None:
     """Play the runs of RESULTS_DIR in meshcat: live in a browser, or as a saved page.
 
@@ -1045,6 +1084,9 @@ def view_command(
     if not (speed > 0 and fps > 0):
         raise ViewerError("expected positive --speed and --fps")
     recording = Recording.load(results_dir)
+    names = _chosen(controllers)
+    if names is not None:
+        recording = recording.only(names)
     if html_file is not None:
         _check_out(html_file, force, flag="--html", file=True)
     viewer = Viewer(recording, host=host, port=port, layout=layout, geometry=geometry)

@@ -34,8 +34,8 @@ import queue
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -575,6 +575,28 @@ class Recording:
                     source=directory,
                 )
         return cls(plant, runs, directory, experiment.name, experiment.labels())
+
+    def only(self, names: Sequence[str]) -> Recording:
+        """This recording with the runs ``names`` alone, in that order.
+
+        Raises:
+            ResultsError: a name that is not among the runs (named, with the closest one).
+        """
+        from .errors import did_you_mean
+
+        for name in names:
+            if name not in self.runs:
+                known = ", ".join(self.runs)
+                raise ResultsError(
+                    f"no run {name!r}{did_you_mean(name, self.runs)}; the results have {known}",
+                    source=self.directory,
+                    field="--controllers",
+                )
+        if not names:
+            raise ResultsError(
+                f"expected one or more of {', '.join(self.runs)}", field="--controllers"
+            )
+        return replace(self, runs={name: self.runs[name] for name in names})
 
     def tracks(self) -> tuple[list[Track], Track]:
         tracks = [

@@ -477,9 +477,28 @@ class Experiment:
         changed = Experiment.from_dict(self.to_dict(), source=self.source, overrides=overrides)
         return replace(changed, overrides=(*self.overrides, *overrides))
 
-    def with_controllers(self, names: Sequence[str]) -> Experiment:
-        """A copy that runs only the controllers ``names`` (in that order)."""
+    def with_controllers(self, names: Sequence[str], *, field: str = "controllers") -> Experiment:
+        """A copy that runs only the controllers ``names`` (in that order).
+
+        Raises:
+            ConfigError: no name, a repeated name, or one the experiment does not have
+                (named, with the closest one; ``field``: the option or key to blame).
+        """
         raw = self.to_dict()
+        known = list(raw["controllers"])
+        if not names:
+            raise ConfigError(f"expected one or more of {', '.join(known)}", field=field)
+        for name in names:
+            if name not in raw["controllers"]:
+                raise ConfigError(
+                    f"no controller {name!r}{did_you_mean(name, known)}; the experiment has "
+                    f"{', '.join(known)}",
+                    source=self.source,
+                    field=field,
+                    value=name,
+                )
+        if len(set(names)) != len(names):
+            raise ConfigError(f"a controller is named twice in {list(names)}", field=field)
         raw["controllers"] = {name: raw["controllers"][name] for name in names}
         return replace(self, config=ExperimentConfig.model_validate(raw))
 
@@ -812,9 +831,10 @@ class Setup:
         """The setup of ``experiment.with_overrides(overrides)``, reusing loaded models."""
         return self.experiment.with_overrides(overrides).build(models=self.model_cache)
 
-    def with_controllers(self, names: Sequence[str]) -> Setup:
-        """This setup running only the controllers ``names`` (in that order)."""
-        return replace(self, experiment=self.experiment.with_controllers(names))
+    def with_controllers(self, names: Sequence[str], *, field: str = "controllers") -> Setup:
+        """This setup running only the controllers ``names`` (in that order; the errors of
+        :meth:`Experiment.with_controllers`)."""
+        return replace(self, experiment=self.experiment.with_controllers(names, field=field))
 
 
 def as_setup(item: Experiment | Setup) -> Setup:
