@@ -58,7 +58,7 @@ def test_overrides_parse_toml_and_bare_words():
         (['duration="long"'], r"duration: expected a number, got 'long'"),
         (
             ["controllers.pdg.kq=1"],
-            r"controllers.pdg.kq: unknown key; valid keys here: type, kp, kd",
+            r"controllers.pdg.kq: unknown key; valid keys here: type, label, kp, kd",
         ),
         (
             ['controllers.pdg.type="lqr"'],

@@ -107,7 +107,8 @@ def test_serial_and_process_runs_agree():
 def test_registry_lists_the_built_in_types_in_order():
     assert registry.names()[:5] == ("pd", "pdg", "ctc", "pdg_rbfnn", "rbfnn_filtered")
     entry = registry.get("pdg_rbfnn")
-    assert list(entry.config.model_fields)[:3] == ["type", "kp", "kd"]
+    # The fields every table has (type, label), then the type's own.
+    assert list(entry.config.model_fields)[:4] == ["type", "label", "kp", "kd"]
 
 
 class DoubledConfig(ControllerSettings):
@@ -138,7 +139,7 @@ def test_a_user_type_plugs_into_experiment_files(doubled, tmp_path):
     np.testing.assert_array_equal(setup.controller("mine").kp, [6.0, 6.0])
     assert Experiment.from_dict(experiment.to_dict()).config == experiment.config
     with pytest.raises(
-        ConfigError, match=r"controllers.mine.kq: unknown key; valid keys here: type, kp, kd$"
+        ConfigError, match=r"controllers.mine.kq: unknown key; valid keys here: type, label, kp, kd$"
     ):
         Experiment.load(
             PAPER / "step.toml", ["controllers.mine.type=doubled_pdg", "controllers.mine.kq=1"]

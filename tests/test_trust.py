@@ -384,7 +384,7 @@ def test_ctrl_c_exits_130_with_a_resume_hint(tmp_path, cache):
                 "kpp", t["controllers"]["pdg"].pop("kp")
             ),
             r"controllers.pdg.kpp: unknown key 'kpp' \(did you mean 'kp'\?\); valid keys here: "
-            r"type, kp, kd",
+            r"type, label, kp, kd",
         ),
         (
             lambda t: t["controllers"].__setitem__("pdgg", t["controllers"].pop("pdg")),
@@ -457,7 +457,7 @@ def test_the_cli_shows_the_typo_in_one_line(tmp_path):
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [
         f"pdrbf: error: {STEP}: controllers.pdg.kpp: unknown key 'kpp' (did you mean 'kp'?); "
-        "valid keys here: type, kp, kd"
+        "valid keys here: type, label, kp, kd"
     ]
 
 
