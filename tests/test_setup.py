@@ -139,7 +139,8 @@ def test_a_user_type_plugs_into_experiment_files(doubled, tmp_path):
     np.testing.assert_array_equal(setup.controller("mine").kp, [6.0, 6.0])
     assert Experiment.from_dict(experiment.to_dict()).config == experiment.config
     with pytest.raises(
-        ConfigError, match=r"controllers.mine.kq: unknown key; valid keys here: type, label, kp, kd$"
+        ConfigError,
+        match=r"controllers.mine.kq: unknown key; valid keys here: type, label, kp, kd$",
     ):
         Experiment.load(
             PAPER / "step.toml", ["controllers.mine.type=doubled_pdg", "controllers.mine.kq=1"]
