@@ -1056,6 +1056,12 @@ def fit_steps_command(file: str, aggregation: str, as_json: bool) -> None:
     show_default=True,
     help="Meshes to draw (auto: visual unless over 2 MB, then collision).",
 )
+@click.option(
+    "--package-dir",
+    "package_dirs",
+    multiple=True,
+    help="A folder that resolves the URDF's package:// meshes (repeatable).",
+)
 @_force_option
 @_controllers_option
 @handle_errors
@@ -1072,6 +1078,7 @@ def view_command(
     geometry: str,
     force: bool,
     controllers: str | None,
+    package_dirs: tuple[str, ...],
 ) -> None:
     """Play the runs of RESULTS_DIR in meshcat: live in a browser, or as a saved page.
 
@@ -1089,7 +1096,14 @@ def view_command(
         recording = recording.only(names)
     if html_file is not None:
         _check_out(html_file, force, flag="--html", file=True)
-    viewer = Viewer(recording, host=host, port=port, layout=layout, geometry=geometry)
+    viewer = Viewer(
+        recording,
+        host=host,
+        port=port,
+        layout=layout,
+        geometry=geometry,
+        package_dirs=package_dirs,
+    )
     with viewer:
         if html_file is not None:
             path = viewer.save_html(html_file, fps=fps, force=force)

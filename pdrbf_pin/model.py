@@ -917,13 +917,17 @@ class ArmModel:
         urdf: str | Path | None = None,
         robot: str | None = None,
         locked_joints: Sequence[str] = (),
+        package_dirs: Sequence[str | Path] = (),
     ) -> ArmModel:
         """Load from exactly one of a URDF path or an example-robot-data name, with
-        ``locked_joints`` held at zero (e.g. a gripper's mimic joints)."""
+        ``locked_joints`` held at zero (e.g. a gripper's mimic joints); ``package_dirs``
+        resolve a URDF's ``package://`` meshes (a named robot brings its own)."""
         if (urdf is None) == (robot is None):
             raise ModelError("give exactly one of a URDF path or a robot name")
         if urdf is not None:
-            return cls.from_urdf(urdf, locked_joints=locked_joints)
+            return cls.from_urdf(urdf, locked_joints=locked_joints, package_dirs=package_dirs)
+        if package_dirs:
+            raise ModelError("package_dirs apply to a URDF file; a named robot brings its own")
         return cls.from_robot(str(robot), locked_joints=locked_joints)
 
     # -- description ------------------------------------------------------------------------

@@ -71,6 +71,7 @@ EXAMPLES: dict[str, list[dict[str, Any]]] = {
         {"urdf": "../../urdf/arm2dof.urdf", "scale": {"joint1": {"damping": 2.0}}},
         {"robot": "panda", "set": {"panda_link7": {"mass": 2.0}}},
         {"urdf": "gripper_arm.urdf", "lock": ["finger_joint_left", "finger_joint_right"]},
+        {"urdf": "my_arm/urdf/arm.urdf", "package_dirs": ["my_arm/share"]},
         # as a results directory's experiment.toml names its copy of the URDF
         {
             "urdf": "inputs/plant.urdf",

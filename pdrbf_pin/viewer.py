@@ -326,27 +326,36 @@ def _kinematic_model(urdf: Path) -> pin.Model:
     return pin.buildModelFromUrdf(str(urdf))
 
 
-def _visual_models(arm: ArmModel, geometry: str = "auto") -> tuple[pin.Model, pin.GeometryModel]:
-    """Pinocchio model and the geometry to draw (the same joints as the arm's model)."""
+def _visual_models(
+    arm: ArmModel, geometry: str = "auto", package_dirs: Sequence[str | Path] = ()
+) -> tuple[pin.Model, pin.GeometryModel]:
+    """Pinocchio model and the geometry to draw (the same joints as the arm's model);
+    ``package_dirs`` are searched for ``package://`` meshes before the arm's own."""
     if geometry not in GEOMETRIES:
         raise ViewerError(
             f"unknown geometry {geometry!r}; expected one of {', '.join(GEOMETRIES)}",
             field="--geometry",
         )
     source = arm.source
-    dirs = [str(path) for path in source.package_dirs]
+    dirs = [str(Path(path).resolve()) for path in (*package_dirs, *source.package_dirs)]
     kinds = {"visual": pin.GeometryType.VISUAL, "collision": pin.GeometryType.COLLISION}
+    chosen = "visual" if geometry == "auto" else geometry
     try:
         model = _kinematic_model(source.urdf)
-        chosen = "visual" if geometry == "auto" else geometry
         shapes = pin.buildGeomFromUrdf(model, str(source.urdf), kinds[chosen], package_dirs=dirs)
         if geometry == "auto" and _mesh_bytes(shapes) > AUTO_MESH_BYTES:
+            chosen = "collision"
             shapes = pin.buildGeomFromUrdf(
                 model, str(source.urdf), kinds["collision"], package_dirs=dirs
             )
     except (RuntimeError, ValueError) as exc:
         text = " ".join(str(exc).split())
-        raise ModelError(f"cannot load the visual meshes ({text})", source=source.urdf) from None
+        searched = ", ".join(dirs) or "none"
+        raise ModelError(
+            f"cannot load the {chosen} meshes ({text}); package folders searched: {searched} "
+            "(add one with --package-dir or the experiment's plant.package_dirs)",
+            source=source.urdf,
+        ) from None
     for shape in shapes.geometryObjects:
         shape.overrideMaterial = True  # each arm takes its run's colour, meshes included
     if source.locked_joints:
@@ -396,6 +405,7 @@ class ArmScene:
         ghost: Track | None = None,
         layout: str = "side",
         geometry: str = "auto",
+        package_dirs: Sequence[str | Path] = (),
     ):
         if layout not in ("side", "overlay"):
             raise ViewerError(
@@ -404,7 +414,7 @@ class ArmScene:
         self.visualizer = visualizer
         self.arm = arm
         self.tracks = tracks
-        model, visual = _visual_models(arm, geometry)
+        model, visual = _visual_models(arm, geometry, package_dirs)
         reach = self._reach(tracks)
         spacing = 2.2 * reach if layout == "side" else 0.0
         # Centred on the origin: meshcat's orbit controls always look at the world origin.
@@ -957,6 +967,7 @@ class Viewer:
         layout: ``"side"`` or ``"overlay"``.
         geometry: ``"visual"``, ``"collision"`` or ``"auto"`` (visual unless its meshes are
             too large to embed several times, see :data:`AUTO_MESH_BYTES`).
+        package_dirs: Folders searched first for ``package://`` meshes (``--package-dir``).
     """
 
     def __init__(
@@ -967,10 +978,12 @@ class Viewer:
         port: int | None = None,
         layout: str = "side",
         geometry: str = "auto",
+        package_dirs: Sequence[str | Path] = (),
     ):
         self.recording = recording
         self.layout = layout
         self.geometry = geometry
+        self.package_dirs = tuple(package_dirs)
         self.server = ViewerServer(host, port)
         self.scene: ArmScene | None = None
         self._visualizer: Any = None
@@ -997,7 +1010,13 @@ class Viewer:
                 self._visualizer = meshcat.Visualizer(zmq_url=self.server.zmq_url)
             tracks, ghost = self.recording.tracks()
             self.scene = ArmScene(
-                self._visualizer, self.recording.arm, tracks, ghost, self.layout, self.geometry
+                self._visualizer,
+                self.recording.arm,
+                tracks,
+                ghost,
+                self.layout,
+                self.geometry,
+                self.package_dirs,
             )
             self.scene.show(0.0)
             # The live page's controls play this animation in the browser.

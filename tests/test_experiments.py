@@ -121,7 +121,9 @@ def test_results_directory(tmp_path):
     for section in ("plant", "nominal"):
         assert resolved[section].pop("urdf") == str(copy)
         assert resolved[section].pop("sha256") == hashlib.sha256(copy.read_bytes()).hexdigest()
-        original[section].pop("urdf")
+        # The meshes are looked for where the original URDF is.
+        folder = str(Path(original[section].pop("urdf")).parent)
+        assert resolved[section].pop("package_dirs") == [folder]
     assert resolved == original
 
 

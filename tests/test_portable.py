@@ -134,8 +134,12 @@ def test_a_task_carries_its_files_and_no_client_path(study, tmp_path):
     expected = run_task(ControllerTask(portable, "mine")).metrics.aggregate
     payload = pickle.dumps(ControllerTask(portable, "mine"))
     shutil.rmtree(study)  # the client's files are gone: the task does not need them
-    # Only the experiment's own name for error messages mentions the client's folder.
-    assert payload.count(str(study).encode()) == 1
+    # The client's folder appears only as names, never as a file a worker reads: the
+    # experiment's source (for error messages) and, for the viewer, the folders where the
+    # URDF's meshes were (plant and nominal).
+    assert payload.count(str(study).encode()) == 3
+    assert portable.raw["plant"]["package_dirs"] == [str(study)]
+    assert portable.raw["plant"]["urdf"] == "inputs/plant.urdf"
     env = {**os.environ, "TMPDIR": str(tmp_path / "worker-tmp")}
     (tmp_path / "worker-tmp").mkdir()
     worker = subprocess.run(

@@ -130,6 +130,13 @@ class ModelSourceConfig(_Strict):
             "refused"
         ),
     ] = None
+    package_dirs: Annotated[
+        list[str] | None,
+        about(
+            "folders that resolve the urdf's package:// meshes, for the viewer (relative to the "
+            "experiment file); default: the urdf's folder"
+        ),
+    ] = None
 
     @model_validator(mode="after")
     def _exactly_one(self) -> ModelSourceConfig:
@@ -140,7 +147,12 @@ class ModelSourceConfig(_Strict):
     def load(self) -> ArmModel:
         if self.urdf is not None:
             check_digest(self.urdf, self.sha256, field="sha256")
-        arm = ArmModel.load(urdf=self.urdf, robot=self.robot, locked_joints=self.lock or ())
+        arm = ArmModel.load(
+            urdf=self.urdf,
+            robot=self.robot,
+            locked_joints=self.lock or (),
+            package_dirs=self.package_dirs or (),
+        )
         if not (self.set or self.scale):
             return arm
         return perturbed_arm(arm, Perturbation.from_tables(self.set, self.scale))
@@ -383,6 +395,8 @@ def apply_override(raw: dict[str, Any], assignment: str) -> None:
     value = parse_value(text.strip())
     if parts[-1] == "urdf" and isinstance(value, str):
         value = str(Path(value).resolve())
+    if parts[-1] == "package_dirs" and isinstance(value, list):
+        value = [str(Path(item).resolve()) if isinstance(item, str) else item for item in value]
     if parts[0] == "controllers" and parts[-1] == "class":  # a custom class's file
         value = resolve_class_path(value, Path.cwd())
     node[parts[-1]] = value
@@ -399,6 +413,11 @@ def _resolve_paths(raw: dict[str, Any], base: Path) -> None:
         table = raw.get(section)
         if isinstance(table, dict) and isinstance(table.get("urdf"), str):
             table["urdf"] = str((base / table["urdf"]).resolve())
+        if isinstance(table, dict) and isinstance(table.get("package_dirs"), list):
+            table["package_dirs"] = [
+                str((base / item).resolve()) if isinstance(item, str) else item
+                for item in table["package_dirs"]
+            ]
     resolve_table_paths(raw.get("controllers"), base)  # custom classes' files
 
 

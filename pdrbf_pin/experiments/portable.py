@@ -17,8 +17,9 @@ worker must have the same module installed.
   process (:meth:`PortableExperiment.setup`).
 
 Loading checks every recorded digest: a file with other content is an error naming it,
-never used. The meshes a URDF names are not carried (the simulation needs none; ``view``
-of a moved directory finds them where the URDF names them, e.g. ``package://``).
+never used. The meshes a URDF names are not carried (the simulation needs none): the
+portable form keeps the original URDF's folder among its ``package_dirs``, so ``view`` finds
+them there on the same machine; elsewhere, ``view --package-dir`` says where they are.
 """
 
 from __future__ import annotations
@@ -96,7 +97,11 @@ class PortableExperiment:
         for section in ("plant", "nominal"):
             table = raw[section]
             if "urdf" in table:
-                table["urdf"], table["sha256"] = carry(Path(table["urdf"]), f"{section}.urdf")
+                original = Path(table["urdf"])
+                table["urdf"], table["sha256"] = carry(original, f"{section}.urdf")
+                # The meshes stay where they are: the copy resolves package:// paths from
+                # the original's folder, as the original did (where that folder exists).
+                table.setdefault("package_dirs", [str(original.parent)])
         for table in raw["controllers"].values():
             if table.get("type") != "custom":
                 continue
