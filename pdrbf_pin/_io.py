@@ -51,7 +51,7 @@ from pathlib import Path
 from typing import Any
 
 from ._version import __version__
-from .errors import PdrbfError
+from .errors import PdrbfError, listing
 
 #: The marker file of a results directory.
 MARKER = ".pdrbf-results.json"
@@ -407,11 +407,6 @@ def inspect_output(path: str | Path) -> Target:
     return Target(path, state, tuple(foreign), marker, tuple(modified))
 
 
-def _listing(names: Sequence[str], limit: int = 3) -> str:
-    shown = ", ".join(names[:limit])
-    return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
-
-
 def _refusal(target: Target, single_file: bool) -> str:
     if target.state == "link":
         return "is a symbolic link; refusing to replace it"
@@ -421,11 +416,11 @@ def _refusal(target: Target, single_file: bool) -> str:
         return "is a file, not a results directory; refusing to replace it"
     if target.state == "mixed":
         return (
-            f"holds entries pdrbf did not write ({_listing(target.foreign)}); "
+            f"holds entries pdrbf did not write ({listing(target.foreign)}); "
             "refusing to replace the directory"
         )
     return (
-        f"is a directory pdrbf did not write (it holds {_listing(target.foreign)}); "
+        f"is a directory pdrbf did not write (it holds {listing(target.foreign)}); "
         "refusing to replace it"
     )
 
@@ -438,13 +433,13 @@ def _conflict(path: Path, modified: Sequence[str], foreign: Sequence[str]) -> Ou
     verb, it = ("was", "it") if len(names) == 1 else ("were", "them")
     if modified:
         what = (
-            f"{_listing(names)} {verb} changed since pdrbf wrote {it} (the content does not "
+            f"{listing(names)} {verb} changed since pdrbf wrote {it} (the content does not "
             f"match the digest recorded in {MARKER})"
         )
     elif all("/" in name for name in names):
-        what = f"{_listing(names)} {verb} not written by pdrbf, inside a folder pdrbf replaces"
+        what = f"{listing(names)} {verb} not written by pdrbf, inside a folder pdrbf replaces"
     else:
-        what = f"{_listing(names)} {verb} not written by pdrbf, and pdrbf writes that name"
+        what = f"{listing(names)} {verb} not written by pdrbf, and pdrbf writes that name"
     return OutputConflictError(
         f"{what}; refusing to overwrite {it}: move {it} away, or choose another --out",
         source=path,

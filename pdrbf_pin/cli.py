@@ -158,7 +158,8 @@ def _controllers_option(function: F) -> F:
 
 
 def _chosen(text: str | None) -> list[str] | None:
-    """The names of ``--controllers`` (``None``: all of the file's)."""
+    """The names of a comma-separated option (``--controllers``, ``--params``; ``None``:
+    the option was not given)."""
     if text is None:
         return None
     return [part.strip() for part in text.split(",") if part.strip()]
@@ -623,7 +624,7 @@ def tune_command(
 
     setup = _selected(Experiment.load(file, overrides), controllers).build()
     name = controller or setup.controller_names[-1]
-    names = [part.strip() for part in params.split(",") if part.strip()]
+    names = _chosen(params) or []
     target = _check_out(out or Path("results") / f"{setup.name}_tuned", force)
     if name in setup.config.controllers and spread > 1.0:  # else tune says what is wrong
         centre = search_centre(setup, name, names)
@@ -834,10 +835,7 @@ def run_command(
     from .roundoff import ensemble_summary, ensemble_tasks, run_ensemble_task, verdict
     from .run_warnings import run_warnings, setup_warnings
 
-    loaded = Experiment.load(file, overrides)
-    names = _chosen(controllers)
-    if names is not None:
-        loaded = loaded.with_controllers(names, field="--controllers")
+    loaded = _selected(Experiment.load(file, overrides), controllers)
     for line in imports(loaded.config.controllers):  # a user's class: its code runs
         click.echo(f"pdrbf: note: {line}", err=True)
     setup = loaded.build()

@@ -18,7 +18,7 @@ import numpy as np
 from .agreement import FLAG_THRESHOLD, closest_variant
 from .controllers.pd import PDController
 from .experiments import ControllerRun, Setup
-from .metrics import integral_indices
+from .metrics import integral_indices, weight_norm
 from .names import label
 from .references import SinusoidReference
 from .report_glossary import total_mass
@@ -444,8 +444,6 @@ def chaotic_sentence(name: str, ensemble: RoundoffEnsemble, who: str) -> str:
 
 
 def _weights_sentence(run: ControllerRun) -> str | None:
-    from .plots import weight_norm
-
     result = run.result
     norm = weight_norm(result)  # [N·m]
     if norm is None or result.t.shape[0] < 10:

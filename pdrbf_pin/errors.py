@@ -19,7 +19,7 @@ catch them the usual way: bad values are :class:`ValueError` (:class:`ConfigErro
 from __future__ import annotations
 
 import difflib
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -124,3 +124,10 @@ def did_you_mean(word: object, choices: Iterable[str]) -> str:
         return ""
     close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def listing(names: Sequence[str], limit: int = 3) -> str:
+    """``"a, b, c and 2 more"``: the first ``limit`` of ``names`` (for every error or warning
+    line that names several things)."""
+    shown = ", ".join(names[:limit])
+    return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ._io import atomic_write_bytes
-from .metrics import weight_norm as weight_norm  # the diagnoses read ‖W‖ from here
+from .metrics import weight_norm
 from .names import label
 
 if TYPE_CHECKING:

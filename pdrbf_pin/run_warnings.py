@@ -22,6 +22,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .errors import listing
+
 if TYPE_CHECKING:
     from .experiments.config import Setup
     from .experiments.runner import ExperimentRun
@@ -60,11 +62,6 @@ class RunWarning:
         return asdict(self)
 
 
-def _names(items: Sequence[str], limit: int = 3) -> str:
-    shown = ", ".join(items[:limit])
-    return shown + (f" and {len(items) - limit} more" if len(items) > limit else "")
-
-
 def setup_warnings(setup: Setup) -> list[RunWarning]:
     """What is wrong with ``setup`` before anything runs: the start outside the joint range,
     URDF friction that is not simulated, steps or events after the end."""
@@ -83,7 +80,7 @@ def setup_warnings(setup: Setup) -> list[RunWarning]:
             RunWarning(
                 "start-range",
                 f"the initial state is outside the range of {len(outside)} joint"
-                f"{'s' if len(outside) > 1 else ''}: {_names(outside)} (initial.q)",
+                f"{'s' if len(outside) > 1 else ''}: {listing(outside)} (initial.q)",
             )
         )
     friction = np.asarray(plant.model.friction, dtype=float)
@@ -92,7 +89,7 @@ def setup_warnings(setup: Setup) -> list[RunWarning]:
         warnings.append(
             RunWarning(
                 "friction-off",
-                f"the plant has joint friction (<dynamics friction>) at {_names(joints)} (up to "
+                f"the plant has joint friction (<dynamics friction>) at {listing(joints)} (up to "
                 f"{friction.max():.4g} N·m), which is not simulated; set "
                 "actuators.friction = true to simulate it",
             )
@@ -110,7 +107,7 @@ def setup_warnings(setup: Setup) -> list[RunWarning]:
         warnings.append(
             RunWarning(
                 "after-end",
-                f"{_names(late)} never happen{'s' if len(late) == 1 else ''}: the run ends at "
+                f"{listing(late)} never happen{'s' if len(late) == 1 else ''}: the run ends at "
                 f"t = {duration:g} s (duration)",
             )
         )

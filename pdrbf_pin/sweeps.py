@@ -31,7 +31,7 @@ from ._io import (
     writing,
 )
 from .controllers import ContinuousController
-from .errors import ConfigError
+from .errors import ConfigError, listing
 from .executors import Executor
 from .experiments import Experiment, Setup, as_setup, run_experiments
 from .experiments.portable import PortableExperiment
@@ -628,12 +628,9 @@ def _listing_changes(keys: list[str], previous: dict[str, Any], record: dict[str
         text = "(none)" if value is None else json.dumps(value)
         return text if len(text) <= 40 else text[:37] + "..."
 
-    items = [
-        f"{key} ({shown(old.get(key))} in the sweep, {shown(new.get(key))} now)"
-        for key in keys[:3]
-    ]
-    more = f" and {len(keys) - 3} more" if len(keys) > 3 else ""
-    return ", ".join(items) + more
+    return listing(
+        [f"{key} ({shown(old.get(key))} in the sweep, {shown(new.get(key))} now)" for key in keys]
+    )
 
 
 def _parsed(row: dict[str, str]) -> dict[str, Any]:
