@@ -848,14 +848,15 @@ def run_command(
     warnings = setup_warnings(setup)
     _warn(warnings, strict, ran=False)
     tasks = ensemble_tasks(setup, members=roundoff) if roundoff else []
-    with _executor(jobs, dask, default_jobs=1) as executor:
-        run = run_experiment(setup, executor=executor)
-        ensembles = dict(
-            sorted(
-                (position, ensemble)
-                for position, ensemble in executor.map_unordered(run_ensemble_task, tasks)
-            )
-        )
+    # One step per controller run and per round-off ensemble (a bar only on a terminal).
+    bar = _progress(len(setup.controller_names) + len(tasks), "runs")
+    with _executor(jobs, dask, default_jobs=1) as executor, bar:
+        run = run_experiment(setup, executor=executor, progress=bar.update)
+        ensembles = {}
+        for position, ensemble in executor.map_unordered(run_ensemble_task, tasks):
+            ensembles[position] = ensemble
+            bar.update(1)
+        ensembles = dict(sorted(ensembles.items()))
     after = run_warnings(run)
     _warn(after, strict, ran=True)
     warnings += after

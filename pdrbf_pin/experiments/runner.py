@@ -240,7 +240,11 @@ def run_experiments(
 
 
 def run_experiment(
-    experiment: Experiment | Setup, *, jobs: int = 1, executor: Executor | None = None
+    experiment: Experiment | Setup,
+    *,
+    jobs: int = 1,
+    executor: Executor | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> ExperimentRun:
     """Run every controller of one experiment (see :func:`run_experiments`)."""
-    return run_experiments([experiment], jobs=jobs, executor=executor)[0]
+    return run_experiments([experiment], jobs=jobs, executor=executor, progress=progress)[0]
