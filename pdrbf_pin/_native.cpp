@@ -24,6 +24,7 @@
 #include <pinocchio/fwd.hpp>
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/aba.hpp>
+#include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/regressor.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 
@@ -328,9 +329,15 @@ struct Scratch
   , a3(n)
   , applied(n)
   , law_tau(n)
+  , spring_q(n)
+  , jacobian(6, n)
   {
   }
   Vector u, tau_eff, q_stage, v2, v3, v4, a1, a2, a3, applied, law_tau;
+  // A spring's stage configuration and frame Jacobian: the types of libpinocchio_default's
+  // instantiation of computeFrameJacobian.
+  Vector spring_q;
+  Data::Matrix6x jacobian;
 };
 
 /// A continuous-time law at one integrator stage (a numba cfunc of
@@ -394,7 +401,12 @@ public:
     int min_rows,
     const py::object & friction,
     const py::object & effort_limit,
-    double friction_velocity)
+    double friction_velocity,
+    const py::object & spring_frames,
+    const py::object & spring_anchor,
+    const py::object & spring_stiffness,
+    const py::object & spring_damping,
+    const py::object & spring_steps)
   : threads_(checked_threads(threads))
   , step_rows_(min_rows > 0 ? std::size_t(min_rows) : kStepRowsPerThread)
   , evaluation_rows_(min_rows > 0 ? std::size_t(min_rows) : kEvaluationRowsPerThread)
@@ -456,6 +468,7 @@ public:
       throw py::value_error("friction_velocity: expected a finite value > 0");
     }
     friction_velocity_ = friction_velocity;
+    read_springs(spring_frames, spring_anchor, spring_stiffness, spring_damping, spring_steps);
     // Scratch per row, not per thread: a row may be stepped from any thread (the compiled
     // loop's threads own rows for the whole horizon), never from two at once.
     for (std::size_t b = 0; b < batch; ++b)
@@ -489,7 +502,8 @@ public:
     const py::object & alive,
     const py::object & speed,
     double max_speed,
-    const py::object & applied)
+    const py::object & applied,
+    std::int64_t first_step)
   {
     if (integrator != kSemiImplicitEuler && integrator != kRk4)
     {
@@ -548,7 +562,7 @@ public:
           const std::size_t offset = b * static_cast<std::size_t>(n_);
           speed_data[b] = step_one(
             b, q_data + offset, v_data + offset, tau_data + offset, dist_data, h, substeps, rk4,
-            applied_data ? applied_data + offset : nullptr);
+            applied_data ? applied_data + offset : nullptr, first_step);
         }
       });
     int fast = 0;
@@ -579,7 +593,8 @@ public:
     const py::object & v,
     const py::object & tau,
     const py::object & alive,
-    const py::object & out)
+    const py::object & out,
+    std::int64_t step)
   {
     const View qv = checked_f64(ndarray(q, "q"), "q", {batch_, n_});
     const View vv = checked_f64(ndarray(v, "v"), "v", {batch_, n_});
@@ -608,8 +623,13 @@ public:
           double * tau_eff = scratch_[b].tau_eff.data();
           const std::size_t offset = b * static_cast<std::size_t>(n_);
           const double * v_row = v_data + offset;
+          const double * q_row = q_data + offset;
           effective_torque(offset, tau_data + offset, v_row, tau_eff);
-          const Vector & a = aba(*models_[b], *datas_[b], q_data + offset, v_row, tau_eff);
+          if (springs_)
+          {
+            add_springs(b, *models_[b], *datas_[b], q_row, v_row, step, tau_eff, scratch_[b]);
+          }
+          const Vector & a = aba(*models_[b], *datas_[b], q_row, v_row, tau_eff);
           std::copy(a.data(), a.data() + n_, out_data + offset);
         }
       });
@@ -617,7 +637,8 @@ public:
 
   /// Row b: the actuators (the torque clipped to the row's effort limits, written to
   /// `applied` when given), then `substeps` plant steps of q, v (n,) in place with that
-  /// torque held plus disturbance (substeps, n) (or none). Returns max |v| after the last
+  /// torque held plus disturbance (substeps, n) (or none), and the springs (read_springs)
+  /// whose window holds the run's sub-step first_step + s. Returns max |v| after the last
   /// sub-step, +inf for a non-finite state. Row b's Data and scratch: never two calls on one
   /// row at once; calls on different rows are independent (any threads).
   double step_one(
@@ -629,7 +650,8 @@ public:
     double h,
     int substeps,
     bool rk4,
-    double * applied)
+    double * applied,
+    std::int64_t first_step)
   {
     Scratch & scratch = scratch_[b];
     const std::size_t offset = b * static_cast<std::size_t>(n_);
@@ -641,8 +663,8 @@ public:
       torque = clipped;
     }
     step_row(
-      *models_[b], *datas_[b], offset, q_row, v_row, disturbance, h, substeps, rk4, scratch,
-      HeldTorque{torque});
+      b, *models_[b], *datas_[b], q_row, v_row, disturbance, h, substeps, first_step, rk4,
+      scratch, HeldTorque{torque});
     return row_speed(q_row, v_row, n_);
   }
 
@@ -657,12 +679,12 @@ public:
     const double * disturbance,
     double h,
     int substeps,
+    std::int64_t first_step,
     bool rk4)
   {
-    const std::size_t offset = b * static_cast<std::size_t>(n_);
     step_row(
-      *models_[b], *datas_[b], offset, q_row, v_row, disturbance, h, substeps, rk4, scratch_[b],
-      law);
+      b, *models_[b], *datas_[b], q_row, v_row, disturbance, h, substeps, first_step, rk4,
+      scratch_[b], law);
     const double speed = row_speed(q_row, v_row, n_);
     for (std::size_t j = 0; j < law.p; ++j)
     {
@@ -687,6 +709,141 @@ public:
   }
 
 private:
+  /// The spring-dampers on plant frames (none when every argument is None): frames (B, S)
+  /// int64, a frame id of each row's model per spring; anchor, stiffness, damping (B, S, 3)
+  /// float64: the world point p₀ [m], K [N/m] and D [N·s/m] per world axis; steps (S, 2)
+  /// int64: spring s acts on the plant sub-steps j with steps[s][0] <= j < steps[s][1]
+  /// (counted from the run's start).
+  void read_springs(
+    const py::object & frames,
+    const py::object & anchor,
+    const py::object & stiffness,
+    const py::object & damping,
+    const py::object & steps)
+  {
+    const int given = int(!frames.is_none()) + int(!anchor.is_none()) + int(!stiffness.is_none())
+                      + int(!damping.is_none()) + int(!steps.is_none());
+    if (given == 0)
+    {
+      return;
+    }
+    if (given != 5)
+    {
+      throw py::value_error(
+        "spring_frames: give the springs' frames, anchor, stiffness, damping and steps together");
+    }
+    const py::array frame_array = ndarray(frames, "spring_frames");
+    if (frame_array.ndim() != 2 || frame_array.shape(0) != batch_)
+    {
+      throw py::value_error(
+        "spring_frames: expected an int64 array of shape (" + std::to_string(batch_)
+        + ", S), got shape " + shape_of(frame_array));
+    }
+    const py::ssize_t count = frame_array.shape(1);
+    const View fv = checked<std::int64_t>(frame_array, "spring_frames", {batch_, count}, false, "int64");
+    const View av = checked_f64(ndarray(anchor, "spring_anchor"), "spring_anchor", {batch_, count, 3});
+    const View kv =
+      checked_f64(ndarray(stiffness, "spring_stiffness"), "spring_stiffness", {batch_, count, 3});
+    const View dv =
+      checked_f64(ndarray(damping, "spring_damping"), "spring_damping", {batch_, count, 3});
+    const View sv =
+      checked<std::int64_t>(ndarray(steps, "spring_steps"), "spring_steps", {count, 2}, false, "int64");
+    const std::size_t springs = static_cast<std::size_t>(count);
+    const std::size_t size = static_cast<std::size_t>(batch_) * springs;
+    const auto * ids = reinterpret_cast<const std::int64_t *>(fv.data);
+    for (std::size_t b = 0; b < static_cast<std::size_t>(batch_); ++b)
+    {
+      for (std::size_t k = 0; k < springs; ++k)
+      {
+        const std::int64_t id = ids[b * springs + k];
+        if (id < 0 || id >= static_cast<std::int64_t>(models_[b]->nframes))
+        {
+          throw py::value_error(
+            "spring_frames: frame id " + std::to_string(id) + " of row " + std::to_string(b)
+            + " is not a frame of its model (it has " + std::to_string(models_[b]->nframes)
+            + ")");
+        }
+      }
+    }
+    const auto * anchors = reinterpret_cast<const double *>(av.data);
+    const auto * gains = reinterpret_cast<const double *>(kv.data);
+    const auto * dampings = reinterpret_cast<const double *>(dv.data);
+    for (std::size_t i = 0; i < 3 * size; ++i)
+    {
+      if (!std::isfinite(anchors[i]))
+      {
+        throw py::value_error("spring_anchor: expected finite values");
+      }
+      if (!(std::isfinite(gains[i]) && gains[i] >= 0.0))
+      {
+        throw py::value_error("spring_stiffness: expected finite values >= 0");
+      }
+      if (!(std::isfinite(dampings[i]) && dampings[i] >= 0.0))
+      {
+        throw py::value_error("spring_damping: expected finite values >= 0");
+      }
+    }
+    const auto * windows = reinterpret_cast<const std::int64_t *>(sv.data);
+    springs_ = springs;
+    spring_frames_.assign(ids, ids + size);
+    spring_anchor_.assign(anchors, anchors + 3 * size);
+    spring_stiffness_.assign(gains, gains + 3 * size);
+    spring_damping_.assign(dampings, dampings + 3 * size);
+    spring_steps_.assign(windows, windows + 2 * springs);
+  }
+
+  /// te += Σ J_sᵀ F_s over the springs acting on plant sub-step `step`, at the state (q, v)
+  /// of row b: F = K ⊙ (p₀ - p(q)) - D ⊙ (J q̇) [N] at the frame's origin in world axes, J
+  /// (3, n) the translation rows of the frame's Jacobian in LOCAL_WORLD_ALIGNED
+  /// (computeFrameJacobian, which places the frame too: p = oMf.translation). The sums run
+  /// in the numpy fallback's order (plant._SpringTorque).
+  void add_springs(
+    std::size_t b,
+    const Model & model,
+    Data & data,
+    const double * q,
+    const double * v,
+    std::int64_t step,
+    double * te,
+    Scratch & s) const
+  {
+    const Eigen::Index n = n_;
+    for (std::size_t k = 0; k < springs_; ++k)
+    {
+      if (step < spring_steps_[2 * k] || step >= spring_steps_[2 * k + 1])
+      {
+        continue;
+      }
+      const std::size_t at = b * springs_ + k;
+      const auto frame = static_cast<pinocchio::FrameIndex>(spring_frames_[at]);
+      std::copy(q, q + n, s.spring_q.data());
+      // computeFrameJacobian writes only the columns of the frame's supporting joints.
+      s.jacobian.setZero();
+      pinocchio::computeFrameJacobian(
+        model, data, s.spring_q, frame, pinocchio::LOCAL_WORLD_ALIGNED, s.jacobian);
+      const auto & position = data.oMf[frame].translation();
+      const double * anchor = spring_anchor_.data() + 3 * at;
+      const double * gain = spring_stiffness_.data() + 3 * at;
+      const double * damping = spring_damping_.data() + 3 * at;
+      double force[3];
+      for (Eigen::Index i = 0; i < 3; ++i)
+      {
+        double rate = s.jacobian(i, 0) * v[0];
+        for (Eigen::Index j = 1; j < n; ++j)
+        {
+          rate = rate + s.jacobian(i, j) * v[j];
+        }
+        force[i] = gain[i] * (anchor[i] - position[i]) - damping[i] * rate;
+      }
+      for (Eigen::Index j = 0; j < n; ++j)
+      {
+        te[j] = te[j]
+                + (s.jacobian(0, j) * force[0] + s.jacobian(1, j) * force[1]
+                   + s.jacobian(2, j) * force[2]);
+      }
+    }
+  }
+
   /// te = u - b ⊙ v - f ⊙ tanh(v / v_s): the joints' viscous damping and (regularised)
   /// Coulomb friction; the friction term only where f ≠ 0, so a frictionless joint's
   /// arithmetic is exactly u - b v.
@@ -726,19 +883,21 @@ private:
   /// continuous-time law at every stage (then z advances with q, v by the same rule).
   template <class Drive>
   void step_row(
+    std::size_t b,
     const Model & model,
     Data & data,
-    std::size_t offset,
     double * q,
     double * v,
     const double * disturbance,
     double h,
     int substeps,
+    std::int64_t first_step,
     bool rk4,
     Scratch & s,
     const Drive & drive) const
   {
     const Eigen::Index n = n_;
+    const std::size_t offset = b * static_cast<std::size_t>(n);
     const double half = 0.5 * h;
     const double sixth = h / 6.0;
     double * u = s.u.data();
@@ -805,6 +964,10 @@ private:
           }
         }
         effective_torque(offset, u, vs, te);
+        if (springs_)
+        {
+          add_springs(b, model, data, q_at, vs, first_step + sub, te, s);
+        }
       };
       input(0, q, v, z, k1);
       if (!rk4)
@@ -875,6 +1038,13 @@ private:
   double friction_velocity_ = 1e-2;  // v_s of tanh(v / v_s) [rad/s]
   bool has_friction_ = false;
   bool saturates_ = false;
+  // The spring-dampers (read_springs): S per row, row-major (B, S[, 3]); windows (S, 2).
+  std::size_t springs_ = 0;
+  std::vector<std::int64_t> spring_frames_;
+  std::vector<double> spring_anchor_;  // p₀ [m], world
+  std::vector<double> spring_stiffness_;  // K [N/m] per world axis
+  std::vector<double> spring_damping_;  // D [N·s/m] per world axis
+  std::vector<std::int64_t> spring_steps_;  // [first, stop) plant sub-steps
   std::vector<Scratch> scratch_;
   std::mutex mutex_;
 };
@@ -1059,6 +1229,7 @@ double pdrbf_plant_step_row(
   const double * disturbance,
   double h,
   std::int64_t substeps,
+  std::int64_t first_step,
   std::int64_t integrator,
   double * applied) noexcept
 {
@@ -1071,7 +1242,7 @@ double pdrbf_plant_step_row(
     }
     return batch->step_one(
       static_cast<std::size_t>(row), q, v, tau, disturbance, h, static_cast<int>(substeps),
-      integrator == kRk4, applied);
+      integrator == kRk4, applied, first_step);
   }
   catch (...)
   {
@@ -1093,6 +1264,7 @@ double pdrbf_plant_step_law_row(
   const double * disturbance,
   double h,
   std::int64_t substeps,
+  std::int64_t first_step,
   std::int64_t integrator,
   StageLaw law,
   void * context) noexcept
@@ -1107,7 +1279,7 @@ double pdrbf_plant_step_law_row(
     const LawAtStages drive{law, context, z, static_cast<std::size_t>(z_size), work};
     return batch->step_law_one(
       static_cast<std::size_t>(row), q, v, drive, disturbance, h, static_cast<int>(substeps),
-      integrator == kRk4);
+      first_step, integrator == kRk4);
   }
   catch (...)
   {
@@ -1210,10 +1382,13 @@ PYBIND11_MODULE(_native, m)
     .def(
       py::init<
         const py::sequence &, const py::object &, int, int, const py::object &,
-        const py::object &, double>(),
+        const py::object &, double, const py::object &, const py::object &, const py::object &,
+        const py::object &, const py::object &>(),
       py::arg("models"), py::arg("damping"), py::arg("threads") = 1, py::arg("min_rows") = 0,
       py::arg("friction") = py::none(), py::arg("effort_limit") = py::none(),
-      py::arg("friction_velocity") = 1e-2)
+      py::arg("friction_velocity") = 1e-2, py::arg("spring_frames") = py::none(),
+      py::arg("spring_anchor") = py::none(), py::arg("spring_stiffness") = py::none(),
+      py::arg("spring_damping") = py::none(), py::arg("spring_steps") = py::none())
     .def_property_readonly("batch", &PlantBatch::batch)
     .def_property_readonly("n", &PlantBatch::n)
     .def_property_readonly("threads", &PlantBatch::threads)
@@ -1223,11 +1398,11 @@ PYBIND11_MODULE(_native, m)
       py::arg("disturbance"), py::arg("h"), py::arg("substeps"), py::arg("integrator"),
       py::arg("alive"), py::arg("speed"),
       py::arg("max_speed") = std::numeric_limits<double>::infinity(),
-      py::arg("applied") = py::none())
+      py::arg("applied") = py::none(), py::arg("first_step") = 0)
     .def("actuate", &PlantBatch::actuate_rows, py::arg("tau"), py::arg("out"))
     .def(
       "accelerations", &PlantBatch::accelerations, py::arg("q"), py::arg("v"), py::arg("tau"),
-      py::arg("alive"), py::arg("out"));
+      py::arg("alive"), py::arg("out"), py::arg("step") = 0);
 
   py::class_<ModelBatch>(m, "ModelBatch")
     .def(

@@ -25,6 +25,11 @@ class PlantBatch:
         friction: np.ndarray | None = None,
         effort_limit: np.ndarray | None = None,
         friction_velocity: float = ...,
+        spring_frames: np.ndarray | None = None,
+        spring_anchor: np.ndarray | None = None,
+        spring_stiffness: np.ndarray | None = None,
+        spring_damping: np.ndarray | None = None,
+        spring_steps: np.ndarray | None = None,
     ) -> None: ...
     @property
     def batch(self) -> int: ...
@@ -47,10 +52,17 @@ class PlantBatch:
         speed: np.ndarray,
         max_speed: float = ...,
         applied: np.ndarray | None = None,
+        first_step: int = 0,
     ) -> int: ...
     def actuate(self, tau: np.ndarray, out: np.ndarray) -> None: ...
     def accelerations(
-        self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, alive: np.ndarray, out: np.ndarray
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        tau: np.ndarray,
+        alive: np.ndarray,
+        out: np.ndarray,
+        step: int = 0,
     ) -> None: ...
 
 class ModelBatch:

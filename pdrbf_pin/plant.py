@@ -11,7 +11,8 @@ order, as :func:`rk4` and :func:`semi_implicit_euler` here. The compiled path sp
 across ``threads`` (contiguous chunks, GIL released); results do not depend on the count.
 
 Plant step (per row, per sub-step s, torque held): u = τ + τ_dist[s] and
-τ_eff(v') = u - b ⊙ v' (viscous damping b [N·m·s/rad]); q̈ = ABA(q, v', τ_eff(v')).
+τ_eff(q', v') = u - b ⊙ v' + Σ J'ᵀF' (viscous damping b [N·m·s/rad]; the spring-dampers of
+:class:`SpringRows` acting on sub-step s, at each stage's state); q̈ = ABA(q', v', τ_eff).
 
 ``PDRBF_NATIVE=0`` in the environment forces the numpy fallback. :func:`native_status` says
 which path is in use, and why.
@@ -29,6 +30,7 @@ import importlib.util
 import math
 import os
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
@@ -41,6 +43,7 @@ __all__ = [
     "NATIVE",
     "ModelBatch",
     "PlantBatch",
+    "SpringRows",
     "native_status",
     "rk4",
     "semi_implicit_euler",
@@ -140,19 +143,116 @@ def _use_native(native: bool | None) -> bool:
 DEFAULT_FRICTION_VELOCITY = 1e-2
 
 
+#: The joint torque of a row at a stage: (u, q, v) ↦ τ_eff [N·m], each ``(n,)``.
+JointTorque = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
 def _plant_slopes(
-    model: pin.Model,
-    data: pin.Data,
-    joint_torque: Callable[[np.ndarray, np.ndarray], np.ndarray],
-    u: np.ndarray,
+    model: pin.Model, data: pin.Data, joint_torque: JointTorque, u: np.ndarray
 ) -> Slopes:
-    """(q, v) ↦ (v, ABA(q, v, joint_torque(u, v)))."""
+    """(q, v) ↦ (v, ABA(q, v, joint_torque(u, q, v)))."""
 
     def slopes(state: State) -> State:
         q, v = state
-        return v, pin.aba(model, data, q, v, joint_torque(u, v))
+        return v, pin.aba(model, data, q, v, joint_torque(u, q, v))
 
     return slopes
+
+
+@dataclass(frozen=True)
+class SpringRows:
+    """S Cartesian spring-dampers on plant frames, per row: on row b, spring s pulls the origin
+    of frame ``frames[b, s]`` toward the world point ``anchor[b, s]`` with the force
+    F = K ⊙ (p₀ - p(q)) - D ⊙ ṗ [N] (world axes; ṗ = J(q)·q̇, J the translation rows of the
+    frame's Jacobian in LOCAL_WORLD_ALIGNED), felt by the joints as τ = Jᵀ·F, at every
+    integrator stage (part of the plant's dynamics, not held). A caller that builds several
+    rows per run repeats a run's rows (``np.repeat`` on axis 0).
+
+    Attributes:
+        frames: Frame ids in each row's model, int64 ``(B, S)``.
+        anchor: p₀ [m], ``(B, S, 3)``.
+        stiffness: K [N/m] per world axis (≥ 0), ``(B, S, 3)``.
+        damping: D [N·s/m] per world axis (≥ 0), ``(B, S, 3)``.
+        steps: Spring s acts on the plant sub-steps j (counted from the run's start, the
+            ``first_step`` of :meth:`PlantBatch.step`) with ``steps[s, 0] <= j < steps[s, 1]``,
+            int64 ``(S, 2)``.
+    """
+
+    frames: np.ndarray
+    anchor: np.ndarray
+    stiffness: np.ndarray
+    damping: np.ndarray
+    steps: np.ndarray
+
+    def __post_init__(self) -> None:
+        frames = np.asarray(self.frames)
+        if frames.ndim != 2 or frames.dtype.kind not in "iu":
+            raise SimulationError(
+                f"expected frame ids of shape (B, S), got {frames.dtype.name} of shape "
+                f"{_shape_text(frames.shape)}",
+                field="springs.frames",
+            )
+        batch, count = frames.shape
+        object.__setattr__(self, "frames", _frozen(frames, np.int64))
+        for name, low in (("anchor", -math.inf), ("stiffness", 0.0), ("damping", 0.0)):
+            values = _frozen(getattr(self, name), np.float64)
+            if values.shape != (batch, count, 3):
+                raise SimulationError(
+                    f"expected shape {_shape_text((batch, count, 3))}, got "
+                    f"{_shape_text(values.shape)}",
+                    field=f"springs.{name}",
+                )
+            if not (np.isfinite(values).all() and np.all(values >= low)):
+                expected = "finite values" if low == -math.inf else "finite values >= 0"
+                raise SimulationError(f"expected {expected}", field=f"springs.{name}")
+            object.__setattr__(self, name, values)
+        steps = _frozen(self.steps, np.int64)
+        if steps.shape != (count, 2):
+            raise SimulationError(
+                f"expected shape {_shape_text((count, 2))}, got {_shape_text(steps.shape)}",
+                field="springs.steps",
+            )
+        object.__setattr__(self, "steps", steps)
+
+    @property
+    def count(self) -> int:
+        """S, the springs per row."""
+        return int(self.frames.shape[1])
+
+
+def _frozen(values: object, dtype: type) -> np.ndarray:
+    """A read-only C-contiguous copy of ``values`` as ``dtype``."""
+    array: np.ndarray = np.array(values, dtype=dtype, order="C")
+    array.setflags(write=False)
+    return array
+
+
+def _spring_torque(
+    model: pin.Model, data: pin.Data, springs: SpringRows, row: int
+) -> Callable[[np.ndarray, np.ndarray, np.ndarray, int], np.ndarray]:
+    """(effort, q, v, step) ↦ effort + Σ Jᵀ·F over the springs of ``row`` acting on plant
+    sub-step ``step``: the arithmetic of ``PlantBatch::add_springs`` in C++, in its order
+    (element-wise, no matrix products: their summation order is BLAS's)."""
+    n = model.nv
+
+    def add(effort: np.ndarray, q: np.ndarray, v: np.ndarray, step: int) -> np.ndarray:
+        for s in range(springs.count):
+            if not springs.steps[s, 0] <= step < springs.steps[s, 1]:
+                continue
+            frame = int(springs.frames[row, s])
+            jacobian = pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL_WORLD_ALIGNED)
+            position = data.oMf[frame].translation
+            rate = jacobian[:3, 0] * v[0]
+            for j in range(1, n):
+                rate = rate + jacobian[:3, j] * v[j]
+            force = springs.stiffness[row, s] * (springs.anchor[row, s] - position)
+            force = force - springs.damping[row, s] * rate
+            effort = effort + (
+                jacobian[0] * force[0] + jacobian[1] * force[1] + jacobian[2] * force[2]
+            )
+        return effort
+
+    return add
 
 
 def _joint_rows(
@@ -253,6 +353,12 @@ def _check_step(h: object, substeps: object, integrator: object) -> None:
     integrator_named(integrator)
 
 
+def _check_first_step(step: object) -> int:
+    if isinstance(step, bool) or not isinstance(step, int | np.integer) or step < 0:
+        raise SimulationError(f"expected a whole number >= 0, got {step!r}", field="first_step")
+    return int(step)
+
+
 def _check_model(model: object, where: str, field: str) -> pin.Model:
     if not isinstance(model, pin.Model):
         raise SimulationError(
@@ -278,10 +384,12 @@ class PlantBatch:
             Results never depend on it or on ``threads``.
         native: ``None``: the compiled extension when :data:`NATIVE`; ``False``: force the
             numpy fallback; ``True``: require the extension (SimulationError if absent).
+        springs: Spring-dampers on plant frames (:class:`SpringRows`, B rows), part of the
+            dynamics at every stage; ``None``: none.
 
     Attributes:
         batch: B. n: joints (``nv``). native: whether the compiled path is used.
-        threads: As given.
+        threads: As given. springs: As given.
     """
 
     def __init__(
@@ -295,6 +403,7 @@ class PlantBatch:
         friction: np.ndarray | None = None,
         effort_limit: np.ndarray | None = None,
         friction_velocity: float = DEFAULT_FRICTION_VELOCITY,
+        springs: SpringRows | None = None,
     ):
         models = [_check_model(model, f"model {i}", "models") for i, model in enumerate(models)]
         if not models:
@@ -345,6 +454,25 @@ class PlantBatch:
             )
         self.friction_velocity = float(friction_velocity)
         self.saturates = bool(np.isfinite(self._limit).any())
+        if springs is not None and springs.count == 0:
+            springs = None
+        if springs is not None:
+            if springs.frames.shape[0] != self.batch:
+                raise SimulationError(
+                    f"expected {self.batch} rows, got {springs.frames.shape[0]}",
+                    field="springs.frames",
+                )
+            for b, model in enumerate(models):
+                bad = springs.frames[b][
+                    (springs.frames[b] < 0) | (springs.frames[b] >= model.nframes)
+                ]
+                if bad.size:
+                    raise SimulationError(
+                        f"frame id {int(bad[0])} of row {b} is not a frame of its model (it has "
+                        f"{model.nframes})",
+                        field="springs.frames",
+                    )
+        self.springs: SpringRows | None = springs
         if self.native:
             from . import _native
 
@@ -357,6 +485,17 @@ class PlantBatch:
                     self._friction,
                     self._limit,
                     self.friction_velocity,
+                    *(
+                        (None,) * 5
+                        if springs is None
+                        else (
+                            springs.frames,
+                            springs.anchor,
+                            springs.stiffness,
+                            springs.damping,
+                            springs.steps,
+                        )
+                    ),
                 )
             except (TypeError, ValueError) as exc:
                 raise SimulationError(str(exc), field="models") from None
@@ -366,6 +505,14 @@ class PlantBatch:
             self._compiled = None
             self._models = [model.copy() for model in models]
             self._datas = [model.createData() for model in self._models]
+        self._springs = (
+            []
+            if springs is None or self.native
+            else [
+                _spring_torque(model, data, springs, b)
+                for b, (model, data) in enumerate(zip(self._models, self._datas, strict=True))
+            ]
+        )
 
     @property
     def damping(self) -> np.ndarray:
@@ -393,6 +540,7 @@ class PlantBatch:
         speed: np.ndarray,
         max_speed: float = math.inf,
         applied: np.ndarray | None = None,
+        first_step: int = 0,
     ) -> int:
         """Advance the alive rows of q, v (B, n) in place by `substeps` plant steps of h [s],
         with the torque tau (B, n) [N·m] held (zero-order hold). disturbance: None or
@@ -404,6 +552,9 @@ class PlantBatch:
         The plant receives tau clipped to the effort limits (if any); ``applied`` (B, n), if
         given, receives that clipped torque for the alive rows. Joint torque in the dynamics:
         u - b ⊙ v - f ⊙ tanh(v / v_s) (viscous damping and regularised Coulomb friction).
+
+        ``first_step``: the run's index of the first of these sub-steps (sub-step s is
+        first_step + s), for the windows of the springs (:class:`SpringRows`).
 
         Returns the number of alive rows whose speed exceeds ``max_speed`` [rad/s] (a
         non-finite state counts, for any finite ``max_speed``)."""
@@ -423,6 +574,7 @@ class PlantBatch:
                     speed,
                     max_speed,
                     applied,
+                    _check_first_step(first_step),
                 )
             except (ValueError, TypeError, RuntimeError) as exc:  # RuntimeError: C++
                 self._check_step_arguments(
@@ -434,6 +586,7 @@ class PlantBatch:
         _check_separate((("q", q), ("v", v), ("speed", speed)), {**arrays, "speed": speed})
         stepper = integrator_named(integrator).step
         h = float(h)
+        first_step = _check_first_step(first_step)
         for b in np.flatnonzero(alive):
             model, data, tau_b = self._models[b], self._datas[b], tau[b]
             if self.saturates or applied is not None:
@@ -443,7 +596,8 @@ class PlantBatch:
             state: State = (q[b], v[b])
             for s in range(substeps):
                 u = tau_b if disturbance is None else tau_b + disturbance[s]
-                state = stepper(_plant_slopes(model, data, self._joint_torque(b), u), state, h)
+                joint_torque = self._joint_torque(b, first_step + s)
+                state = stepper(_plant_slopes(model, data, joint_torque, u), state, h)
             q[b], v[b] = state
             speed[b] = _row_speed(q[b], v[b])
         return int(np.count_nonzero(alive & (speed > max_speed)))
@@ -493,12 +647,19 @@ class PlantBatch:
         return np.minimum(np.maximum(tau, -self._limit[b]), self._limit[b])
 
     def accelerations(
-        self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, alive: np.ndarray, out: np.ndarray
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        tau: np.ndarray,
+        alive: np.ndarray,
+        out: np.ndarray,
+        step: int = 0,
     ) -> None:
-        """out[b] = ABA(model_b, q[b], v[b], tau[b] - damping[b]*v[b]) for alive rows (B, n)."""
+        """out[b] = ABA(model_b, q[b], v[b], τ_eff) for alive rows (B, n), τ_eff the joint
+        torque of :meth:`step` with u = tau[b], the springs as on plant sub-step ``step``."""
         if self._compiled is not None:
             try:
-                self._compiled.accelerations(q, v, tau, alive, out)
+                self._compiled.accelerations(q, v, tau, alive, out, _check_first_step(step))
                 return
             except (ValueError, TypeError, RuntimeError) as exc:  # RuntimeError: C++
                 shape = (self.batch, self.n)
@@ -515,23 +676,26 @@ class PlantBatch:
         _check(alive, "alive", (self.batch,), dtype=_BOOL)
         _check(out, "out", shape, writable=True)
         _check_separate((("out", out),), {"q": q, "v": v, "tau": tau, "alive": alive})
+        step = _check_first_step(step)
         for b in np.flatnonzero(alive):
-            effort = self._joint_torque(b)(tau[b], v[b])
+            effort = self._joint_torque(b, step)(tau[b], q[b], v[b])
             out[b] = pin.aba(self._models[b], self._datas[b], q[b], v[b], effort)
 
-    def _joint_torque(
-        self, row: int | np.integer
-    ) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-        """(u, v) ↦ u - b ⊙ v - f ⊙ tanh(v / v_s) of run ``row`` (the compiled path's order;
-        the friction term only on joints with f ≠ 0)."""
+    def _joint_torque(self, row: int | np.integer, step: int) -> JointTorque:
+        """(u, q, v) ↦ u - b ⊙ v - f ⊙ tanh(v / v_s) + Σ Jᵀ·F of run ``row`` on plant
+        sub-step ``step`` (the compiled path's order; the friction term only on joints with
+        f ≠ 0, the springs only when there are some)."""
         damping, friction = self._damping[row], self._friction[row]
         rubbing = np.flatnonzero(friction)
         scale = self.friction_velocity
+        springs = self._springs[row] if self._springs else None
 
-        def joint_torque(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        def joint_torque(u: np.ndarray, q: np.ndarray, v: np.ndarray) -> np.ndarray:
             effort = u - damping * v
             if rubbing.size:
                 effort[rubbing] -= friction[rubbing] * np.tanh(v[rubbing] / scale)
+            if springs is not None:
+                effort = springs(effort, q, v, step)
             return effort
 
         return joint_torque

@@ -121,6 +121,18 @@ EXAMPLES: dict[str, list[dict[str, Any]]] = {
     "disturbance.sinusoid": [
         {"kind": "sinusoid", "amplitude": [1.0, 0.5], "frequency": 0.5, "phase": 0.0}
     ],
+    "disturbance.spring": [
+        {
+            "kind": "spring",
+            "frame": "tool",
+            "stiffness": 20.0,
+            "damping": 5.0,
+            "anchor": [1.2, 0.0, 1.6],
+            "start": 1.0,
+            "stop": 2.5,
+        },
+        {"kind": "spring", "frame": "tool", "stiffness": [100.0, 0.0, 100.0]},
+    ],
     "controllers.PDConfig": [
         {"type": "pdg", "kp": [49.8072, 18.4379], "kd": [16.0914, 19.6671]},
         {"type": "pd", "label": "PD without gravity", "kp": 60.0, "kd": 8.0},
@@ -364,6 +376,7 @@ def sections(schema: Mapping[str, Any], builtin_only: bool = True) -> list[Secti
         ("disturbance", "none", "NoDisturbanceConfig"),
         ("disturbance", "step", "StepDisturbanceConfig"),
         ("disturbance", "sinusoid", "SinusoidDisturbanceConfig"),
+        ("disturbance", "spring", "SpringDisturbanceConfig"),
     ]
     for table, kind, definition in kinds:
         out.append(
@@ -492,7 +505,9 @@ _GROUPS = {
     "disturbance.none": (
         "disturbance",
         "`[disturbance]`",
-        "Optional: a torque [N·m] added at the plant's joints; `kind` chooses the table.",
+        "Optional: a torque [N·m] added at the plant's joints; `kind` chooses the table. "
+        "Several `[[disturbance]]` tables act together (their torques add), e.g. a spring "
+        "and a step.",
     ),
 }
 

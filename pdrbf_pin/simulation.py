@@ -7,7 +7,9 @@ inside an integrator stage.
 
 Plant. q̈ = ABA(q, q̇, τ + τ_dist - B q̇) of the *plant* model (which may differ from the
 controller's nominal model), integrated by classical RK4 (default) or semi-implicit Euler.
-A disturbance torque is evaluated at the start of each plant sub-step and held over it.
+A time-only disturbance torque is evaluated at the start of each plant sub-step and held over
+it; a spring-damper on a plant frame (:class:`SpringDisturbance`) depends on the state and is
+evaluated with the dynamics at every integrator stage.
 
 Delay. With ``delay_samples = k``, the controller at sample i sees the state measured at
 sample i - k (the initial state before that): a sensor-to-actuator delay of k·T_c.
@@ -40,9 +42,12 @@ from .controllers.base import ContinuousController, Controller
 from .engine.compiled import run_compiled
 from .engine.disturbances import (
     Disturbance,
+    Disturbances,
     FunctionDisturbance,
     SinusoidDisturbance,
+    SpringDisturbance,
     StepDisturbance,
+    spring_rows,
 )
 from .engine.python_loop import run_python
 from .engine.results import RunResult, SimulationResult
@@ -80,11 +85,13 @@ __all__ = [
     "Actuators",
     "DampingPole",
     "Disturbance",
+    "Disturbances",
     "FunctionDisturbance",
     "RunResult",
     "SimulationResult",
     "SimulationSettings",
     "SinusoidDisturbance",
+    "SpringDisturbance",
     "StepDisturbance",
     "damping_pole",
     "field_defaults",
@@ -140,7 +147,8 @@ def simulate(
         settings: Timing, integrator, divergence bound, delay.
         q0, v0: Initial state [rad], [rad/s]: ``(n,)`` shared, or ``(B, n)`` one per run
             (e.g. a round-off ensemble, :mod:`pdrbf_pin.roundoff`); default zero (at rest).
-        disturbance: Torque added at the plant input, shared.
+        disturbance: Torque added at the plant input, shared; a spring-damper's (or a
+            :class:`Disturbances`' springs) act in the plant's dynamics.
         name: Controller label in the result (default ``controller.kind``).
         log: ``"full"`` keeps every signal of every run; ``"metrics"`` keeps only the
             indices, accumulated during the run (memory independent of the duration).
@@ -192,8 +200,9 @@ def simulate(
         sensors = Sensors(sensing, batch, n, settings.control_period, sensing_seeds)
     start_q = initial_state(q0, batch, n, "initial.q")
     start_v = initial_state(v0, batch, n, "initial.v")
+    springs = () if disturbance is None else disturbance.springs
     if not settings.resolved:
-        settings, _ = resolve_plant_step(plants[0], settings, AUTO, actuators, start_q[0])
+        settings, _ = resolve_plant_step(plants[0], settings, AUTO, actuators, start_q[0], springs)
     samples, substeps, h = settings.samples, settings.substeps, settings.step
     count = samples + 1
     times = np.arange(count) * settings.control_period
@@ -214,6 +223,7 @@ def simulate(
         friction=np.array([arm.model.friction for arm in plants]) if actuators.friction else None,
         effort_limit=limits if saturation else None,
         friction_velocity=actuators.friction_velocity,
+        springs=spring_rows(springs, plants, start_q, plant_times),
     )
     controller.start(batch, threads, settings.control_period)
     full = log == "full"

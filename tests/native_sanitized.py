@@ -239,6 +239,51 @@ def test_threads_and_friction_velocity_are_checked(native, paper: ArmModel) -> N
 # --------------------------------------------------------------- PlantBatch: the constructor
 
 
+def test_spring_arrays_are_checked_and_stepped(native, paper: ArmModel) -> None:
+    """The spring-dampers' arrays (plant.SpringRows): every shape and dtype checked, a frame
+    id out of range refused, all five or none; then stepped on two threads, in and out of
+    their window."""
+    batch, n = 130, paper.n
+    tool = paper.model.getFrameId("tool")
+    good = {
+        "spring_frames": np.full((batch, 2), tool, dtype=np.int64),
+        "spring_anchor": np.full((batch, 2, 3), 0.5),
+        "spring_stiffness": np.full((batch, 2, 3), 100.0),
+        "spring_damping": np.full((batch, 2, 3), 2.0),
+        "spring_steps": np.array([[0, 2], [1, 5]], dtype=np.int64),
+    }
+    damping = np.tile(paper.damping, (batch, 1))
+    models = [paper.model] * batch
+    for name, value in good.items():
+        for bad in (value.tolist(), value.astype(np.float32), value[:1].copy(), value.T):
+            with pytest.raises((TypeError, ValueError), match=rf"^{name}: expected"):
+                native.PlantBatch(models, damping, 1, **dict(good, **{name: bad}))
+        others = {key: item for key, item in good.items() if key != name}
+        with pytest.raises(ValueError, match=r"^spring_frames: give the springs' frames"):
+            native.PlantBatch(models, damping, 1, **others)
+    for frame in (-1, paper.model.nframes):
+        frames = good["spring_frames"].copy()
+        frames[-1, 1] = frame
+        with pytest.raises(ValueError, match=rf"^spring_frames: frame id {frame} of row"):
+            native.PlantBatch(models, damping, 1, **dict(good, spring_frames=frames))
+    for name in ("spring_stiffness", "spring_damping"):
+        with pytest.raises(ValueError, match=rf"^{name}: expected finite values >= 0$"):
+            native.PlantBatch(models, damping, 1, **dict(good, **{name: -good[name]}))
+    one, two = (native.PlantBatch(models, damping, threads, **good) for threads in (1, 2))
+    arguments = step_arguments(paper, batch, 5)
+    results = []
+    for plants in (one, two):
+        call = copied(arguments)
+        for first_step in (0, SUBSTEPS, 10 * SUBSTEPS):
+            plants.step(**call, first_step=first_step)
+        results.append(call)
+    for key in ("q", "v", "speed"):
+        np.testing.assert_array_equal(results[0][key], results[1][key])
+    out = np.empty((batch, n))
+    one.accelerations(arguments["q"], arguments["v"], arguments["tau"], arguments["alive"], out, 1)
+    assert np.isfinite(out).all()
+
+
 @pytest.mark.parametrize("name", ["damping", "friction", "effort_limit"])
 def test_constructor_arrays_are_checked(native, paper: ArmModel, name: str) -> None:
     batch, n = 3, paper.n
@@ -839,6 +884,7 @@ def test_entry_points_called_directly(native, arm: ArmModel) -> None:
         ctypes.c_double,
         ctypes.c_int64,
         ctypes.c_int64,
+        ctypes.c_int64,
         _P,
     )(entry["plant_step_row"])
     gravity_row = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int64, _P, _P)(
@@ -848,8 +894,16 @@ def test_entry_points_called_directly(native, arm: ArmModel) -> None:
         entry["inverse_dynamics_row"]
     )
     limits = np.full((rows, n), 2.0)
+    last = arm.model.nframes - 1  # a spring on the last frame, on the sub-steps 1 and 2
     batch = native.PlantBatch(
-        [arm.model] * rows, np.tile(arm.damping, (rows, 1)), effort_limit=limits
+        [arm.model] * rows,
+        np.tile(arm.damping, (rows, 1)),
+        effort_limit=limits,
+        spring_frames=np.full((rows, 1), last, dtype=np.int64),
+        spring_anchor=np.full((rows, 1, 3), 0.2),
+        spring_stiffness=np.full((rows, 1, 3), 50.0),
+        spring_damping=np.full((rows, 1, 3), 1.0),
+        spring_steps=np.array([[1, 3]], dtype=np.int64),
     )
     for use_disturbance, use_applied, rk4 in [
         (True, True, 1),
@@ -872,6 +926,7 @@ def test_entry_points_called_directly(native, arm: ArmModel) -> None:
                 pointer(direct["disturbance"]),
                 direct["h"],
                 SUBSTEPS,
+                0,
                 rk4,
                 pointer(direct["applied"][b]) if use_applied else None,
             )

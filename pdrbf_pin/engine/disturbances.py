@@ -1,24 +1,38 @@
-"""Torque disturbances τ_dist(t) [N·m] added to the controller's torque at the plant input,
-sampled at the start of each plant sub-step and held over it."""
+"""Disturbances at the plant: torques τ_dist(t) [N·m] that depend on time only, added to the
+controller's torque at the plant input, sampled at the start of each plant sub-step and held
+over it; and spring-dampers on plant frames (:class:`SpringDisturbance`), which depend on the
+state and are part of the plant's dynamics, evaluated at every integrator stage. Several act
+together as a :class:`Disturbances` (their torques add)."""
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
-from ..errors import SimulationError
+from ..errors import SimulationError, did_you_mean
+from ..model import ArmModel
+from ..plant import SpringRows
 
 
 class Disturbance(ABC):
-    """A torque τ_dist(t) [N·m] added to the controller's torque at the plant input."""
+    """A disturbance at the plant: its time-only torque τ_dist(t) [N·m] (:meth:`sample`),
+    added to the controller's torque at the plant input, and its state-dependent parts
+    (:attr:`springs`, none by default)."""
 
     @abstractmethod
     def sample(self, times: np.ndarray, n: int) -> np.ndarray:
         """τ_dist at ``times`` ``(T,)``, as ``(T, n)``."""
+
+    @property
+    def springs(self) -> tuple[SpringDisturbance, ...]:
+        """The spring-dampers among its parts (evaluated by the plant at every stage)."""
+        return ()
 
 
 @dataclass(frozen=True)
@@ -80,3 +94,182 @@ class FunctionDisturbance(Disturbance):
                 field="disturbance",
             )
         return values
+
+
+@dataclass(frozen=True)
+class SpringDisturbance(Disturbance):
+    """A Cartesian spring-damper pulling the origin of a plant frame toward a world point:
+    F = K ⊙ (p₀ - p(q)) - D ⊙ ṗ [N] (world axes, ṗ = J(q)·q̇ with J the translation rows of
+    the frame's Jacobian in LOCAL_WORLD_ALIGNED), felt by the joints as τ = Jᵀ·F. Part of the
+    plant's dynamics: evaluated at every integrator stage (:class:`~pdrbf_pin.plant.SpringRows`).
+    Its time-only torque (:meth:`sample`) is zero.
+
+    It acts on the whole plant sub-steps that start at t_j with start ≤ t_j < stop (as a step
+    disturbance at ``start`` is on from the first sub-step at or after it).
+
+    Attributes:
+        frame: A frame of the plant model (a link, joint or URDF frame name).
+        stiffness: K [N/m], one number (every world axis) or three (x, y, z), ≥ 0.
+        damping: D [N·s/m], one number or three, ≥ 0.
+        anchor: p₀ [m] in the world frame, three numbers; ``None``: the frame's position at
+            each run's initial configuration (the spring starts relaxed).
+        start: [s] from when it acts.
+        stop: [s] until when it acts (``None``: the end of the run).
+    """
+
+    frame: str
+    stiffness: float | tuple[float, ...]
+    damping: float | tuple[float, ...] = 0.0
+    anchor: tuple[float, ...] | None = None
+    start: float = 0.0
+    stop: float | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.frame, str) or not self.frame:
+            raise SimulationError(
+                f"expected a frame name, got {self.frame!r}", field="disturbance.frame"
+            )
+        for name in ("stiffness", "damping"):
+            _axes(getattr(self, name), name, low=0.0)
+        if self.anchor is not None:
+            values = np.asarray(self.anchor, dtype=float)
+            if values.shape != (3,) or not np.isfinite(values).all():
+                raise SimulationError(
+                    f"expected 3 finite values (x, y, z) [m], got {_listed(self.anchor)}",
+                    field="disturbance.anchor",
+                )
+        if not math.isfinite(self.start):
+            raise SimulationError(
+                f"expected a finite time, got {self.start!r}", field="disturbance.start"
+            )
+        if self.stop is not None and not self.stop > self.start:
+            raise SimulationError(
+                f"expected a time after start ({self.start:g} s), got {self.stop!r}",
+                field="disturbance.stop",
+            )
+
+    def sample(self, times: np.ndarray, n: int) -> np.ndarray:
+        return np.zeros((times.shape[0], n))
+
+    @property
+    def springs(self) -> tuple[SpringDisturbance, ...]:
+        return (self,)
+
+    def frame_id(self, plant: ArmModel) -> int:
+        """The frame's id in ``plant``'s model (SimulationError naming the closest one)."""
+        names = [frame.name for frame in plant.model.frames]
+        if self.frame not in names:
+            raise SimulationError(
+                f"{plant.name} has no frame {self.frame!r}{did_you_mean(self.frame, names)}",
+                field="disturbance.frame",
+                value=self.frame,
+            )
+        return int(plant.model.getFrameId(self.frame))
+
+    def gains(self) -> tuple[np.ndarray, np.ndarray]:
+        """(K [N/m], D [N·s/m]) per world axis, each ``(3,)``."""
+        return _axes(self.stiffness, "stiffness", 0.0), _axes(self.damping, "damping", 0.0)
+
+    def joint_matrices(self, plant: ArmModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Its joint-space stiffness JᵀKJ [N·m/rad] and damping JᵀDJ [N·m·s/rad] at q,
+        each ``(n, n)`` (the linearisation about a relaxed spring: the term (∂Jᵀ/∂q)·F,
+        zero at F = 0, is left out)."""
+        data = plant.model.createData()
+        jacobian = pin.computeFrameJacobian(
+            plant.model, data, np.asarray(q, dtype=float), self.frame_id(plant),
+            pin.LOCAL_WORLD_ALIGNED,
+        )[:3]  # fmt: skip
+        stiffness, damping = self.gains()
+        return (
+            jacobian.T @ (stiffness[:, None] * jacobian),
+            jacobian.T @ (damping[:, None] * jacobian),
+        )
+
+
+@dataclass(frozen=True)
+class Disturbances(Disturbance):
+    """Several disturbances acting together: their torques add (the time-only ones summed in
+    order; each spring evaluated by the plant).
+
+    Attributes:
+        parts: The disturbances, in the experiment file's order.
+    """
+
+    parts: tuple[Disturbance, ...]
+
+    def sample(self, times: np.ndarray, n: int) -> np.ndarray:
+        total = np.zeros((times.shape[0], n))
+        for part in self.parts:
+            if not isinstance(part, SpringDisturbance):
+                total = total + part.sample(times, n)
+        return total
+
+    @property
+    def springs(self) -> tuple[SpringDisturbance, ...]:
+        return tuple(spring for part in self.parts for spring in part.springs)
+
+
+def spring_rows(
+    springs: Sequence[SpringDisturbance],
+    plants: Sequence[ArmModel],
+    q0: np.ndarray,
+    plant_times: np.ndarray,
+) -> SpringRows | None:
+    """The plant's rows of ``springs`` (``None`` when there are none) for the runs of
+    ``plants`` starting at ``q0`` ``(B, n)``, over the plant sub-steps starting at
+    ``plant_times`` [s] ``(N·m + 1,)``: each spring's window in whole sub-steps, its anchor
+    (default: the frame's position at the run's q0)."""
+    if not springs:
+        return None
+    batch, count = len(plants), len(springs)
+    frames = np.zeros((batch, count), dtype=np.int64)
+    anchor, stiffness, damping = (np.zeros((batch, count, 3)) for _ in range(3))
+    for s, spring in enumerate(springs):
+        gains = spring.gains()
+        for b, plant in enumerate(plants):
+            frames[b, s] = spring.frame_id(plant)
+            stiffness[b, s], damping[b, s] = gains
+            if spring.anchor is not None:
+                anchor[b, s] = spring.anchor
+            else:
+                data = plant.model.createData()
+                pin.framesForwardKinematics(plant.model, data, q0[b])
+                anchor[b, s] = data.oMf[int(frames[b, s])].translation
+    ends = plant_times.shape[0] - 1  # the sub-steps of the run
+    steps = np.array(
+        [
+            (
+                min(int(np.searchsorted(plant_times, spring.start, "left")), ends),
+                ends
+                if spring.stop is None
+                else min(int(np.searchsorted(plant_times, spring.stop, "left")), ends),
+            )
+            for spring in springs
+        ],
+        dtype=np.int64,
+    )
+    return SpringRows(frames, anchor, stiffness, damping, steps)
+
+
+def _axes(value: object, name: str, low: float) -> np.ndarray:
+    """One number (every world axis) or three as ``(3,)`` floats ≥ ``low``."""
+    try:
+        values = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        values = np.array([np.nan])
+    if values.shape == ():
+        values = np.full(3, float(values))
+    if values.shape != (3,):
+        raise SimulationError(
+            f"expected one number or 3 (x, y, z), got {_listed(value)}",
+            field=f"disturbance.{name}",
+        )
+    if not (np.isfinite(values).all() and np.all(values >= low)):
+        raise SimulationError(
+            f"expected finite values >= {low:g}, got {_listed(value)}", field=f"disturbance.{name}"
+        )
+    return values
+
+
+def _listed(value: object) -> object:
+    return list(value) if isinstance(value, tuple | list | np.ndarray) else value

@@ -51,13 +51,15 @@ def _plant_step_row(
     use_disturbance: Any,
     h: Any,
     substeps: Any,
+    first_step: Any,
     integrator: Any,
     applied: Any,
     use_applied: Any,
 ) -> Any:
-    """``pdrbf_plant_step_row``: q, v (n,) of row ``row`` advanced in place; returns the speed
-    (max |q̇|, +inf when not finite). ``disturbance`` (substeps, n) and ``applied`` (n,) are
-    passed only when their flag is true (else a null pointer)."""
+    """``pdrbf_plant_step_row``: q, v (n,) of row ``row`` advanced in place by ``substeps``
+    plant steps, the run's sub-steps ``first_step`` … (the springs' windows); returns the
+    speed (max |q̇|, +inf when not finite). ``disturbance`` (substeps, n) and ``applied`` (n,)
+    are passed only when their flag is true (else a null pointer)."""
     _contiguous_float64(q=q, v=v, tau=tau, disturbance=disturbance, applied=applied)
     signature = types.float64(
         types.int64,
@@ -71,18 +73,19 @@ def _plant_step_row(
         types.float64,
         types.int64,
         types.int64,
+        types.int64,
         applied,
         types.boolean,
     )
 
     def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
         (address, plant_address, row_index, q_v, v_v, tau_v, dist_v, dist_on) = args[:8]
-        h_v, substeps_v, integrator_v, applied_v, applied_on = args[8:]
+        h_v, substeps_v, first_v, integrator_v, applied_v, applied_on = args[8:]
         arrays = sig.args
         null = ir.Constant(_DOUBLE_POINTER, None)
         dist_pointer = builder.select(dist_on, _data(context, builder, arrays[6], dist_v), null)
         applied_pointer = builder.select(
-            applied_on, _data(context, builder, arrays[11], applied_v), null
+            applied_on, _data(context, builder, arrays[12], applied_v), null
         )
         function_type = ir.FunctionType(
             _DOUBLE,
@@ -94,6 +97,7 @@ def _plant_step_row(
                 _DOUBLE_POINTER,
                 _DOUBLE_POINTER,
                 _DOUBLE,
+                _INT64,
                 _INT64,
                 _INT64,
                 _DOUBLE_POINTER,
@@ -111,6 +115,7 @@ def _plant_step_row(
                 dist_pointer,
                 h_v,
                 substeps_v,
+                first_v,
                 integrator_v,
                 applied_pointer,
             ],
@@ -132,6 +137,7 @@ def _plant_step_law_row(
     use_disturbance: Any,
     h: Any,
     substeps: Any,
+    first_step: Any,
     integrator: Any,
     law: Any,
     context: Any,
@@ -139,7 +145,8 @@ def _plant_step_law_row(
     """``pdrbf_plant_step_law_row``: q, v (n,) and a continuous-time law's state z (p,) of row
     ``row`` advanced in place, the law (the cfunc at address ``law``, given the data pointer
     of ``context``, an int64 array) evaluated at every stage; ``work`` (5p,) is its scratch.
-    Returns the speed as :func:`_plant_step_row` (+inf also for a non-finite z)."""
+    ``first_step``: as for :func:`_plant_step_row`. Returns the speed as
+    :func:`_plant_step_row` (+inf also for a non-finite z)."""
     _contiguous_float64(q=q, v=v, z=z, work=work, disturbance=disturbance)
     if not (isinstance(context, types.Array) and context.dtype == types.int64):
         raise TypingError(f"context: expected an int64 array, got {context}")
@@ -157,17 +164,18 @@ def _plant_step_law_row(
         types.int64,
         types.int64,
         types.int64,
+        types.int64,
         context,
     )
 
     def codegen(context_: Any, builder: Any, sig: Any, args: Any) -> Any:
         address, plant_address, row_index, q_v, v_v, z_v, work_v, dist_v, dist_on = args[:9]
-        h_v, substeps_v, integrator_v, law_address, frame_v = args[9:]
+        h_v, substeps_v, first_v, integrator_v, law_address, frame_v = args[9:]
         arrays = sig.args
         null = ir.Constant(_DOUBLE_POINTER, None)
         dist_pointer = builder.select(dist_on, _data(context_, builder, arrays[7], dist_v), null)
         z_struct = cgutils.create_struct_proxy(arrays[5])(context_, builder, value=z_v)
-        frame = cgutils.create_struct_proxy(arrays[13])(context_, builder, value=frame_v)
+        frame = cgutils.create_struct_proxy(arrays[14])(context_, builder, value=frame_v)
         function_type = ir.FunctionType(
             _DOUBLE,
             [
@@ -180,6 +188,7 @@ def _plant_step_law_row(
                 _DOUBLE_POINTER,
                 _DOUBLE_POINTER,
                 _DOUBLE,
+                _INT64,
                 _INT64,
                 _INT64,
                 _POINTER,
@@ -200,6 +209,7 @@ def _plant_step_law_row(
                 dist_pointer,
                 h_v,
                 substeps_v,
+                first_v,
                 integrator_v,
                 builder.inttoptr(law_address, _POINTER),
                 builder.bitcast(frame.data, _POINTER),

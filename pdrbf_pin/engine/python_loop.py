@@ -62,10 +62,14 @@ class _ContinuousPlant:
         self._evaluations = 0  # the slope evaluations of the current step
 
     def _slopes(
-        self, first: int, disturbance: np.ndarray, alive: np.ndarray, x: tuple[np.ndarray, ...]
+        self,
+        step: int,
+        disturbance: np.ndarray,
+        alive: np.ndarray,
+        x: tuple[np.ndarray, ...],
     ) -> tuple[np.ndarray, ...]:
         q, v, z = (np.ascontiguousarray(part) for part in x)
-        row = first + self.integrator.stages[self._evaluations]
+        row = step * len(integrators.STAGE_NODES) + self.integrator.stages[self._evaluations]
         self._evaluations += 1
         q_d, v_d, a_d = (values[row] for values in self.stages)
         tau, z_dot = self.controller.evaluate_batch(q, v, q_d, v_d, a_d, z)
@@ -73,7 +77,7 @@ class _ContinuousPlant:
             tau = self.plant.actuate(np.ascontiguousarray(tau, dtype=float), np.empty_like(q))
         acceleration = np.zeros_like(v)
         effort = np.ascontiguousarray(tau + disturbance)
-        self.plant.accelerations(q, v, effort, alive, acceleration)
+        self.plant.accelerations(q, v, effort, alive, acceleration, step)
         return v, acceleration, z_dot
 
     def advance(
@@ -88,10 +92,9 @@ class _ContinuousPlant:
         """Plant step number ``step`` (k·m + sub): q, q̇ and the controller's z in place;
         ``speed`` out."""
         z = self.controller.batch_state
-        first = step * len(integrators.STAGE_NODES)
         self._evaluations = 0
         new = self.integrator.step(
-            lambda x: self._slopes(first, disturbance, alive, x), (q, v, z), self.h
+            lambda x: self._slopes(step, disturbance, alive, x), (q, v, z), self.h
         )
         for target, value in zip((q, v, z), new, strict=True):
             target[alive] = value[alive]
@@ -177,7 +180,19 @@ def run_python(run: Run) -> None:
                 stepper.advance(k * substeps + sub, q, v, pushed, alive, speed)
             fast = int(np.count_nonzero(alive & (speed > max_speed)))
         else:
-            fast = step(q, v, received, window, h, substeps, integrator, alive, speed, max_speed)
+            fast = step(
+                q,
+                v,
+                received,
+                window,
+                h,
+                substeps,
+                integrator,
+                alive,
+                speed,
+                max_speed,
+                first_step=k * substeps,
+            )
         if fast:  # +inf when the state is not finite
             for b in np.flatnonzero(alive & (speed > max_speed)).tolist():
                 reasons[b] = divergence_reason(float(speed[b]), max_speed)

@@ -1,9 +1,11 @@
 """The plant step for stiff joints: the fastest damping pole of a plant and the step that keeps
-an integrator stable on it (``plant_step = "auto"``)."""
+an integrator stable on it (``plant_step = "auto"``), with the spring-dampers of the plant's
+disturbances (:class:`~pdrbf_pin.engine.disturbances.SpringDisturbance`) when it has some."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -11,6 +13,7 @@ import numpy as np
 from .. import integrators
 from ..errors import SimulationError
 from ..model import ArmModel
+from .disturbances import SpringDisturbance
 from .settings import AUTO, Actuators, SimulationSettings
 
 #: Fraction of that bound an automatic plant step keeps to: the poles move with the
@@ -27,27 +30,42 @@ AUTO_MAX_SUBSTEPS = 100
 class DampingPole:
     """The fastest decay of a plant's joint damping and friction: q̈ ≈ -D(q)⁻¹ B_eff q̇.
 
+    With spring-dampers on plant frames, the plant linearised at rest about a relaxed spring,
+    D q̈ + (B_eff + Σ JᵀD_sJ) q̇ + (Σ JᵀK_sJ) q = 0, has complex poles too: λ is then the
+    largest modulus of its poles (gravity's stiffness and the spring's (∂Jᵀ/∂q)·F left out),
+    and the bound h·λ applied to it keeps h·pole inside the integrator's region (RK4's and
+    semi-implicit Euler's reach as far on the imaginary axis as on the real one).
+
     Attributes:
         rate: λ [1/s], the largest eigenvalue of D(q)⁻¹ B_eff over the checked configurations,
-            with B_eff = diag(b + f / v_s) (friction linearised at rest).
-        joint: Name of the joint that dominates it (largest (D⁻¹)_jj (B_eff)_jj).
+            with B_eff = diag(b + f / v_s) (friction linearised at rest); with springs, the
+            largest modulus of the poles above.
+        joint: Name of the joint that dominates it (largest (D⁻¹)_jj (B_eff)_jj; with
+            springs, the largest position entry of the pole's mode).
+        springs: The frames of the springs included (none: the joints alone).
     """
 
     rate: float
     joint: str
+    springs: tuple[str, ...] = ()
 
 
 def damping_pole(
-    plant: ArmModel, actuators: Actuators | None = None, q0: np.ndarray | None = None
+    plant: ArmModel,
+    actuators: Actuators | None = None,
+    q0: np.ndarray | None = None,
+    springs: Sequence[SpringDisturbance] = (),
 ) -> DampingPole:
-    """The stiffest damping pole of ``plant`` (see :class:`DampingPole`)."""
+    """The stiffest damping pole of ``plant`` (see :class:`DampingPole`), with ``springs``."""
     actuators = actuators or Actuators()
     coefficients = np.array(plant.damping, dtype=float)
     if actuators.friction:
         coefficients = coefficients + np.array(plant.model.friction) / actuators.friction_velocity
+    rng = np.random.default_rng(0)
+    if springs:
+        return _spring_pole(plant, coefficients, q0, springs, rng)
     if not np.any(coefficients):
         return DampingPole(0.0, plant.joint_names[0])
-    rng = np.random.default_rng(0)
     configurations = [np.zeros(plant.n) if q0 is None else np.asarray(q0, float)]
     configurations += [plant.sample_configuration(rng) for _ in range(POLE_CONFIGURATIONS)]
     rate, joint = 0.0, 0
@@ -61,12 +79,44 @@ def damping_pole(
     return DampingPole(rate, plant.joint_names[joint])
 
 
+def _spring_pole(
+    plant: ArmModel,
+    coefficients: np.ndarray,
+    q0: np.ndarray | None,
+    springs: Sequence[SpringDisturbance],
+    rng: np.random.Generator,
+) -> DampingPole:
+    """:class:`DampingPole` of the joints with ``springs``: the largest |pole| of the
+    linearised plant over the checked configurations (q0 and the sampled ones)."""
+    n = plant.n
+    configurations = [np.zeros(n) if q0 is None else np.asarray(q0, float)]
+    configurations += [plant.sample_configuration(rng) for _ in range(POLE_CONFIGURATIONS)]
+    rate, joint = 0.0, 0
+    for q in configurations:
+        stiffness, damping = np.zeros((n, n)), np.diag(coefficients)
+        for spring in springs:
+            spring_stiffness, spring_damping = spring.joint_matrices(plant, q)
+            stiffness, damping = stiffness + spring_stiffness, damping + spring_damping
+        inverse = np.linalg.inv(plant.mass_matrix(q))
+        # x = (q, q̇): ẋ = [[0, I], [-D⁻¹K, -D⁻¹C]] x.
+        system = np.block(
+            [[np.zeros((n, n)), np.eye(n)], [-inverse @ stiffness, -inverse @ damping]]
+        )
+        poles, modes = np.linalg.eig(system)
+        fastest = int(np.argmax(np.abs(poles)))
+        if abs(poles[fastest]) > rate:
+            rate = float(abs(poles[fastest]))
+            joint = int(np.argmax(np.abs(modes[:n, fastest])))
+    return DampingPole(rate, plant.joint_names[joint], tuple(spring.frame for spring in springs))
+
+
 def resolve_plant_step(
     plant: ArmModel,
     settings: SimulationSettings,
     plant_step: float | str | None = AUTO,
     actuators: Actuators | None = None,
     q0: np.ndarray | None = None,
+    springs: Sequence[SpringDisturbance] = (),
 ) -> tuple[SimulationSettings, str]:
     """``settings`` with its plant step ``plant_step`` (default ``"auto"``) resolved, and a
     line saying which and why.
@@ -74,16 +124,22 @@ def resolve_plant_step(
     ``plant_step = "auto"``: the largest h = T_c / m (m whole) with h·λ ≤ AUTO_MARGIN × the
     integrator's bound, λ the plant's stiffest damping pole. A given step (or ``None``: T_c)
     is kept if h·λ is within the bound, else a :class:`SimulationError` names the joint and
-    a step that works, before anything runs.
+    a step that works, before anything runs. ``springs``: the plant's spring-dampers (their
+    poles count, see :class:`DampingPole`).
     """
-    pole = damping_pole(plant, actuators, q0)
+    pole = damping_pole(plant, actuators, q0, springs)
     bound = integrators.integrator(settings.integrator).stability_limit
     period = settings.control_period
-    why = (
-        f"the damping pole of joint {pole.joint!r}, λ = {pole.rate:.3g} 1/s"
-        if pole.rate > 0.0
-        else "no joint damping or friction"
-    )
+    if pole.springs:
+        frames = ", ".join(repr(frame) for frame in pole.springs)
+        why = (
+            f"the pole of joint {pole.joint!r} with the spring-damper on {frames}, "
+            f"|λ| = {pole.rate:.3g} 1/s"
+        )
+    elif pole.rate > 0.0:
+        why = f"the damping pole of joint {pole.joint!r}, λ = {pole.rate:.3g} 1/s"
+    else:
+        why = "no joint damping or friction"
     if plant_step == AUTO:
         substeps = max(1, math.ceil(period * pole.rate / (AUTO_MARGIN * bound)))
         if substeps > AUTO_MAX_SUBSTEPS:

@@ -178,6 +178,13 @@ class _Place:
                 self.annotation = chosen
                 index += 1
                 continue
+            branch = _table_branch(current, part)
+            if branch is not None:  # a table or a list of tables ([[disturbance]]): which
+                if isinstance(part, int) and self.key:
+                    self.key[-1] += f"[{part}]"
+                self.annotation = branch
+                index += 1
+                continue
             options = (
                 [arg for arg in get_args(current) if arg is not type(None)]
                 if get_origin(current) in (Union, types.UnionType)
@@ -193,6 +200,35 @@ class _Place:
             return
 
 
+def _table_branch(annotation: Any, part: int | str) -> Any:
+    """Where ``part`` of a location leads in a field that takes a table or a list of tables
+    (``[disturbance]`` or ``[[disturbance]]``): the union of tables, the list of them, or,
+    from a list and an index, its item; ``None`` elsewhere."""
+    origin = get_origin(annotation)
+    if isinstance(part, int):
+        item = get_args(annotation)[0] if origin is list and get_args(annotation) else None
+        return item if item is not None and _models(item) else None
+    if origin not in (Union, types.UnionType) or not isinstance(part, str):
+        return None
+    for option in map(_strip, get_args(annotation)):
+        if part.startswith("tagged-union[") and _models(option):
+            return option
+        listed = get_origin(option) is list and get_args(option)
+        if part.startswith("list[") and listed and _models(get_args(option)[0]):
+            return option
+    return None
+
+
+def _other_branch(error: Mapping[str, Any]) -> bool:
+    """Whether ``error`` only says that the value is not of the union's other branch (a list
+    given where a table is also accepted, or the reverse)."""
+    last = error["loc"][-1] if error["loc"] else None
+    return isinstance(last, str) and (
+        (error["type"] == "list_type" and last.startswith("list[tagged-union["))
+        or (error["type"] == "model_attributes_type" and last.startswith("tagged-union["))
+    )
+
+
 def explain(
     exc: ValidationError,
     root: type[BaseModel],
@@ -201,6 +237,8 @@ def explain(
 ) -> ConfigError:
     """One :class:`ConfigError` for ``exc`` (raised validating ``raw`` against ``root``)."""
     errors = exc.errors()
+    # A table or a list of tables: the branch the value is not of says nothing about it.
+    errors = [error for error in errors if not _other_branch(error)] or errors
     # An unknown key first: a typo in a required key also reports the key as missing.
     chosen = next(
         (error for error in errors if error["type"] == "extra_forbidden"),

@@ -16,8 +16,8 @@ An experiment file is TOML. Its stable, scriptable contract::
     kind = "step"
     amplitude = [0.5, 0.3]        # [rad], one per joint
     step_time = [0.0, 5.0]        # [s]
-    [disturbance]                 # optional; kind = "none" | "step"
-    kind = "step"
+    [disturbance]                 # optional; kind = "none" | "step" | "sinusoid" | "spring"
+    kind = "step"                 # (or several [[disturbance]] tables: their torques add)
     time = 8.0
     amplitude = [3.0, 3.0]        # [N·m]
     [controllers.pdg]             # one table per controller; the key is its name in output,
@@ -72,8 +72,10 @@ from ..sensing import Sensing
 from ..simulation import (
     Actuators,
     Disturbance,
+    Disturbances,
     SimulationSettings,
     SinusoidDisturbance,
+    SpringDisturbance,
     StepDisturbance,
     field_defaults,
     resolve_plant_step,
@@ -228,6 +230,46 @@ class SinusoidDisturbanceConfig(_Strict):
     phase: Annotated[float, about(unit="rad")] = 0.0
 
 
+class SpringDisturbanceConfig(_Strict):
+    kind: Literal["spring"]
+    frame: Annotated[
+        str, about("the plant frame (link, joint or URDF frame name) whose origin is pulled")
+    ]
+    stiffness: Annotated[
+        Vector | float,
+        about(
+            "K per world axis, one number or three (x, y, z): F = K·(p₀ − p) − D·ṗ, "
+            "τ = JᵀF at every integrator stage",
+            unit="N/m",
+        ),
+    ]
+    damping: Annotated[
+        Vector | float, about("D per world axis, one number or three", unit="N·s/m")
+    ] = 0.0
+    anchor: Annotated[
+        Vector | None,
+        about(
+            "p₀, the world point pulled toward (default: the frame's position at initial.q)",
+            unit="m",
+        ),
+    ] = None
+    start: Annotated[
+        float, about("acts on the plant sub-steps that start at or after this", unit="s")
+    ] = 0.0
+    stop: Annotated[
+        float | None, about("and before this (default: the end of the run)", unit="s")
+    ] = None
+
+
+DisturbanceTable = Annotated[
+    NoDisturbanceConfig
+    | StepDisturbanceConfig
+    | SinusoidDisturbanceConfig
+    | SpringDisturbanceConfig,
+    Field(discriminator="kind"),
+]
+
+
 class ActuatorsConfig(_Strict):
     """``[actuators]``: what the plant's joints do beyond the rigid-body dynamics."""
 
@@ -330,9 +372,11 @@ class ExperimentConfig(_Strict):
         about("the desired trajectory"),
     ]
     disturbance: Annotated[
-        NoDisturbanceConfig | StepDisturbanceConfig | SinusoidDisturbanceConfig,
-        Field(discriminator="kind"),
-        about("a torque added at the plant's joints"),
+        DisturbanceTable | list[DisturbanceTable],
+        about(
+            "a torque added at the plant's joints, or several (`[[disturbance]]` tables: "
+            "their torques add)"
+        ),
     ] = NoDisturbanceConfig()
     # Tables validated by the registry's discriminated union on ``type`` (built-ins and any
     # type registered with :func:`pdrbf_pin.controllers.registry.register`).
@@ -632,12 +676,26 @@ class Experiment:
         )
 
     def disturbance(self) -> Disturbance | None:
+        """The ``[disturbance]`` table, or the sum of the ``[[disturbance]]`` tables (one
+        table of a list: that one), or ``None``."""
+        parts = [part for _, part in self._disturbances()]
+        if not parts:
+            return None
+        return parts[0] if len(parts) == 1 else Disturbances(tuple(parts))
+
+    def _disturbances(self) -> list[tuple[str, Disturbance]]:
+        """Each disturbance of the file (kind "none" left out) with its key prefix
+        (``disturbance``, or ``disturbance[i]`` in a list)."""
         d = self.config.disturbance
-        if isinstance(d, StepDisturbanceConfig):
-            return StepDisturbance(d.time, tuple(d.amplitude))
-        if isinstance(d, SinusoidDisturbanceConfig):
-            return SinusoidDisturbance(tuple(d.amplitude), d.frequency, d.phase)
-        return None
+        tables = [("disturbance", d)] if not isinstance(d, list) else [
+            (f"disturbance[{i}]", table) for i, table in enumerate(d)
+        ]  # fmt: skip
+        parts = []
+        for prefix, table in tables:
+            part = _wrap_part(self.source, prefix, lambda table=table: _disturbance(table))
+            if part is not None:
+                parts.append((prefix, part))
+        return parts
 
     def controller(self, name: str, nominal: ArmModel) -> Controller:
         """Controller ``name``, built on the nominal model (defaults from it where unset).
@@ -702,8 +760,11 @@ class Experiment:
         plant, nominal = self.models(cache)
         reference = self.reference(plant.n)  # checks each per-joint field's count
         disturbance = self.disturbance()
-        if disturbance is not None:
-            _wrap(self.source, "", lambda: disturbance.sample(np.zeros(1), plant.n))
+        for prefix, part in self._disturbances():
+            _wrap_part(self.source, prefix, lambda part=part: part.sample(np.zeros(1), plant.n))
+            for spring in part.springs:
+                _wrap_part(self.source, prefix, lambda spring=spring: spring.frame_id(plant))
+        springs = () if disturbance is None else disturbance.springs
         q0, v0 = self.initial_state(plant.n)
         context = BuildContext(
             q0=np.zeros(plant.n) if q0 is None else q0,
@@ -719,7 +780,7 @@ class Experiment:
             self.source,
             "",
             lambda: resolve_plant_step(
-                plant, settings, self.config.plant_step, actuators, context.q0
+                plant, settings, self.config.plant_step, actuators, context.q0, springs
             ),
         )
         return Setup(
@@ -780,6 +841,24 @@ class Experiment:
 
 def _numbers(value: float | list[float]) -> float | tuple[float, ...]:
     return float(value) if isinstance(value, int | float) else tuple(value)
+
+
+def _disturbance(table: BaseModel) -> Disturbance | None:
+    """The disturbance of one ``[disturbance]`` table (``None`` for kind "none")."""
+    if isinstance(table, StepDisturbanceConfig):
+        return StepDisturbance(table.time, tuple(table.amplitude))
+    if isinstance(table, SinusoidDisturbanceConfig):
+        return SinusoidDisturbance(tuple(table.amplitude), table.frequency, table.phase)
+    if isinstance(table, SpringDisturbanceConfig):
+        return SpringDisturbance(
+            table.frame,
+            _numbers(table.stiffness),
+            _numbers(table.damping),
+            None if table.anchor is None else tuple(table.anchor),
+            table.start,
+            table.stop,
+        )
+    return None
 
 
 #: Reference samples over the run used by defaults that look at the reference.
@@ -873,3 +952,18 @@ def _wrap(source: Path | None, prefix: str, build: Any) -> Any:
             raise error(str(exc), source=source, field=prefix or None, value=exc.value) from exc
         field = ".".join(part for part in (prefix, exc.field or "") if part) or None
         raise error(exc.message, source=source, field=field, value=exc.value) from exc
+
+
+def _wrap_part(source: Path | None, prefix: str, build: Any) -> Any:
+    """:func:`_wrap` for one disturbance table: the engine names its keys ``disturbance.KEY``,
+    which in a list of tables is ``disturbance[i].KEY`` (``prefix``)."""
+
+    def renamed() -> Any:
+        try:
+            return build()
+        except PdrbfError as exc:
+            if exc.field is not None and exc.field.split(".")[0] == "disturbance":
+                exc.field = prefix + exc.field.removeprefix("disturbance")
+            raise
+
+    return _wrap(source, "", renamed)
