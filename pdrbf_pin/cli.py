@@ -182,6 +182,17 @@ def _strict_option(function: F) -> F:
     )(function)
 
 
+def _setup_checks(setup: Any) -> list[Any]:
+    """The warnings of ``setup`` before it runs (:func:`~pdrbf_pin.run_warnings.setup_warnings`),
+    and a ``pdrbf: note:`` line for each note of its reference (a Cartesian path's IK
+    residual)."""
+    from .run_warnings import setup_warnings
+
+    for line in setup.reference.notes():
+        click.echo(f"pdrbf: note: {line}", err=True)
+    return setup_warnings(setup)
+
+
 def _warn(warnings: list[Any], strict: bool, *, ran: bool) -> None:
     """One ``pdrbf: warning:`` line on stderr per warning; under ``--strict`` any warning is
     an error (exit 2) raised before anything is written (``ran``: the runs are done)."""
@@ -439,12 +450,11 @@ def sweep_delay(
 ) -> None:
     """For each controller of FILE, the largest sensor-to-actuator delay it tolerates."""
     from .experiments import Experiment
-    from .run_warnings import setup_warnings
     from .sweeps import delay_sweep, save_delay_sweep
 
     setup = _selected(Experiment.load(file, overrides), controllers).build()
     target = _check_out(out or Path("results") / f"{setup.name}_delay", force)
-    warnings = setup_warnings(setup)
+    warnings = _setup_checks(setup)
     _warn(warnings, strict, ran=False)
     with _executor(jobs, dask, default_jobs=2) as executor:
         sweep = delay_sweep(
@@ -509,7 +519,6 @@ def sweep_montecarlo(
     """Every controller of FILE on COUNT plants with all parameters perturbed by ±P."""
     from .executors import make_executor
     from .experiments import Experiment
-    from .run_warnings import setup_warnings
     from .sweeps import check_montecarlo_target, montecarlo, montecarlo_markdown
 
     setup = _selected(Experiment.load(file, overrides), controllers).build()
@@ -526,7 +535,7 @@ def sweep_montecarlo(
             resume=resume,
             force=force,
         )
-    _warn(setup_warnings(setup), strict, ran=False)
+    _warn(_setup_checks(setup), strict, ran=False)
     _note_engine()
     with make_executor(jobs, dask) as executor:
         click.echo(
@@ -619,7 +628,7 @@ def tune_command(
         run_experiment,
         save_run,
     )
-    from .run_warnings import run_warnings, setup_warnings, tuning_warnings
+    from .run_warnings import run_warnings, tuning_warnings
     from .tuning import plan, search_centre, tune
 
     setup = _selected(Experiment.load(file, overrides), controllers).build()
@@ -630,7 +639,7 @@ def tune_command(
         centre = search_centre(setup, name, names)
         population, generations = plan(budget, sum(len(v) for v in centre.values()))
         budget_warnings = tuning_warnings(name, budget, centre, spread, population, generations)
-        _warn(setup_warnings(setup) + budget_warnings, strict, ran=False)
+        _warn(_setup_checks(setup) + budget_warnings, strict, ran=False)
     bar = _progress(max(budget, 1), "runs")
     _note_engine()
     with make_executor(jobs, dask) as executor, bar:
@@ -833,7 +842,7 @@ def run_command(
         save_run,
     )
     from .roundoff import ensemble_summary, ensemble_tasks, run_ensemble_task, verdict
-    from .run_warnings import run_warnings, setup_warnings
+    from .run_warnings import run_warnings
 
     loaded = _selected(Experiment.load(file, overrides), controllers)
     for line in imports(loaded.config.controllers):  # a user's class: its code runs
@@ -845,7 +854,7 @@ def run_command(
         raise ConfigError(
             "a round-off ensemble needs at least 2 runs (0: off), got 1", field="roundoff"
         )
-    warnings = setup_warnings(setup)
+    warnings = _setup_checks(setup)
     _warn(warnings, strict, ran=False)
     tasks = ensemble_tasks(setup, members=roundoff) if roundoff else []
     with _executor(jobs, dask, default_jobs=1) as executor:
@@ -998,9 +1007,7 @@ def fit_steps_command(file: str, aggregation: str, as_json: bool) -> None:
     _note_engine()
     from dataclasses import asdict
 
-    import numpy as np
-
-    from .experiments import Experiment
+    from .experiments import Experiment, step_amplitudes
     from .reproduction import (
         AMPLITUDE_DECIMALS,
         fit_step_amplitudes,
@@ -1018,7 +1025,7 @@ def fit_steps_command(file: str, aggregation: str, as_json: bool) -> None:
         click.echo(json.dumps(payload, indent=2))
         return
     digits = AMPLITUDE_DECIMALS
-    amplitudes = np.atleast_1d(np.asarray(setup.config.reference.amplitude, dtype=float))
+    amplitudes = step_amplitudes(setup.config)
     current = ", ".join(f"{a:.{digits}f}" for a in amplitudes)
     for fit in fits:
         amplitude = ", ".join(f"{a:.{digits}f}" for a in fit.amplitude)

@@ -17,7 +17,7 @@ import numpy as np
 
 from .agreement import FLAG_THRESHOLD, closest_variant
 from .controllers.pd import PDController
-from .experiments import ControllerRun, Setup
+from .experiments import ControllerRun, Setup, step_amplitudes
 from .metrics import integral_indices, weight_norm
 from .names import label
 from .references import SinusoidReference
@@ -164,7 +164,7 @@ def step_reason(result: Reproduction) -> list[str]:
     setup = result.setups.get("step")
     if setup is None or not math.isfinite(fit.get("rms_log", math.inf)):
         return []
-    amplitude = np.atleast_1d(np.asarray(setup.config.reference.amplitude, dtype=float))
+    amplitude = step_amplitudes(setup.config)
     return [
         f"The step amplitudes ({_vector(amplitude, 4)} rad, not printed in the paper) are "
         f"fitted to the PD+G row (RMS log-residual {_g(fit['rms_log'], 2)}), so its indices "

@@ -130,3 +130,85 @@ def limit_report(run: RunResult, plant: ArmModel) -> LimitReport:
             if item is not None:
                 velocity.append(item)
     return LimitReport(run.tau_applied is not None, effort, position, velocity)
+
+
+@dataclass(frozen=True)
+class ReferenceDemand:
+    """The worst instant at which a desired trajectory asks a joint for more than a limit.
+
+    Attributes:
+        joint: Joint name.
+        quantity: ``"position"`` [rad], ``"velocity"`` [rad/s] or ``"torque"`` [N·m].
+        value: What the reference needs there (signed for a position, else |value|).
+        time_s: When [s].
+        limit: The speed or effort limit; for a position, the range's upper end.
+        lower: For a position, the range's lower end; else ``None``.
+    """
+
+    joint: str
+    quantity: str
+    value: float
+    time_s: float
+    limit: float
+    lower: float | None = None
+
+    def line(self) -> str:
+        """``reference needs 351 N·m at joint 'shoulder_lift' at t = 1.20 s; its limit is
+        150 N·m``."""
+        where = f"at joint {self.joint!r} at t = {self.time_s:.2f} s"
+        if self.lower is not None:
+            return (
+                f"reference needs {self.value:.3g} rad {where}; its range is "
+                f"[{self.lower:.3g}, {self.limit:.3g}] rad"
+            )
+        unit = "rad/s" if self.quantity == "velocity" else "N·m"
+        return (
+            f"reference needs {self.value:.3g} {unit} {where}; its limit is {self.limit:g} {unit}"
+        )
+
+
+def reference_demands(
+    times: np.ndarray,
+    trajectory: tuple[np.ndarray, np.ndarray, np.ndarray],
+    plant: ArmModel,
+    nominal: ArmModel,
+    effort_limits: np.ndarray,
+) -> list[ReferenceDemand]:
+    """What the desired trajectory (q_d, q̇_d, q̈_d), each ``(T, n)`` at ``times`` ``(T,)``
+    [s], needs beyond the plant URDF's position range and speed limits and beyond
+    ``effort_limits`` [N·m] ``(n,)`` (+inf: none): the torque is the nominal model's inverse
+    dynamics, RNEA + B q̇ (:meth:`ArmModel.inverse_dynamics`). One item per violated joint
+    and quantity, at its worst instant: positions, then speeds, then torques, each in joint
+    order."""
+    q_d, v_d, a_d = trajectory
+    names = plant.joint_names
+    out: list[ReferenceDemand] = []
+    lower, upper = plant.lower_limits, plant.upper_limits
+    for j, name in enumerate(names):
+        if np.isfinite(lower[j]) and np.isfinite(upper[j]) and upper[j] > lower[j]:
+            beyond = np.maximum(q_d[:, j] - upper[j], lower[j] - q_d[:, j])
+            worst = int(np.argmax(beyond))
+            if beyond[worst] > 0.0:
+                out.append(
+                    ReferenceDemand(
+                        name, "position", float(q_d[worst, j]), float(times[worst]),
+                        float(upper[j]), float(lower[j]),
+                    )
+                )  # fmt: skip
+    torque = np.array(
+        [nominal.inverse_dynamics(*sample) for sample in zip(q_d, v_d, a_d, strict=True)]
+    )
+    speeds = np.array(plant.model.velocityLimit, dtype=float)
+    for quantity, values, limits in (("velocity", v_d, speeds), ("torque", torque, effort_limits)):
+        for j, name in enumerate(names):
+            limit = float(limits[j])
+            if not (np.isfinite(limit) and limit > 0.0):
+                continue
+            worst = int(np.argmax(np.abs(values[:, j])))
+            if abs(values[worst, j]) > limit:
+                out.append(
+                    ReferenceDemand(
+                        name, quantity, float(abs(values[worst, j])), float(times[worst]), limit
+                    )
+                )
+    return out

@@ -9,6 +9,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -47,6 +48,24 @@ class Reference(ABC):
     def step_instants(self) -> np.ndarray:
         """Per joint, the instant [s] its step starts (NaN where the reference has none)."""
         return np.full(self.n, np.nan)
+
+    def describe(self) -> dict[str, Any]:
+        """What the reference is, for a run's metadata: ``{"kind": ...}`` and how it was
+        made. A reference written in Python is ``kind = "python"`` with its qualified name
+        (never one of the file's kinds)."""
+        return {"kind": "python", "function": qualified_name(type(self))}
+
+    def notes(self) -> list[str]:
+        """What a user should know about how the reference was made (one line each; the
+        command line prints them as notes)."""
+        return []
+
+
+def qualified_name(item: object) -> str:
+    """``module.qualname`` of a function or class (``repr`` of anything else)."""
+    name = getattr(item, "__qualname__", None)
+    module = getattr(item, "__module__", None)
+    return f"{module}.{name}" if name and module else repr(item)
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,6 +108,9 @@ class StepReference(Reference):
 
     def step_instants(self) -> np.ndarray:
         return self.step_time.copy()
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "step"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,6 +160,9 @@ class SinusoidReference(Reference):
         a = -self.amplitude * omega**2 * sine
         return q, v, a
 
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "sinusoid"}
+
 
 @dataclass(frozen=True, eq=False)
 class FunctionReference(Reference):
@@ -160,6 +185,9 @@ class FunctionReference(Reference):
             if np.shape(array) != shape:
                 raise ConfigError(f"{name} has shape {np.shape(array)}, expected {shape}")
         return np.asarray(q, float), np.asarray(v, float), np.asarray(a, float)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "python", "function": qualified_name(self.function)}
 
 
 def check_derivatives(reference: Reference, times: np.ndarray, step: float = 1e-6) -> float:

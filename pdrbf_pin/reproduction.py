@@ -35,6 +35,7 @@ from .experiments import (
     run_controller,
     run_experiments,
     save_run,
+    step_amplitudes,
 )
 from .metrics import Metrics, aggregate_indices
 from .model import ArmModel
@@ -358,8 +359,9 @@ def step_residual(
 ) -> dict[str, float]:
     """:func:`table4_residual` of one run of ``controller`` at ``amplitude`` [rad] (default:
     the setup's own) under ``aggregation`` (default: the setup's)."""
-    reference = setup.config.reference
-    chosen = np.asarray(reference.amplitude if amplitude is None else amplitude, dtype=float)
+    chosen = np.asarray(
+        step_amplitudes(setup.config) if amplitude is None else amplitude, dtype=float
+    )
     trial = _amplitude_setup(setup, chosen, aggregation or setup.config.aggregation)
     return table4_residual(run_controller(trial, controller).metrics, controller)
 
@@ -1045,7 +1047,7 @@ def _fit_section(result: Reproduction, experiments: dict[str, Experiment]) -> li
             ": no residual.",
             "",
         ]
-    amplitude = _vec(np.atleast_1d(experiments["step"].config.reference.amplitude))
+    amplitude = _vec(step_amplitudes(experiments["step"].config))
     return [
         "## Step amplitudes (fit to Table 4, PD+G row only)",
         "",

@@ -12,6 +12,10 @@ written) under ``--strict``. The kinds, :data:`KINDS`:
 * ``friction-off``: the plant's URDF gives ``<dynamics friction>``, which is not simulated.
 * ``after-end``: a step or an event is timed at or after the end of the run.
 * ``tuning-budget``: a tuning budget too small for :data:`TUNING_GENERATIONS` generations.
+* ``reference-limit``: the desired trajectory itself needs more than a joint's URDF range,
+  speed limit or effort limit (its torque: the nominal model's inverse dynamics), checked
+  at the control instants before anything runs; one line per joint and quantity, at its
+  worst instant.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ KINDS: dict[str, str] = {
     "friction-off": "the plant's URDF friction is not simulated",
     "after-end": "a step or event is timed at or after the end of the run",
     "tuning-budget": "the tuning budget allows too few generations",
+    "reference-limit": "the reference needs more than a joint's range, speed or effort limit",
 }
 #: Generations of differential evolution a tuning protocol should run at least: below it, a
 #: search is little more than its random first population (``tuning-budget``).
@@ -64,10 +69,11 @@ class RunWarning:
 
 def setup_warnings(setup: Setup) -> list[RunWarning]:
     """What is wrong with ``setup`` before anything runs: the start outside the joint range,
-    URDF friction that is not simulated, steps or events after the end."""
+    URDF friction that is not simulated, steps or events after the end, a reference beyond
+    the limits (:func:`reference_warnings`)."""
     config = setup.config
     plant = setup.plant
-    warnings: list[RunWarning] = []
+    warnings: list[RunWarning] = reference_warnings(setup)
     q0 = np.zeros(plant.n) if setup.q0 is None else setup.q0  # no initial.q: at q = 0
     lower, upper = plant.lower_limits, plant.upper_limits
     outside = [
@@ -112,6 +118,24 @@ def setup_warnings(setup: Setup) -> list[RunWarning]:
             )
         )
     return warnings
+
+
+def reference_warnings(setup: Setup) -> list[RunWarning]:
+    """``reference-limit``: one warning per joint and quantity (position, speed, torque)
+    that the reference needs beyond the plant's URDF limits or the effort limits the run
+    uses (``[actuators]``), at the control instants
+    (:func:`pdrbf_pin.limits.reference_demands`)."""
+    from .limits import reference_demands
+
+    times = setup.settings.control_instants
+    demands = reference_demands(
+        times,
+        setup.reference.evaluate(times),
+        setup.plant,
+        setup.nominal,
+        setup.actuators.limits(setup.plant),
+    )
+    return [RunWarning("reference-limit", demand.line()) for demand in demands]
 
 
 def _worst(items: Sequence[LimitViolation], key: str) -> LimitViolation:

@@ -116,6 +116,49 @@ EXAMPLES: dict[str, list[dict[str, Any]]] = {
         },
         {"kind": "sinusoid", "amplitude": 0.3, "frequency": 0.5, "offset": "initial"},
     ],
+    "reference.waypoints": [
+        {
+            "kind": "waypoints",
+            "times": [0.5, 1.5, 2.5],
+            "positions": [[0.0, 0.0], [0.8, -0.5], [0.3, 0.4]],
+            "velocities": [[0.0, 0.0], [0.2, 0.0], [0.0, 0.0]],
+            "interpolation": "quintic",
+        },
+        {
+            "kind": "waypoints",
+            "times": [0.0, 1.0, 2.0],
+            "positions": [[0.0, 0.0], [0.8, -0.5], [0.3, 0.4]],
+            "interpolation": "cubic-spline",
+            "boundary": "clamped",
+        },
+    ],
+    "reference.csv": [
+        {"kind": "csv", "file": "recorded.csv", "units": "deg", "smoothing": 0.001},
+        # as a results directory's experiment.toml names its copy (or a Python reference's
+        # samples)
+        {
+            "kind": "csv",
+            "file": "inputs/reference.csv",
+            "sha256": "a8777ee5fa18c3bca4b605d681f779641f4f8c6393752cd469b747b5696df65d",
+        },
+    ],
+    "reference.cartesian": [
+        {
+            "kind": "cartesian",
+            "frame": "tool",
+            "times": [0.0, 1.0, 2.0],
+            "positions": [[1.2, 0.0, 0.8], [0.5, 0.0, 1.5], [1.5, 0.0, -0.5]],
+            "tolerance": 0.001,
+            "ik_step": 0.01,
+        },
+        {
+            "kind": "cartesian",
+            "frame": "tool0",
+            "times": [0.0, 2.0],
+            "positions": [[0.6, 0.1, 0.3], [0.6, 0.2, 0.45]],
+            "orientations": [[3.14, 0.0, -1.57], [3.14, 0.0, -1.27]],
+        },
+    ],
     "disturbance.none": [{"kind": "none"}],
     "disturbance.step": [{"kind": "step", "time": 8.0, "amplitude": [3.0, 3.0]}],
     "disturbance.sinusoid": [
@@ -361,6 +404,9 @@ def sections(schema: Mapping[str, Any], builtin_only: bool = True) -> list[Secti
     kinds = [
         ("reference", "step", "StepReferenceConfig"),
         ("reference", "sinusoid", "SinusoidReferenceConfig"),
+        ("reference", "waypoints", "WaypointsReferenceConfig"),
+        ("reference", "csv", "CsvReferenceConfig"),
+        ("reference", "cartesian", "CartesianReferenceConfig"),
         ("disturbance", "none", "NoDisturbanceConfig"),
         ("disturbance", "step", "StepDisturbanceConfig"),
         ("disturbance", "sinusoid", "SinusoidDisturbanceConfig"),

@@ -196,7 +196,7 @@ def simulate(
         settings, _ = resolve_plant_step(plants[0], settings, AUTO, actuators, start_q[0])
     samples, substeps, h = settings.samples, settings.substeps, settings.step
     count = samples + 1
-    times = np.arange(count) * settings.control_period
+    times = settings.control_instants
     q_d, v_d, a_d = reference.evaluate(times)
     plant_times = np.arange(samples * substeps + 1) * h
     if disturbance is not None:

@@ -106,6 +106,12 @@ class SimulationSettings:
         """Control periods in the run, N (the log holds N + 1 samples)."""
         return round(self.duration / self.control_period)
 
+    @property
+    def control_instants(self) -> np.ndarray:
+        """The controller's sample instants t_k = k·T_c [s], k = 0 … N, ``(N + 1,)``: where
+        a run tabulates its reference."""
+        return np.arange(self.samples + 1) * self.control_period
+
 
 @dataclass(frozen=True)
 class Actuators:

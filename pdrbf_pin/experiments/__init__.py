@@ -11,6 +11,8 @@ from ..controllers.pd import PDConfig
 from ..controllers.rbf import RBFNNConfig, expected_error_scale
 from .config import (
     DEFAULT_SAMPLES,
+    CartesianReferenceConfig,
+    CsvReferenceConfig,
     Experiment,
     ExperimentConfig,
     InitialConfig,
@@ -21,10 +23,12 @@ from .config import (
     SinusoidReferenceConfig,
     StepDisturbanceConfig,
     StepReferenceConfig,
+    WaypointsReferenceConfig,
     apply_override,
     as_setup,
     parse_value,
     perturbed_arm,
+    step_amplitudes,
 )
 from .portable import PortableExperiment
 from .results import (
@@ -50,9 +54,11 @@ from .runner import (
 
 __all__ = [
     "DEFAULT_SAMPLES",
+    "CartesianReferenceConfig",
     "ComputedTorqueConfig",
     "ControllerRun",
     "ControllerTask",
+    "CsvReferenceConfig",
     "Experiment",
     "ExperimentConfig",
     "ExperimentRun",
@@ -68,6 +74,7 @@ __all__ = [
     "SinusoidReferenceConfig",
     "StepDisturbanceConfig",
     "StepReferenceConfig",
+    "WaypointsReferenceConfig",
     "apply_override",
     "as_setup",
     "batch_metrics",
@@ -86,4 +93,5 @@ __all__ = [
     "run_summary_markdown",
     "run_task",
     "save_run",
+    "step_amplitudes",
 ]

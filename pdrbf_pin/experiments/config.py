@@ -12,7 +12,8 @@ An experiment file is TOML. Its stable, scriptable contract::
     urdf = "../../urdf/arm2dof.urdf"
     [initial]                     # optional; default at rest at q = 0
     q = [0.0, 0.0]
-    [reference]                   # kind = "step" | "sinusoid"
+    [reference]                   # kind = "step" | "sinusoid" | "waypoints" | "csv" |
+                                  #        "cartesian"
     kind = "step"
     amplitude = [0.5, 0.3]        # [rad], one per joint
     step_time = [0.0, 5.0]        # [s]
@@ -77,6 +78,12 @@ from ..simulation import (
     StepDisturbance,
     field_defaults,
     resolve_plant_step,
+)
+from ..trajectories import (
+    cartesian_reference,
+    read_samples,
+    sample_reference,
+    waypoint_reference,
 )
 from ..urdf_tools import Perturbation
 from ._messages import did_you_mean, explain
@@ -209,6 +216,97 @@ class SinusoidReferenceConfig(_Strict):
     ] = None
 
 
+class WaypointsReferenceConfig(_Strict):
+    """Joint waypoints; q_d holds the first waypoint before its time and the last after."""
+
+    kind: Literal["waypoints"]
+    times: Annotated[Vector, about("the waypoints' instants, strictly increasing", unit="s")]
+    positions: Annotated[list[Vector], about("one row per time, one value per joint", unit="rad")]
+    velocities: Annotated[
+        list[Vector] | None,
+        about(
+            'for "quintic": one row per time (default: at rest at every waypoint)', unit="rad/s"
+        ),
+    ] = None
+    interpolation: Annotated[
+        Literal["quintic", "cubic-spline"],
+        about(
+            '"quintic": per segment the quintic through the positions and velocities with zero '
+            'accelerations at the waypoints (jtraj per segment); "cubic-spline": one cubic '
+            "spline through every waypoint"
+        ),
+    ] = "quintic"
+    boundary: Annotated[
+        Literal["clamped", "natural", "not-a-knot"],
+        about(
+            'the cubic spline\'s end conditions: "clamped" zero velocities, "natural" zero '
+            'accelerations, "not-a-knot" a continuous third derivative at the second and '
+            "last-but-one waypoints"
+        ),
+    ] = "clamped"
+
+
+class CsvReferenceConfig(_Strict):
+    """Samples in a CSV file: a header row naming the columns `t`, `q1`..`qn` (or the joint
+    names) and optionally `qd1`..`qdn`, `qdd1`..`qddn`, a unit in brackets allowed (`t [s]`,
+    `q1 [deg]`, `qd1 [deg/s]`); then one row per instant, times strictly increasing. With
+    velocities, a Hermite spline through the file's derivatives; positions only, a cubic
+    spline (`smoothing` = 0) or a smoothing spline. Held before the first and after the last
+    row."""
+
+    kind: Literal["csv"]
+    file: Annotated[str, about("the CSV file (relative to the experiment file)")]
+    units: Annotated[
+        Literal["rad", "deg"], about("the angles' unit where the header gives none")
+    ] = "rad"
+    smoothing: Annotated[
+        float,
+        about(
+            "positions only: 0 interpolates every sample; λ > 0 a cubic smoothing spline "
+            "minimising Σ residual² + λ ∫ q̈² dt",
+            unit="s³",
+        ),
+    ] = 0.0
+    boundary: Annotated[
+        Literal["clamped", "natural", "not-a-knot"],
+        about("the interpolating spline's end conditions (as for waypoints)"),
+    ] = "not-a-knot"
+    sha256: Annotated[
+        str | None, about("the file's SHA-256 (hex), as a results directory records it")
+    ] = None
+
+
+class CartesianReferenceConfig(_Strict):
+    """An end-effector path made a joint reference by the nominal model's kinematics:
+    straight lines between the waypoints travelled with minimum jerk, damped-least-squares
+    IK every `ik_step` (from `initial.q`), clamped to the joint limits, splined."""
+
+    kind: Literal["cartesian"]
+    frame: Annotated[str, about("a frame of the nominal model (a link or joint name)")]
+    times: Annotated[Vector, about("the waypoints' instants, strictly increasing", unit="s")]
+    positions: Annotated[
+        list[Vector], about("the frame origin's waypoints in the world frame, [x, y, z]", unit="m")
+    ]
+    orientations: Annotated[
+        list[Vector] | None,
+        about(
+            "the frame's orientation at each waypoint, [roll, pitch, yaw] as in URDF "
+            "(R = Rz·Ry·Rx); default: position only",
+            unit="rad",
+        ),
+    ] = None
+    tolerance: Annotated[
+        float, about("a waypoint farther than this from its IK solution is an error", unit="m")
+    ] = 1e-3
+    orientation_tolerance: Annotated[float, about("the same for the orientation", unit="rad")] = (
+        1e-3
+    )
+    ik_step: Annotated[float, about("the largest time between IK samples", unit="s")] = 0.01
+    damping: Annotated[float, about("λ of the damped least squares (J Jᵀ + λ² I)", unit="m")] = (
+        1e-2
+    )
+
+
 class NoDisturbanceConfig(_Strict):
     kind: Literal["none"] = "none"
 
@@ -325,7 +423,11 @@ class ExperimentConfig(_Strict):
         SensingConfig, about("what the controllers measure (default: the true state)")
     ] = SensingConfig()
     reference: Annotated[
-        StepReferenceConfig | SinusoidReferenceConfig,
+        StepReferenceConfig
+        | SinusoidReferenceConfig
+        | WaypointsReferenceConfig
+        | CsvReferenceConfig
+        | CartesianReferenceConfig,
         Field(discriminator="kind"),
         about("the desired trajectory"),
     ]
@@ -395,6 +497,9 @@ def apply_override(raw: dict[str, Any], assignment: str) -> None:
     value = parse_value(text.strip())
     if parts[-1] == "urdf" and isinstance(value, str):
         value = str(Path(value).resolve())
+    if parts == ["reference", "file"] and isinstance(value, str):
+        value = str(Path(value).resolve())
+        node.pop("sha256", None)
     if parts[-1] == "package_dirs" and isinstance(value, list):
         value = [str(Path(item).resolve()) if isinstance(item, str) else item for item in value]
     if parts[0] == "controllers" and parts[-1] == "class":  # a custom class's file
@@ -418,6 +523,9 @@ def _resolve_paths(raw: dict[str, Any], base: Path) -> None:
                 str((base / item).resolve()) if isinstance(item, str) else item
                 for item in table["package_dirs"]
             ]
+    reference = raw.get("reference")
+    if isinstance(reference, dict) and isinstance(reference.get("file"), str):
+        reference["file"] = str((base / reference["file"]).resolve())
     resolve_table_paths(raw.get("controllers"), base)  # custom classes' files
 
 
@@ -585,9 +693,13 @@ class Experiment:
             )
         return plant, nominal
 
-    def reference(self, n: int | None = None) -> Reference:
-        """The reference for an ``n``-joint arm (numbers in the file apply to every joint)."""
+    def reference(self, n: int | None = None, model: ArmModel | None = None) -> Reference:
+        """The reference for an ``n``-joint arm (numbers in the file apply to every joint);
+        ``model``: the nominal model, which a Cartesian path needs (its kinematics) and
+        which names a file's joint columns."""
         r = self.config.reference
+        if isinstance(r, WaypointsReferenceConfig | CsvReferenceConfig | CartesianReferenceConfig):
+            return _wrap(self.source, "", lambda: self._data_reference(r, n, model))
         if n is None:
             lengths = [len(v) for v in r.model_dump().values() if isinstance(v, list)]
             if not lengths:
@@ -631,6 +743,50 @@ class Experiment:
             ),
         )
 
+    def _data_reference(
+        self,
+        r: WaypointsReferenceConfig | CsvReferenceConfig | CartesianReferenceConfig,
+        n: int | None,
+        model: ArmModel | None,
+    ) -> Reference:
+        """A reference of the kinds made from data (:mod:`pdrbf_pin.trajectories`)."""
+        if isinstance(r, WaypointsReferenceConfig):
+            joints = n if n is not None else (len(r.positions[0]) if r.positions else 0)
+            return waypoint_reference(
+                r.times,
+                r.positions,
+                joints,
+                velocities=r.velocities,
+                interpolation=r.interpolation,
+                boundary=r.boundary,
+            )
+        if model is None:
+            raise ConfigError(
+                f"a {r.kind} reference needs the arm's model (its joints, its kinematics)",
+                field="reference",
+            )
+        if isinstance(r, CsvReferenceConfig):
+            check_digest(r.file, r.sha256, field="reference.sha256")
+            samples = _wrap(
+                self.source,
+                "reference.file",
+                lambda: read_samples(r.file, model.joint_names, r.units),
+            )
+            return sample_reference(samples, smoothing=r.smoothing, boundary=r.boundary)
+        q0, _ = self.initial_state(model.n)
+        return cartesian_reference(
+            model,
+            r.frame,
+            r.times,
+            r.positions,
+            orientations=r.orientations,
+            q_start=q0,
+            ik_step=r.ik_step,
+            tolerance=r.tolerance,
+            orientation_tolerance=r.orientation_tolerance,
+            damping=r.damping,
+        )
+
     def disturbance(self) -> Disturbance | None:
         d = self.config.disturbance
         if isinstance(d, StepDisturbanceConfig):
@@ -646,12 +802,12 @@ class Experiment:
         """
         self._controller_config(name)
         q0, _ = self.initial_state(nominal.n)
-        return self._controller(name, nominal, self._context(nominal.n, q0))
+        return self._controller(name, nominal, self._context(nominal, q0))
 
-    def _context(self, n: int, q0: np.ndarray | None) -> BuildContext:
+    def _context(self, nominal: ArmModel, q0: np.ndarray | None) -> BuildContext:
         return BuildContext(
-            q0=np.zeros(n) if q0 is None else q0,
-            reference=self.reference(n),
+            q0=np.zeros(nominal.n) if q0 is None else q0,
+            reference=self.reference(nominal.n, nominal),
             times=np.linspace(0.0, self.config.duration, DEFAULT_SAMPLES),
             control_period=self.config.control_period,
         )
@@ -700,7 +856,7 @@ class Experiment:
         cache = {} if models is None else models
         settings = self.settings()
         plant, nominal = self.models(cache)
-        reference = self.reference(plant.n)  # checks each per-joint field's count
+        reference = self.reference(plant.n, nominal)  # checks each per-joint field's count
         disturbance = self.disturbance()
         if disturbance is not None:
             _wrap(self.source, "", lambda: disturbance.sample(np.zeros(1), plant.n))
@@ -737,6 +893,7 @@ class Experiment:
             sensing=sensing,
             step_note=step_note,
             model_cache=cache,
+            file_reference=reference,
         )
 
     def actuators(self, n: int) -> Actuators:
@@ -778,6 +935,20 @@ class Experiment:
         return self.build()
 
 
+def step_amplitudes(config: ExperimentConfig) -> np.ndarray:
+    """A step reference's amplitudes [rad], ``(n,)`` or ``(1,)`` (one for every joint).
+
+    Raises:
+        ConfigError: the reference is not a step.
+    """
+    reference = config.reference
+    if not isinstance(reference, StepReferenceConfig):
+        raise ConfigError(
+            f"expected a step reference, got kind {reference.kind!r}", field="reference.kind"
+        )
+    return np.atleast_1d(np.asarray(reference.amplitude, dtype=float))
+
+
 def _numbers(value: float | list[float]) -> float | tuple[float, ...]:
     return float(value) if isinstance(value, int | float) else tuple(value)
 
@@ -808,6 +979,8 @@ class Setup:
         sensing: What the controllers measure (``[sensing]``), ``None``: the true state.
         step_note: Which plant step is used and why (``plant_step = "auto"`` or given).
         model_cache: Models loaded so far by source; derived setups reuse them.
+        file_reference: The reference the experiment file describes (``reference`` is
+            another object when a Python reference replaced it: :meth:`with_reference`).
     """
 
     experiment: Experiment
@@ -824,6 +997,26 @@ class Setup:
     sensing: Sensing | None = None
     step_note: str = ""
     model_cache: dict[str, ArmModel] = field(default_factory=dict, repr=False)
+    file_reference: Reference | None = field(default=None, repr=False)
+
+    @property
+    def python_reference(self) -> bool:
+        """Whether the reference is not the file's (a Python one replaced it): a results
+        directory then records it by its samples, never as the file's kind."""
+        return self.reference is not self.file_reference
+
+    def with_reference(self, reference: Reference) -> Setup:
+        """This setup tracking ``reference`` (e.g. a
+        :class:`~pdrbf_pin.references.FunctionReference`) instead of the file's; controller
+        defaults that look at the reference see it too."""
+        if reference.n != self.plant.n:
+            raise ConfigError(
+                f"the reference has {reference.n} joints, the arm {self.plant.n}",
+                field="reference",
+            )
+        return replace(
+            self, reference=reference, context=replace(self.context, reference=reference)
+        )
 
     @property
     def config(self) -> ExperimentConfig:

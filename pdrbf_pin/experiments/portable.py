@@ -2,10 +2,12 @@
 and for cluster tasks whose workers never read the client's files.
 
 A resolved experiment names its files by absolute path: the plant's and the nominal model's
-URDF, and each custom controller's ``.py``. :meth:`PortableExperiment.of` takes their
-contents instead, each under a name in :data:`INPUTS` (``inputs/plant.urdf``,
-``inputs/my_controllers.py``), with its SHA-256 recorded beside it in the experiment
-(``plant.sha256``, ``controllers.NAME.sha256``). A custom controller named by module
+URDF, a CSV reference's samples, and each custom controller's ``.py``.
+:meth:`PortableExperiment.of` takes their contents instead, each under a name in
+:data:`INPUTS` (``inputs/plant.urdf``, ``inputs/my_controllers.py``), with its SHA-256
+recorded beside it in the experiment (``plant.sha256``, ``reference.sha256``,
+``controllers.NAME.sha256``). A run that tracked a Python reference carries its samples
+instead (:meth:`PortableExperiment.with_samples`). A custom controller named by module
 (``package.module:Class``) is carried by name, with the digest of the module's file: a
 worker must have the same module installed.
 
@@ -102,6 +104,10 @@ class PortableExperiment:
                 # The meshes stay where they are: the copy resolves package:// paths from
                 # the original's folder, as the original did (where that folder exists).
                 table.setdefault("package_dirs", [str(original.parent)])
+        reference = raw["reference"]
+        if reference.get("kind") == "csv":
+            path = Path(reference["file"])
+            reference["file"], reference["sha256"] = carry(path, path.name)
         for table in raw["controllers"].values():
             if table.get("type") != "custom":
                 continue
@@ -116,6 +122,21 @@ class PortableExperiment:
                     table["sha256"] = sha256_file(found)
         source = str(experiment.source) if experiment.source else None
         return cls(raw, tuple(sorted(contents.items())), source)
+
+    def with_samples(self, text: str, notes: dict[str, str]) -> PortableExperiment:
+        """This experiment tracking the samples ``text`` (a CSV of
+        :func:`~pdrbf_pin.trajectories.samples_csv`) as ``inputs/reference.csv``, its
+        reference table replaced by ``kind = "csv"`` naming it (so that the experiment
+        reruns what ran), ``notes`` added to its provenance."""
+        data = text.encode("utf-8")
+        digest = sha256_bytes(data)
+        taken = {name: sha256_bytes(content) for name, content in self.files}
+        name = _unique("reference.csv", taken, digest)
+        raw = {**self.raw, "provenance": {**self.raw.get("provenance", {}), **notes}}
+        raw["reference"] = {"kind": "csv", "file": f"{INPUTS}/{name}", "sha256": digest}
+        files = dict(self.files)
+        files[name] = data
+        return PortableExperiment(raw, tuple(sorted(files.items())), self.source)
 
     @functools.cached_property
     def digest(self) -> str:

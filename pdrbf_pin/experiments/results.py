@@ -27,7 +27,9 @@ def save_run(
     """Write a results directory atomically (built aside, then moved into place).
 
     Contents: ``experiment.toml`` (resolved; the files it reads copied under ``inputs/`` and
-    named relative to it, with their digests: see :mod:`.portable`), ``metrics.json``,
+    named relative to it, with their digests: see :mod:`.portable`; a Python reference's
+    samples at the control instants as ``inputs/reference.csv``, which its ``[reference]``
+    names), ``metrics.json``,
     ``trajectories/NAME.npz``,
     ``figures/*.png``, ``README.md`` (a short report), the files of ``extra`` (name → text)
     and the results marker. ``out_dir`` may be new, empty or an earlier results directory;
@@ -38,7 +40,18 @@ def save_run(
         for name, text in (extra or {}).items():
             atomic_write_text(staging / name, text)
         # The URDFs and controller files travel with it: the folder works where it is moved.
-        PortableExperiment.of(run.experiment).write(staging, "experiment.toml")
+        portable = PortableExperiment.of(run.experiment)
+        samples = run.reference_samples()
+        if samples is not None:  # a Python reference: rerun from its samples, never the file's
+            record = run.reference_record()
+            portable = portable.with_samples(
+                samples,
+                {
+                    "reference": f"python function {record['function']}",
+                    "reference_sha256": record["sha256"],
+                },
+            )
+        portable.write(staging, "experiment.toml")
         payload = run.metrics_dict()
         atomic_write_text(staging / "metrics.json", json.dumps(payload, indent=2) + "\n")
         for name, controller_run in run.runs.items():
@@ -154,6 +167,8 @@ def run_summary_markdown(run: ExperimentRun) -> str:
             f"**{name} {note}: its indices are not a result.**\n"
             for name, note in run.diverged.items()
         ),
+        _reference_line(run),
+        "",
         *_plant_lines(run),
         "Files: `experiment.toml` (resolved; rerun with `pdrbf run experiment.toml`), "
         "`inputs/` (the URDFs and controller files it reads, copied), `metrics.json`, "
@@ -161,6 +176,19 @@ def run_summary_markdown(run: ExperimentRun) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def _reference_line(run: ExperimentRun) -> str:
+    """What the reference was: the file's kind and how it was made, or a Python function
+    with the digest of its samples."""
+    record = run.reference_record()
+    if record["kind"] == "python":
+        return (
+            f"Reference: python function {record['function']}, sha256 {record['sha256']} of "
+            f"its samples at the control instants (`{record['samples']}`)."
+        )
+    made = record.get("derivatives")
+    return f"Reference: {record['kind']}" + (f" ({made})." if made else ".")
 
 
 def _plant_lines(run: ExperimentRun) -> list[str]:

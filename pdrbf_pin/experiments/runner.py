@@ -14,11 +14,14 @@ from typing import Any
 import numpy as np
 
 from ..controllers.regressor import add_parameter_error
+from ..digests import sha256_bytes
 from ..executors import Executor, SerialExecutor, make_executor
 from ..limits import LimitReport, limit_report
 from ..metrics import Metrics, compute_metrics, mark_divergence, weight_drift
 from ..model import ArmModel
+from ..references import Reference, qualified_name
 from ..simulation import RunResult, SimulationResult, simulate
+from ..trajectories import samples_csv
 from .config import Experiment, Setup, as_setup
 from .portable import PortableExperiment
 
@@ -46,10 +49,45 @@ class ControllerRun:
 
 @dataclass
 class ExperimentRun:
-    """Every controller's run of one experiment, in the file's order."""
+    """Every controller's run of one experiment, in the file's order.
+
+    Attributes:
+        experiment: The experiment that ran.
+        runs: Each controller's run, by name.
+        reference: The reference tracked (``None``: the file's, not kept).
+        python_reference: Whether ``reference`` is a Python one, not the file's
+            (:attr:`Setup.python_reference`): a results directory records it by its samples.
+    """
 
     experiment: Experiment
     runs: dict[str, ControllerRun] = field(default_factory=dict)
+    reference: Reference | None = None
+    python_reference: bool = False
+
+    def reference_samples(self) -> str | None:
+        """A Python reference's samples at the control instants, as CSV
+        (:func:`~pdrbf_pin.trajectories.samples_csv`); ``None`` for the file's reference."""
+        if not self.python_reference or self.reference is None:
+            return None
+        times = self.experiment.settings().control_instants
+        return samples_csv(times, *self.reference.evaluate(times))
+
+    def reference_record(self) -> dict[str, Any]:
+        """How the reference was made (:meth:`Reference.describe`; the file's kind when it
+        was not kept). A Python reference is ``kind = "python"`` with its qualified name and
+        the SHA-256 of its samples at the control instants (:meth:`reference_samples`)."""
+        if self.reference is None:
+            return {"kind": self.experiment.config.reference.kind}
+        record = self.reference.describe()
+        samples = self.reference_samples()
+        if samples is not None:
+            record = {
+                "kind": "python",
+                "function": record.get("function", qualified_name(type(self.reference))),
+                "sha256": sha256_bytes(samples.encode("utf-8")),
+                "samples": "inputs/reference.csv",
+            }
+        return record
 
     @property
     def diverged(self) -> dict[str, str]:
@@ -75,6 +113,7 @@ class ExperimentRun:
             "experiment": self.experiment.name,
             "aggregation": self.experiment.config.aggregation,
             "duration": self.experiment.config.duration,
+            "reference": self.reference_record(),
             "controllers": controllers,
             "improvement_pct": improvement(self),
         }
@@ -213,6 +252,9 @@ def run_experiments(
         (index, name) for index, setup in enumerate(setups) for name in setup.controller_names
     ]
     own = executor is None
+    if any(setup.python_reference for setup in setups):
+        # A Python reference's function does not travel to workers: run here, on the setups.
+        own, executor = True, SerialExecutor()
     if executor is None:
         executor = SerialExecutor() if jobs <= 1 or len(pairs) <= 1 else make_executor(jobs)
     results: list[ControllerRun | None] = [None] * len(pairs)
@@ -232,7 +274,12 @@ def run_experiments(
     finally:
         if own:
             executor.close()
-    runs = [ExperimentRun(setup.experiment) for setup in setups]
+    runs = [
+        ExperimentRun(
+            setup.experiment, reference=setup.reference, python_reference=setup.python_reference
+        )
+        for setup in setups
+    ]
     for (index, name), run in zip(pairs, results, strict=True):
         assert run is not None
         runs[index].runs[name] = run
