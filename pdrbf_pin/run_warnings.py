@@ -73,7 +73,7 @@ def setup_warnings(setup: Setup) -> list[RunWarning]:
     the limits (:func:`reference_warnings`)."""
     config = setup.config
     plant = setup.plant
-    warnings: list[RunWarning] = reference_warnings(setup)
+    warnings: list[RunWarning] = []
     q0 = np.zeros(plant.n) if setup.q0 is None else setup.q0  # no initial.q: at q = 0
     lower, upper = plant.lower_limits, plant.upper_limits
     outside = [
@@ -117,7 +117,7 @@ def setup_warnings(setup: Setup) -> list[RunWarning]:
                 f"t = {duration:g} s (duration)",
             )
         )
-    return warnings
+    return warnings + reference_warnings(setup)
 
 
 def reference_warnings(setup: Setup) -> list[RunWarning]:

@@ -52,7 +52,13 @@ def test_the_start_outside_the_joint_range():
     setup = Experiment.load(
         GENERIC, ["plant.robot=kinova", "nominal.robot=kinova", "duration=0.1"]
     ).build()
-    (warning,) = setup_warnings(setup)
+    # The reference (a sinusoid around q = 0) is outside the same three ranges.
+    warning, *reference = setup_warnings(setup)
+    assert [item.kind for item in reference] == ["reference-limit"] * 3
+    assert reference[0].message == (
+        "reference needs 0.113 rad at joint 'j2s6s200_joint_2' at t = 0.00 s; its range is "
+        "[0.82, 5.46] rad"
+    )
     assert warning.kind == "start-range"
     assert warning.message.startswith("the initial state is outside the range of 3 joints: ")
     assert "j2s6s200_joint_2 (q = 0 rad, range [0.8203, 5.463])" in warning.message
@@ -116,6 +122,7 @@ def test_every_kind_is_documented():
         "friction-off",
         "after-end",
         "tuning-budget",
+        "reference-limit",
     }
 
 
@@ -129,12 +136,19 @@ def test_run_prints_each_warning_once_on_stderr_and_in_json(tmp_path):
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     lines = [line for line in result.stderr.splitlines() if line.startswith("pdrbf: warning: ")]
-    assert len(lines) == 7, result.stderr  # after-end + 3 kinds × 2 controllers
+    # after-end, the reference's range at joint 1 (joint 2 steps after the end), then 3
+    # kinds × 2 controllers
+    assert len(lines) == 8, result.stderr
     assert lines[0].endswith("[after-end]")
-    assert lines[1].startswith("pdrbf: warning: pdg: the torque demand exceeded")
+    assert lines[1] == (
+        "pdrbf: warning: reference needs 30 rad at joint 'joint1' at t = 0.00 s; its range is "
+        "[-3.14, 3.14] rad [reference-limit]"
+    )
+    assert lines[2].startswith("pdrbf: warning: pdg: the torque demand exceeded")
     payload = json.loads(result.stdout)
     assert [(w["controller"], w["kind"]) for w in payload["warnings"]] == [
         (None, "after-end"),
+        (None, "reference-limit"),
         *[
             (name, kind)
             for name in ("pdg", "pdg_rbfnn")
@@ -158,19 +172,36 @@ def test_strict_refuses_before_running_and_writes_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("strict", [False, True])
-def test_strict_after_the_runs_writes_nothing(tmp_path, strict):
-    flags = ("--strict",) if strict else ()
+def test_strict_refuses_a_reference_beyond_the_limits_before_running(tmp_path):
     result = pdrbf(
         "run", str(STEP), *DEGREES, "--set", "duration=0.5", "--set", "reference.step_time=0",
+        "--no-figures", "--strict", "--out", "r", cwd=tmp_path,
+    )  # fmt: skip
+    assert result.returncode == 2
+    warnings = [line for line in result.stderr.splitlines() if "pdrbf: warning:" in line]
+    assert [line.endswith("[reference-limit]") for line in warnings] == [True, True]
+    assert result.stderr.strip().splitlines()[-1] == (
+        "pdrbf: error: --strict: 2 warnings (above); nothing was run or written"
+    )
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("strict", [False, True])
+def test_strict_after_the_runs_writes_nothing(tmp_path, strict):
+    """A reference within the limits that the controllers need too much torque for."""
+    flags = ("--strict",) if strict else ()
+    result = pdrbf(
+        "run", str(STEP), "--set", "reference.amplitude=[3.0, 3.0]",
+        "--set", "actuators.saturation=false", "--set", "actuators.effort_limit=[50, 50]",
+        "--set", "duration=0.5", "--set", "reference.step_time=0",
         "--no-figures", "--out", "r", *flags, cwd=tmp_path,
     )  # fmt: skip
     warnings = [line for line in result.stderr.splitlines() if "pdrbf: warning:" in line]
-    assert len(warnings) == 6, result.stderr
+    assert len(warnings) == 2, result.stderr  # torque-limit × 2 controllers
     if strict:
         assert result.returncode == 2
         assert result.stderr.strip().splitlines()[-1] == (
-            "pdrbf: error: --strict: 6 warnings (above); nothing was written"
+            "pdrbf: error: --strict: 2 warnings (above); nothing was written"
         )
         assert list(tmp_path.iterdir()) == []
     else:

@@ -167,7 +167,7 @@ def run_summary_markdown(run: ExperimentRun) -> str:
             f"**{name} {note}: its indices are not a result.**\n"
             for name, note in run.diverged.items()
         ),
-        _reference_line(run),
+        *_reference_lines(run),
         "",
         *_plant_lines(run),
         "Files: `experiment.toml` (resolved; rerun with `pdrbf run experiment.toml`), "
@@ -178,17 +178,18 @@ def run_summary_markdown(run: ExperimentRun) -> str:
     return "\n".join(lines)
 
 
-def _reference_line(run: ExperimentRun) -> str:
-    """What the reference was: the file's kind and how it was made, or a Python function
-    with the digest of its samples."""
+def _reference_lines(run: ExperimentRun) -> list[str]:
+    """What the reference was: the file's kind, how it was made and its notes (a Cartesian
+    path's IK residual), or a Python function with the digest of its samples."""
     record = run.reference_record()
     if record["kind"] == "python":
-        return (
+        return [
             f"Reference: python function {record['function']}, sha256 {record['sha256']} of "
             f"its samples at the control instants (`{record['samples']}`)."
-        )
+        ]
     made = record.get("derivatives")
-    return f"Reference: {record['kind']}" + (f" ({made})." if made else ".")
+    notes = run.reference.notes() if run.reference is not None else []
+    return [f"Reference: {record['kind']}" + (f" ({made})." if made else "."), *notes]
 
 
 def _plant_lines(run: ExperimentRun) -> list[str]:
