@@ -95,7 +95,10 @@ EXAMPLES: dict[str, list[dict[str, Any]]] = {
             "velocity": "difference",
             "cutoff_hz": 50.0,
             "seed": 0,
-        }
+        },
+        {"counts_per_revolution": 4096, "velocity": "filtered", "cutoff_hz": 50.0, "damping": 1.0},
+        {"counts_per_revolution": 4096, "velocity": "alpha-beta", "alpha": 0.5, "beta": 0.15},
+        {"counts_per_revolution": 4096, "velocity": "kalman", "acceleration_noise": 100.0},
     ],
     "reference.step": [
         {

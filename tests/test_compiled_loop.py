@@ -68,6 +68,9 @@ REFUSED_BY_CONTINUOUS = {
     "delay": "cannot run with a delay",
     "noisy_sensors": "cannot run with a delay",
     "encoder_difference": "sensing does not apply",
+    "encoder_filtered": "sensing does not apply",
+    "encoder_alpha_beta": "sensing does not apply",
+    "encoder_kalman": "cannot run with a delay",
 }
 SETTINGS = SimulationSettings(1.0, 2e-3, plant_step=1e-3)
 CASES = {
@@ -91,6 +94,25 @@ CASES = {
     },
     "encoder_difference": {
         "sensing": Sensing(counts_per_revolution=4096, velocity="difference", cutoff_hz=40.0)
+    },
+    "encoder_filtered": {
+        "sensing": Sensing(
+            counts_per_revolution=4096, velocity="filtered", cutoff_hz=40.0, damping=0.8
+        )
+    },
+    "encoder_alpha_beta": {
+        "sensing": Sensing(counts_per_revolution=4096, velocity="alpha-beta", alpha=0.5, beta=0.15)
+    },
+    # Per-joint gains, noise in blocks and a delay.
+    "encoder_kalman": {
+        "settings": SimulationSettings(2.1, 1e-3, delay_samples=1),
+        "sensing": Sensing(
+            position_noise=(1e-4, 2e-4),
+            counts_per_revolution=4096,
+            velocity="kalman",
+            acceleration_noise=(100.0, 50.0),
+            seed=5,
+        ),
     },
 }
 

@@ -52,7 +52,7 @@ from ..laws.program import (
     SERVICE_INVERSE_DYNAMICS,
 )
 from ..metrics import MetricsStream, stream_sample
-from ..sensing import Sensors, sense_row
+from ..sensing import IDEAL_PARAMETERS, STATE, Sensors, sense_row
 from . import numba_cache
 from .borrow import borrowed
 from .native_calls import (
@@ -150,7 +150,7 @@ def _run_row(
     full = logs[0]
     streaming = stream[0]
     last, adaptation, speed_at = outcome
-    sensed, noise_start, noise, sensor, previous_q, estimate, measured_q, measured_v = sensing
+    sensed, noise_start, noise, sensor, sensor_state, measured_q, measured_v = sensing
     if speed_at[b] >= 0.0:  # stopped (diverged) in an earlier block
         return
     # Borrowed views (the caller holds the arrays): the samples' slices count no references.
@@ -163,7 +163,7 @@ def _run_row(
     q_d, v_d, a_d, times = borrowed(q_d), borrowed(v_d), borrowed(a_d), borrowed(times)
     q, v, tau, disturbance = borrowed(q), borrowed(v), borrowed(tau), borrowed(disturbance)
     history_q, history_v, noise = borrowed(history_q), borrowed(history_v), borrowed(noise)
-    previous_q, estimate = borrowed(previous_q), borrowed(estimate)
+    sensor_state = borrowed(sensor_state)
     measured_q, measured_v = borrowed(measured_q), borrowed(measured_v)
     frames, work = borrowed(frames), borrowed(work)
     n = q.shape[1]
@@ -181,8 +181,7 @@ def _run_row(
                 q_b,
                 v_b,
                 sensor,
-                previous_q[b],
-                estimate[b],
+                sensor_state[b],
                 noise[b, k - noise_start],
                 measured_q[b],
                 measured_v[b],
@@ -487,10 +486,6 @@ def run_blocks(
         raise error
 
 
-#: The sensors' parameters of ideal sensing (not read: the compiled loop skips the sensors).
-_IDEAL_SENSOR = (False, -1.0, np.zeros(0), np.zeros(0), False, -1.0, 1.0)
-
-
 #: Run-steps (runs × samples) per call of the compiled loop, about a second or two: the loop
 #: returns to Python between calls, where Ctrl-C is seen (a call cannot be interrupted).
 RUN_STEPS_PER_CALL = 1_000_000
@@ -505,7 +500,8 @@ def _sensor_blocks(
     as the Python loop draws it)."""
     if sensors is None:
         unused = np.zeros((batch, n))
-        sensing = (False, 0, np.zeros((batch, 1, 2, n)), _IDEAL_SENSOR, *(unused,) * 4)
+        state = np.zeros((batch, n, STATE))
+        sensing = (False, 0, np.zeros((batch, 1, 2, n)), IDEAL_PARAMETERS, state, unused, unused)
         span = max(Sensors.block, -(-RUN_STEPS_PER_CALL // batch))
         for first in range(0, count, span):
             yield first, min(first + span, count), sensing

@@ -68,7 +68,7 @@ from ..field_meta import about
 from ..model import ArmModel
 from ..names import label
 from ..references import Reference, SinusoidReference, StepReference
-from ..sensing import Sensing
+from ..sensing import Sensing, Sensors
 from ..simulation import (
     Actuators,
     Disturbance,
@@ -258,11 +258,41 @@ class SensingConfig(_Strict):
         int | None, about("encoder resolution", unit="counts/rev")
     ] = _SENSING["counts_per_revolution"]
     velocity: Annotated[
-        Literal["measured", "difference"], about("or the position's difference")
+        Literal["measured", "difference", "filtered", "alpha-beta", "kalman"],
+        about(
+            "q̇ from a velocity sensor, or estimated from the measured position: its backward "
+            "difference, a second-order filtered derivative, an α-β filter or a steady-state "
+            "Kalman filter"
+        ),
     ] = _SENSING["velocity"]
     cutoff_hz: Annotated[
-        float | None, about("first-order low-pass of the differenced velocity", unit="Hz")
+        float | None,
+        about(
+            "f_c: `difference`: an optional first-order low-pass; `filtered`: the cut-off of "
+            "s·ω²/(s² + 2ζωs + ω²), ω = 2π·f_c (required, below 1/(2·control_period))",
+            unit="Hz",
+        ),
     ] = _SENSING["cutoff_hz"]
+    damping: Annotated[
+        float | None,
+        about("ζ of `filtered` (default 1/√2, Butterworth)", unit="dimensionless"),
+    ] = _SENSING["damping"]
+    alpha: Annotated[
+        float | None,
+        about("α of `alpha-beta` (required; stable for 0 < α < 2)", unit="dimensionless"),
+    ] = _SENSING["alpha"]
+    beta: Annotated[
+        float | None,
+        about("β of `alpha-beta` (required; stable for 0 < β < 4 - 2α)", unit="dimensionless"),
+    ] = _SENSING["beta"]
+    acceleration_noise: Annotated[
+        Vector | float | None,
+        about(
+            "σ_a of `kalman`'s constant-velocity model (required): its gains weigh it against "
+            "σ_q² + Δ²/12 (Δ: the encoder's step)",
+            unit="rad/s²",
+        ),
+    ] = _SENSING["acceleration_noise"]
     seed: Annotated[
         int,
         about(
@@ -715,6 +745,9 @@ class Experiment:
             self._controller(name, nominal, context)
         steps = reference.step_instants() if isinstance(reference, StepReference) else None
         actuators, sensing = self.actuators(plant.n), self.sensing()
+        if sensing is not None:  # the per-joint values and the estimator at this period
+            period = self.config.control_period
+            _wrap(self.source, "", lambda: Sensors(sensing, 1, plant.n, period))
         settings, step_note = _wrap(
             self.source,
             "",
@@ -768,6 +801,12 @@ class Experiment:
                 counts_per_revolution=c.counts_per_revolution,
                 velocity=c.velocity,
                 cutoff_hz=c.cutoff_hz,
+                damping=c.damping,
+                alpha=c.alpha,
+                beta=c.beta,
+                acceleration_noise=(
+                    None if c.acceleration_noise is None else _numbers(c.acceleration_noise)
+                ),
                 seed=c.seed,
             ),
         )
