@@ -282,11 +282,12 @@ def sense_row(
             # The known initial state, and the estimator's state on the ramp
             # value + rate·t (t ≤ 0), whose estimate is rate: no start-up transient.
             rate = v[i]
-            if estimator == FILTERED:
+            if estimator == FILTERED:  # after x[0] = value, x[-1] = value - T·rate, y = rate
+                before = value - period * rate
                 state[i, 1] = c[i, 2] * value - c[i, 4] * rate
                 state[i, 0] = (
-                    c[i, 1] * value - c[i, 3] * rate + c[i, 2] * (value - period * rate)
-                ) - c[i, 4] * rate
+                    c[i, 1] * value - c[i, 3] * rate + (c[i, 2] * before - c[i, 4] * rate)
+                )
             else:
                 state[i, 0] = value
                 state[i, 1] = rate
