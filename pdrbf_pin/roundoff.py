@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .experiments import Experiment, Setup, as_setup
-from .experiments.portable import PortableExperiment
+from .experiments.portable import PortableExperiment, portable_setup
 from .experiments.runner import batch_metrics, run_on_plants
 from .metrics import Metrics
 
@@ -215,7 +215,7 @@ def ensemble_tasks(
     controllers: Sequence[str] | None = None,
 ) -> list[EnsembleTask]:
     """One task per controller of ``setup`` (default all; the same offsets for all)."""
-    portable = PortableExperiment.of(setup.experiment)
+    portable = portable_setup(setup, "a round-off ensemble")
     names = setup.controller_names if controllers is None else controllers
     return [EnsembleTask(portable, name, members, offset) for name in names]
 

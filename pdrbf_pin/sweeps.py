@@ -34,7 +34,7 @@ from .controllers import ContinuousController
 from .errors import ConfigError, listing
 from .executors import Executor
 from .experiments import Experiment, Setup, as_setup, run_experiments
-from .experiments.portable import PortableExperiment
+from .experiments.portable import PortableExperiment, portable_setup
 
 
 @dataclass
@@ -382,6 +382,7 @@ def montecarlo(
             f"expected a batch size >= 1, got {batch_size}", field="batch_size", value=batch_size
         )
     setup = as_setup(experiment)
+    portable_setup(setup, "a Monte Carlo sweep")  # refused before any folder is made
     final_dir = Path(out_dir)
     record = _sweep_record(setup, count=count, fraction=fraction, seed=seed)
     with _sweep_directory(final_dir, record, resume=resume, force=force) as out_dir:
@@ -416,7 +417,7 @@ def _montecarlo(
             for row in csv.DictReader(stream):
                 done[int(row["sample"])] = row
     todo = [i for i in range(count) if i not in done]
-    portable = PortableExperiment.of(setup.experiment)
+    portable = portable_setup(setup, "a Monte Carlo sweep")
     tasks = [
         MonteCarloTask(portable, tuple(ids), tuple(values[i] for i in ids))
         for ids in (todo[i : i + batch_size] for i in range(0, len(todo), batch_size))

@@ -36,7 +36,7 @@ import numpy as np
 from .controllers.registry import tunable_parameters
 from .errors import ConfigError
 from .experiments import Experiment, Setup, as_setup, run_controller
-from .experiments.portable import PortableExperiment
+from .experiments.portable import PortableExperiment, portable_setup
 from .metrics import Metrics
 
 TUNABLE = ("kp", "kd", "alpha")
@@ -294,6 +294,7 @@ def tune(
         original = setup.plant.parameters()
         seeds = np.random.SeedSequence(seed).spawn(robust)
         plants = tuple(sampler.sample(original, np.random.default_rng(s)) for s in seeds)
+    portable_setup(setup, "tuning")  # refuses a Python reference, which cannot travel
     only = PortableExperiment.of(setup.experiment.with_controllers([controller]))
     base = search_centre(setup, controller, params)
     dims = sum(len(values) for values in base.values())

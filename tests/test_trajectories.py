@@ -350,3 +350,22 @@ def test_file_reference_is_not_a_python_one():
     run = run_experiment(setup)
     assert run.reference_samples() is None
     assert run.metrics_dict()["reference"] == {"kind": "step"}
+
+
+def _swing(times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    q = np.stack([0.1 * np.sin(times), 0.2 * np.sin(times)], axis=1)
+    v = np.stack([0.1 * np.cos(times), 0.2 * np.cos(times)], axis=1)
+    return q, v, -q
+
+
+def test_python_reference_survives_overrides_and_is_refused_by_worker_commands(tmp_path):
+    from pdrbf_pin import sweeps
+
+    setup = Experiment.load(REPO / "experiments/paper/step.toml", ["duration=0.1"]).build()
+    tracked = setup.with_reference(FunctionReference(2, _swing))
+    # A delay sweep's variants keep it (they run in this process) ...
+    assert tracked.with_overrides(["delay_samples=1"]).python_reference
+    # ... a Monte Carlo sweep's workers would rebuild the file's step: refused, nothing run.
+    with pytest.raises(ConfigError, match=r"cannot track the Python reference .*_swing"):
+        sweeps.montecarlo(tracked, count=2, fraction=0.1, seed=1, out_dir=tmp_path / "mc")
+    assert not (tmp_path / "mc").exists()

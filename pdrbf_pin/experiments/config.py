@@ -1158,8 +1158,10 @@ class Setup:
         return self.experiment._controller(name, self.nominal, self.context)
 
     def with_overrides(self, overrides: Sequence[str]) -> Setup:
-        """The setup of ``experiment.with_overrides(overrides)``, reusing loaded models."""
-        return self.experiment.with_overrides(overrides).build(models=self.model_cache)
+        """The setup of ``experiment.with_overrides(overrides)``, reusing loaded models (and
+        tracking this setup's Python reference, if it has one)."""
+        built = self.experiment.with_overrides(overrides).build(models=self.model_cache)
+        return built.with_reference(self.reference) if self.python_reference else built
 
     def with_controllers(self, names: Sequence[str], *, field: str = "controllers") -> Setup:
         """This setup running only the controllers ``names`` (in that order; the errors of

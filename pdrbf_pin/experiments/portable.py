@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING, Any
 from .._io import OutputError, atomic_write_bytes, writing
 from ..controllers.custom import split_spec
 from ..digests import module_file, sha256_bytes, sha256_file
-from ..errors import MissingFileError
+from ..errors import ConfigError, MissingFileError
 
 if TYPE_CHECKING:
     from .config import Experiment, Setup
@@ -60,6 +60,25 @@ def _unique(name: str, taken: dict[str, str], digest: str) -> str:
         candidate = f"{stem}-{counter}.{suffix}" if dot else f"{name}-{counter}"
     taken[candidate] = digest
     return candidate
+
+
+def portable_setup(setup: Setup, command: str) -> PortableExperiment:
+    """The portable form of ``setup``'s experiment, for ``command`` (e.g. "a Monte Carlo
+    sweep"), whose workers rebuild the experiment from it.
+
+    Raises:
+        ConfigError: ``setup`` tracks a Python reference (:meth:`Setup.with_reference`): its
+            function does not travel, and a worker would silently track the file's.
+    """
+    if setup.python_reference:
+        function = setup.reference.describe().get("function", "a Python function")
+        raise ConfigError(
+            f"{command} rebuilds the experiment from its file on each worker, so it cannot "
+            f"track the Python reference {function}; give the file a csv or waypoints "
+            "reference instead",
+            field="reference",
+        )
+    return PortableExperiment.of(setup.experiment)
 
 
 @dataclass(frozen=True)
