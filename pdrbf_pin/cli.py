@@ -472,10 +472,40 @@ def sweep_delay(
     click.echo(f"figure: {figure}")
 
 
+def _draw_options(function: F) -> F:
+    """``--perturb-only`` and ``--vary``: what each drawn plant varies (sweep, tune)."""
+    function = click.option(
+        "--vary",
+        multiple=True,
+        metavar="KEY=LOW:HIGH",
+        help="An event parameter drawn uniformly per plant (events.0.mass=1:3).",
+    )(function)
+    return click.option(
+        "--perturb-only",
+        "perturb_only",
+        default=None,
+        metavar="GLOB[,GLOB]",
+        help="Perturb only these parameters (*.mass, link2.*, joint2.damping).",
+    )(function)
+
+
+def _ranges(items: tuple[str, ...]) -> list[Any]:
+    """The ranges of ``--vary`` (each KEY=LOW:HIGH)."""
+    from .events import EventRange
+
+    return [EventRange.parse(item, field="--vary") for item in items]
+
+
 @sweep_group.command("montecarlo")
 @click.argument("file", type=str)
 @click.option("--count", type=int, required=True, help="Plants to sample.")
-@click.option("--perturb", "fraction", type=float, required=True, help="±P relative, in (0, 1).")
+@click.option(
+    "--perturb",
+    "fraction",
+    type=float,
+    required=True,
+    help="±P relative, in (0, 1) (0: only --vary).",
+)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=str, default=None, help="Folder [default: results/NAME_mc].")
 @click.option("--batch-size", type=int, default=64, show_default=True, help="Runs in lock-step.")
@@ -490,6 +520,7 @@ def sweep_delay(
 @click.option("--set", "overrides", multiple=True, help="KEY=VALUE applied to FILE.")
 @_strict_option
 @_controllers_option
+@_draw_options
 @handle_errors
 def sweep_montecarlo(
     file: str,
@@ -505,8 +536,11 @@ def sweep_montecarlo(
     overrides: tuple[str, ...],
     strict: bool,
     controllers: str | None,
+    perturb_only: str | None,
+    vary: tuple[str, ...],
 ) -> None:
-    """Every controller of FILE on COUNT plants with all parameters perturbed by ±P."""
+    """Every controller of FILE on COUNT plants with all parameters perturbed by ±P (or those
+    of --perturb-only), and the event parameters of --vary drawn in their ranges."""
     from .executors import make_executor
     from .experiments import Experiment
     from .run_warnings import setup_warnings
@@ -516,7 +550,8 @@ def sweep_montecarlo(
     target = Path(out) if out else Path("results") / f"{setup.name}_mc"
     if not (resume and (target / "samples.csv").is_file()):
         _check_out(target, force)
-    if 0.0 < fraction < 1.0 and count >= 1:  # else montecarlo says what is wrong
+    only, ranges = _chosen(perturb_only), _ranges(vary)
+    if count >= 1:  # else montecarlo says what is wrong
         check_montecarlo_target(
             setup,
             count=count,
@@ -525,6 +560,8 @@ def sweep_montecarlo(
             out_dir=target,
             resume=resume,
             force=force,
+            perturb_only=only,
+            vary=ranges,
         )
     _warn(setup_warnings(setup), strict, ran=False)
     _note_engine()
@@ -547,6 +584,8 @@ def sweep_montecarlo(
                     resume=resume,
                     force=force,
                     progress=bar.update,
+                    perturb_only=only,
+                    vary=ranges,
                 )
         except KeyboardInterrupt:
             if not (target / "samples.csv").is_file():
@@ -583,6 +622,7 @@ def sweep_montecarlo(
 @click.option("--set", "overrides", multiple=True, help="KEY=VALUE applied to FILE.")
 @_strict_option
 @_controllers_option
+@_draw_options
 @handle_errors
 def tune_command(
     file: str,
@@ -601,12 +641,15 @@ def tune_command(
     overrides: tuple[str, ...],
     strict: bool,
     controllers: str | None,
+    perturb_only: str | None,
+    vary: tuple[str, ...],
 ) -> None:
     """Tune gains of a controller of FILE by differential evolution; rerun with the best.
 
     At most --budget candidate runs: a population of min(6 × parameters, budget / 2) (at
     least 5), the file's own gains among them, for budget / population - 1 generations. With
-    --robust N, each candidate is scored by its mean over N perturbed plants (one run each).
+    --robust N, each candidate is scored by its mean over N perturbed plants (one run each),
+    drawn as sweep montecarlo draws them (--perturb, --perturb-only, --vary).
     A diverged candidate scores worse than any other; exit 3 when every candidate or the
     rerun with the tuned gains diverged.
     """
@@ -646,6 +689,8 @@ def tune_command(
             perturb=perturb,
             executor=executor,
             progress=bar.update,
+            perturb_only=_chosen(perturb_only),
+            vary=_ranges(vary),
         )
     tuned = setup.with_overrides(result.overrides())
     run = run_experiment(tuned)

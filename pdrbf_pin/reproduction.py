@@ -630,7 +630,7 @@ def _with_aggregation(run: ExperimentRun, aggregation: str) -> ExperimentRun:
     """The same runs with indices recomputed under another joint aggregation."""
     from dataclasses import replace
 
-    changed = ExperimentRun(run.experiment)
+    changed = ExperimentRun(run.experiment, events=run.events)
     for name, controller_run in run.runs.items():
         result = controller_run.result
         aggregate = aggregate_indices(result.t, result.error, aggregation)

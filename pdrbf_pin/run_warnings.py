@@ -11,6 +11,8 @@ written) under ``--strict``. The kinds, :data:`KINDS`:
 * ``start-range``: the initial state is outside a joint's range.
 * ``friction-off``: the plant's URDF gives ``<dynamics friction>``, which is not simulated.
 * ``after-end``: a step or an event is timed at or after the end of the run.
+* ``event-timing``: an ``[[events]]`` time is between two control instants (it acts from
+  the next one).
 * ``tuning-budget``: a tuning budget too small for :data:`TUNING_GENERATIONS` generations.
 """
 
@@ -23,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .errors import listing
+from .events import first_sample, on_instant
 
 if TYPE_CHECKING:
     from .experiments.config import Setup
@@ -37,6 +40,7 @@ KINDS: dict[str, str] = {
     "start-range": "the initial state is outside a joint's range",
     "friction-off": "the plant's URDF friction is not simulated",
     "after-end": "a step or event is timed at or after the end of the run",
+    "event-timing": "an event is timed between control instants (it acts from the next one)",
     "tuning-budget": "the tuning budget allows too few generations",
 }
 #: Generations of differential evolution a tuning protocol should run at least: below it, a
@@ -103,6 +107,24 @@ def setup_warnings(setup: Setup) -> list[RunWarning]:
     disturbance_time = getattr(config.disturbance, "time", None)
     if disturbance_time is not None and disturbance_time >= duration:
         late.append(f"the disturbance at t = {disturbance_time:g} s (disturbance.time)")
+    period = config.control_period
+    off_instant = []
+    for index, event in enumerate(setup.events):
+        for key, moment in zip(("time", "release"), event.instants(), strict=False):
+            where = f"events.{index}.{key}"
+            if moment >= duration:
+                late.append(f"event {index}'s {key} at t = {moment:g} s ({where})")
+            elif not on_instant(moment, period):
+                acting = first_sample(moment, period) * period
+                off_instant.append(f"{where} = {moment:g} s acts from t = {acting:g} s")
+    if off_instant:
+        warnings.append(
+            RunWarning(
+                "event-timing",
+                f"{listing(off_instant)}: an event acts from the first control instant at or "
+                f"after its time (control_period {period:g} s)",
+            )
+        )
     if late:
         warnings.append(
             RunWarning(

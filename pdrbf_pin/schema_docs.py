@@ -206,6 +206,24 @@ EXAMPLES: dict[str, list[dict[str, Any]]] = {
         },
     ],
     "provenance": [{"source": "Table 2 of the paper", "amplitude_fit_values": [0.50112, 0.29703]}],
+    "events.payload": [
+        {
+            "kind": "payload",
+            "time": 1.0,
+            "frame": "tool",
+            "mass": 1.0,
+            "com": [0.05, 0.0, 0.0],
+            "inertia": [0.001, 0.002, 0.002],
+            "release": 2.0,
+        }
+    ],
+    "events.set": [
+        {"kind": "set", "time": 5.0, "scale": {"joint2": {"damping": 2.0}}},
+        {"kind": "set", "time": 5.0, "set": {"link2": {"mass": 1.5}}},
+    ],
+    "montecarlo": [
+        {"perturb_only": ["*.mass", "joint2.damping"], "vary": {"events.0.mass": [0.5, 2.0]}}
+    ],
 }
 
 
@@ -347,6 +365,8 @@ def sections(schema: Mapping[str, Any], builtin_only: bool = True) -> list[Secti
         "sensing": "sensing",
         "reference": "reference",
         "disturbance": "disturbance",
+        "events": "events",
+        "montecarlo": "montecarlo",
         "controllers": "controllers",
         "provenance": "provenance",
     }
@@ -364,17 +384,23 @@ def sections(schema: Mapping[str, Any], builtin_only: bool = True) -> list[Secti
         ("disturbance", "none", "NoDisturbanceConfig"),
         ("disturbance", "step", "StepDisturbanceConfig"),
         ("disturbance", "sinusoid", "SinusoidDisturbanceConfig"),
+        ("events", "payload", "PayloadEventConfig"),
+        ("events", "set", "SetEventConfig"),
     ]
     for table, kind, definition in kinds:
+        header = "[events]" if table == "events" else table  # an array of tables: [[events]]
         out.append(
             Section(
                 f"{table}.{kind}",
-                f'`[{table}]` with kind "{kind}"',
+                f'`[{header}]` with kind "{kind}"',
                 f"{table}-{kind}",
                 definition,
-                table,
+                header,
             )
         )
+    out.append(
+        Section("montecarlo", "`[montecarlo]`", "montecarlo", "MonteCarloConfig", "montecarlo")
+    )
     # The union's discriminator names each type's definition (pydantic qualifies the names
     # of models that clash, e.g. a user's PDConfig).
     mapping = schema["$defs"]["Controller"].get("discriminator", {}).get("mapping", {})
@@ -493,6 +519,15 @@ _GROUPS = {
         "disturbance",
         "`[disturbance]`",
         "Optional: a torque [N·m] added at the plant's joints; `kind` chooses the table.",
+    ),
+    "events.payload": (
+        "events",
+        "`[[events]]`",
+        "Optional, any number: what happens to the plant during the run, unknown to the "
+        "controllers' nominal model; `kind` chooses the table. An event acts from the first "
+        "control instant at or after its time (a time between two instants warns, "
+        "`event-timing`). `sweep montecarlo --vary events.I.mass=LOW:HIGH` (or "
+        "`[montecarlo] vary`) draws an event parameter per plant; times are not varied.",
     ),
 }
 

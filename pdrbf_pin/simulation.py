@@ -9,6 +9,11 @@ Plant. q̈ = ABA(q, q̇, τ + τ_dist - B q̇) of the *plant* model (which may d
 controller's nominal model), integrated by classical RK4 (default) or semi-implicit Euler.
 A disturbance torque is evaluated at the start of each plant sub-step and held over it.
 
+Events. A payload picked up or a parameter changed during the run (:mod:`pdrbf_pin.events`)
+cuts it into plant phases: one plant batch per phase, and each control sample's phase (from
+the first control instant at or after the event) picks the batch that steps it, in both
+loops; the controller's nominal model is not told.
+
 Delay. With ``delay_samples = k``, the controller at sample i sees the state measured at
 sample i - k (the initial state before that): a sensor-to-actuator delay of k·T_c.
 
@@ -64,6 +69,8 @@ from .engine.stiffness import (
     resolve_plant_step,
 )
 from .errors import SimulationError
+from .events import Event, PayloadEvent, SetEvent, phase_table, plant_phases
+from .events import instants as event_instants
 from .metrics import MetricsStream
 from .model import ArmModel
 from .plant import PlantBatch
@@ -127,6 +134,7 @@ def simulate(
     sensing: Sensing | None = None,
     sensing_seeds: Sequence[int | np.random.SeedSequence] | None = None,
     compiled: bool | None = None,
+    events: Sequence[Event] | Sequence[Sequence[Event]] = (),
 ) -> SimulationResult:
     """Run ``controller`` on one plant or on B plants in lock-step, tracking ``reference``.
 
@@ -159,6 +167,11 @@ def simulate(
             discrete-time law and the compiled plant step), else the Python loop; ``False``:
             the Python loop; ``True``: require the compiled loop (SimulationError saying why
             not). Both give the same bits.
+        events: What happens to the plants during the run (:mod:`pdrbf_pin.events`: a
+            payload picked up, a parameter changed), unknown to the controller: one list for
+            every run, or one list per run (the same instants in each: a sweep's payload
+            masses, say). Each event acts from the first control instant at or after its
+            time; the automatic plant step sees every phase's plant.
     """
     plants = [plant] if isinstance(plant, ArmModel) else list(plant)
     if not plants:
@@ -192,8 +205,10 @@ def simulate(
         sensors = Sensors(sensing, batch, n, settings.control_period, sensing_seeds)
     start_q = initial_state(q0, batch, n, "initial.q")
     start_v = initial_state(v0, batch, n, "initial.v")
-    if not settings.resolved:
-        settings, _ = resolve_plant_step(plants[0], settings, AUTO, actuators, start_q[0])
+    schedules = _per_run(events, batch)
+    phases = [plant_phases(arm, schedule) for arm, schedule in zip(plants, schedules, strict=True)]
+    if not settings.resolved:  # every phase's plant: a damping doubled at t = 1 s is stiffer
+        settings, _ = resolve_plant_step(phases[0], settings, AUTO, actuators, start_q[0])
     samples, substeps, h = settings.samples, settings.substeps, settings.step
     count = samples + 1
     times = np.arange(count) * settings.control_period
@@ -206,15 +221,21 @@ def simulate(
 
     limits = np.array([actuators.limits(arm) for arm in plants])  # (B, n) [N·m]
     saturation = actuators.saturation and bool(np.isfinite(limits).any())
-    dynamics = PlantBatch(
-        [arm.model for arm in plants],
-        np.array([arm.damping for arm in plants]),
-        threads=threads,
-        native=native,
-        friction=np.array([arm.model.friction for arm in plants]) if actuators.friction else None,
-        effort_limit=limits if saturation else None,
-        friction_velocity=actuators.friction_velocity,
+    batches = tuple(
+        PlantBatch(
+            [arm.model for arm in arms],
+            np.array([arm.damping for arm in arms]),
+            threads=threads,
+            native=native,
+            friction=np.array([arm.model.friction for arm in arms])
+            if actuators.friction
+            else None,
+            effort_limit=limits if saturation else None,
+            friction_velocity=actuators.friction_velocity,
+        )
+        for arms in zip(*phases, strict=True)  # phase p: run b's plant p, for every b
     )
+    dynamics = batches[0]
     controller.start(batch, threads, settings.control_period)
     full = log == "full"
     stream = None
@@ -224,7 +245,8 @@ def simulate(
     run = Run(
         settings=settings,
         controller=controller,
-        plant=dynamics,
+        plants=batches,
+        phase=phase_table(event_instants(schedules[0]), times, settings.control_period),
         sensors=sensors,
         reference=reference,
         times=times,
@@ -276,3 +298,35 @@ def simulate(
         tau_applied=None if logs is None else logs.applied,
         effort_limit=limits,
     )
+
+
+def _per_run(events: Sequence[Event] | Sequence[Sequence[Event]], batch: int) -> list[list[Event]]:
+    """``events`` as one list per run (a single list is every run's), all at the same
+    instants (both loops step one plant batch per phase)."""
+    items = list(events)
+    schedules: list[list[Event]]
+    if all(isinstance(item, PayloadEvent | SetEvent) for item in items):
+        schedules = [[item for item in items if isinstance(item, PayloadEvent | SetEvent)]]
+        schedules *= batch  # every run's
+    else:
+        schedules = [list(item) for item in items if not isinstance(item, PayloadEvent | SetEvent)]
+        if len(schedules) != len(items) or len(schedules) != batch:
+            raise SimulationError(
+                f"expected events, or one list of events per run ({batch}), got {len(items)} "
+                "items",
+                field="events",
+            )
+    for schedule in schedules:
+        for event in schedule:
+            if not isinstance(event, PayloadEvent | SetEvent):
+                raise SimulationError(
+                    f"expected a PayloadEvent or SetEvent, got {type(event).__name__}",
+                    field="events",
+                )
+        if event_instants(schedule) != event_instants(schedules[0]):
+            raise SimulationError(
+                f"every run's events must be at the same instants: "
+                f"{event_instants(schedules[0])} s and {event_instants(schedule)} s",
+                field="events",
+            )
+    return schedules

@@ -12,7 +12,7 @@ import contextlib
 import hashlib
 import json
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,8 +32,9 @@ from ._io import (
 )
 from .controllers import ContinuousController
 from .errors import ConfigError, listing
+from .events import EventRange
 from .executors import Executor
-from .experiments import Experiment, Setup, as_setup, run_experiments
+from .experiments import Experiment, PlantDraws, Setup, as_setup, plant_draws, run_experiments
 from .experiments.portable import PortableExperiment
 
 
@@ -222,26 +223,30 @@ DIVERGED_EXAMPLES = 5
 
 @dataclass(frozen=True)
 class MonteCarloTask:
-    """One batch of samples, self-contained so that any worker can run it."""
+    """One batch of samples, self-contained so that any worker can run it: each sample's
+    parameter values and drawn event values (``varied``, by range key)."""
 
     experiment: PortableExperiment
     samples: tuple[int, ...]
     values: tuple[dict[str, float], ...]
+    varied: tuple[dict[str, float], ...]
+    draws: PlantDraws
 
 
 def _run_montecarlo_batch(task: MonteCarloTask) -> list[dict[str, Any]]:
-    from .experiments import batch_metrics, run_on_plants
+    from .experiments import batch_metrics, drawn_plants, run_on_plants
 
     setup = task.experiment.setup()
-    plants = [setup.plant.perturbed(dict(values)) for values in task.values]
+    varied = task.varied
+    plants, events = drawn_plants(setup, task.draws, task.values, varied)
     steps = setup.step_instants
     rows: list[dict[str, Any]] = [
-        {"sample": sample, **values}
-        for sample, values in zip(task.samples, task.values, strict=True)
+        {"sample": sample, **values, **drawn}
+        for sample, values, drawn in zip(task.samples, task.values, varied, strict=True)
     ]
     aggregation = setup.config.aggregation
     for name in setup.controller_names:
-        batch = run_on_plants(setup, name, plants, samples=task.samples)
+        batch = run_on_plants(setup, name, plants, samples=task.samples, events=events)
         for row, metrics in zip(rows, batch_metrics(batch, aggregation), strict=True):
             # A diverged run's indices are not a result: empty cells (null).
             for key in METRIC_KEYS:
@@ -276,6 +281,8 @@ class MonteCarlo:
     #: Display names by controller key (:meth:`Experiment.labels`; missing: the built-in
     #: name or the key).
     labels: dict[str, str] = field(default_factory=dict)
+    #: What else was drawn: ``perturb_only`` and the event ranges (:meth:`PlantDraws.to_dict`).
+    draws: dict[str, Any] = field(default_factory=dict)
 
     def column(self, name: str) -> np.ndarray:
         return np.array([np.nan if row[name] is None else float(row[name]) for row in self.rows])
@@ -287,6 +294,7 @@ class MonteCarlo:
             "count": self.count,
             "perturbation": self.fraction,
             "seed": self.seed,
+            **self.draws,
             "controllers": {},
             "improvement_pct": {},
         }
@@ -345,13 +353,19 @@ def montecarlo(
     resume: bool = False,
     force: bool = False,
     progress: Callable[[int], None] | None = None,
+    perturb_only: Sequence[str] | None = None,
+    vary: Sequence[EventRange] = (),
 ) -> MonteCarlo:
     """Run every controller on ``count`` randomly perturbed plants; write the table.
 
     Each plant perturbs every inertial parameter, link length (joint origin) and damping of
     the experiment's plant uniformly by up to ±``fraction`` (the URDF tool's sampler, which
-    keeps inertias physical). Sample i draws from its own seed, spawned from ``seed``: the
-    table depends on neither the batching nor the executor.
+    keeps inertias physical), or only those matching ``perturb_only`` (fnmatch globs over the
+    flat names; default: the file's ``[montecarlo] perturb_only``), and draws the event
+    parameters of ``vary`` (and the file's ``[montecarlo] vary``) uniformly in their ranges
+    (:func:`~pdrbf_pin.experiments.plant_draws`; ``fraction`` 0: the events only). Sample i
+    draws from its own seed, spawned from ``seed``: the table (a column per parameter and
+    varied event parameter) depends on neither the batching nor the executor.
 
     ``out_dir/samples.csv`` grows as batches finish (an interrupted sweep keeps them; pass
     ``resume=True`` to run only the missing samples); at the end it is rewritten in sample
@@ -373,24 +387,24 @@ def montecarlo(
     """
     if count < 1:
         raise ConfigError(f"expected at least 1 sample, got {count}", field="count", value=count)
-    if not 0.0 < fraction < 1.0:
-        raise ConfigError(
-            f"expected a fraction in (0, 1), got {fraction:g}", field="fraction", value=fraction
-        )
     if batch_size < 1:
         raise ConfigError(
             f"expected a batch size >= 1, got {batch_size}", field="batch_size", value=batch_size
         )
     setup = as_setup(experiment)
+    draws = plant_draws(setup, fraction, perturb_only=perturb_only, vary=vary)
     final_dir = Path(out_dir)
-    record = _sweep_record(setup, count=count, fraction=fraction, seed=seed)
+    record = _sweep_record(setup, count=count, fraction=fraction, seed=seed, draws=draws)
     with _sweep_directory(final_dir, record, resume=resume, force=force) as out_dir:
-        return _montecarlo(setup, record, out_dir, final_dir, executor, batch_size, progress)
+        return _montecarlo(
+            setup, record, draws, out_dir, final_dir, executor, batch_size, progress
+        )
 
 
 def _montecarlo(
     setup: Setup,
     record: dict[str, Any],
+    draws: PlantDraws,
     out_dir: Path,
     final_dir: Path,
     executor: Any,
@@ -402,14 +416,14 @@ def _montecarlo(
     import csv
 
     from .executors import ExecutorError, SerialExecutor
-    from .urdf_tools import RandomPerturbation
 
     count, fraction, seed = record["count"], record["perturbation"], record["seed"]
     table = out_dir / "samples.csv"
     original = setup.plant.parameters()
-    sampler = RandomPerturbation(fraction, include_lengths=True)
     seeds = np.random.SeedSequence(seed).spawn(count)
-    values = [sampler.sample(original, np.random.default_rng(s)) for s in seeds]
+    drawn = [draws.draw(original, s) for s in seeds]
+    values = [parameters for parameters, _ in drawn]
+    varied = [events for _, events in drawn]
     done: dict[int, dict[str, Any]] = {}
     if table.exists():
         with table.open(newline="") as stream:
@@ -418,7 +432,13 @@ def _montecarlo(
     todo = [i for i in range(count) if i not in done]
     portable = PortableExperiment.of(setup.experiment)
     tasks = [
-        MonteCarloTask(portable, tuple(ids), tuple(values[i] for i in ids))
+        MonteCarloTask(
+            portable,
+            tuple(ids),
+            tuple(values[i] for i in ids),
+            tuple(varied[i] for i in ids),
+            draws,
+        )
         for ids in (todo[i : i + batch_size] for i in range(0, len(todo), batch_size))
     ]
     executor = executor or SerialExecutor()
@@ -460,6 +480,7 @@ def _montecarlo(
         list(setup.controller_names),
         all_rows,
         setup.experiment.labels(),
+        draws.to_dict(),
     )
     _write_montecarlo(result, out_dir)
     return result
@@ -473,7 +494,9 @@ def _digest(data: Any) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode("utf-8")).hexdigest()
 
 
-def _sweep_record(setup: Setup, *, count: int, fraction: float, seed: int) -> dict[str, Any]:
+def _sweep_record(
+    setup: Setup, *, count: int, fraction: float, seed: int, draws: PlantDraws
+) -> dict[str, Any]:
     """What a Monte Carlo table is made of (``sweep.json``)."""
     experiment = setup.experiment.to_dict()
     plants = {"plant": setup.plant.parameters(), "nominal": setup.nominal.parameters()}
@@ -484,6 +507,7 @@ def _sweep_record(setup: Setup, *, count: int, fraction: float, seed: int) -> di
         "experiment_sha256": _digest(experiment),
         "plant_sha256": _digest(plants),
         "perturbation": fraction,
+        **draws.to_dict(),
         "seed": seed,
         "count": count,
         "controllers": list(setup.controller_names),
@@ -553,11 +577,14 @@ def check_montecarlo_target(
     out_dir: str | Path,
     resume: bool = False,
     force: bool = False,
+    perturb_only: Sequence[str] | None = None,
+    vary: Sequence[EventRange] = (),
 ) -> None:
     """Raise what :func:`montecarlo` would raise about ``out_dir`` (an existing table, other
-    settings on resume, data the toolkit did not write), before anything runs."""
+    settings on resume, data the toolkit did not write) or its draws, before anything runs."""
     setup = as_setup(experiment)
-    record = _sweep_record(setup, count=count, fraction=fraction, seed=seed)
+    draws = plant_draws(setup, fraction, perturb_only=perturb_only, vary=vary)
+    record = _sweep_record(setup, count=count, fraction=fraction, seed=seed, draws=draws)
     _sweep_target(Path(out_dir), record, resume=resume, force=force)
 
 
@@ -596,6 +623,10 @@ def _check_resume(out_dir: Path, record: dict[str, Any]) -> None:
             f"perturbation ±{100 * float(previous.get('perturbation', 0)):g} % in the sweep, "
             f"±{100 * record['perturbation']:g} % now"
         )
+    for key, what in (("perturb_only", "perturb_only"), ("vary", "varied event ranges")):
+        old, new = previous.get(key) or None, record[key] or None
+        if old != new:
+            differences.append(f"{what} {json.dumps(old)} in the sweep, {json.dumps(new)} now")
     if previous.get("seed") != record["seed"]:
         differences.append(f"seed {previous.get('seed')} in the sweep, {record['seed']} now")
     if int(previous.get("count", 0)) > record["count"]:
@@ -708,8 +739,7 @@ def montecarlo_markdown(summary: dict[str, Any]) -> str:
     lines = [
         f"# Monte Carlo: {summary['experiment']}",
         "",
-        f"{count} plants, every inertial parameter, link length and damping drawn "
-        f"uniformly within ±{100 * summary['perturbation']:g} % (seed {summary['seed']}). "
+        f"{count} plants, {_drawn_text(summary)} (seed {summary['seed']}). "
         "Values: median [5th, 95th percentile] over the runs that did not diverge (a "
         "diverged run has no indices).",
         "",
@@ -744,3 +774,21 @@ def montecarlo_markdown(summary: dict[str, Any]) -> str:
             better = "–" if fraction is None else f"{100 * fraction:.1f} %"
             lines.append(f"| {key.upper()} | {fmt(entry[key])} | {better} |")
     return "\n".join(lines) + "\n"
+
+
+def _drawn_text(summary: dict[str, Any]) -> str:
+    """What each plant drew, in words (the summary's first sentence)."""
+    fraction, only = summary["perturbation"], summary.get("perturb_only")
+    parts = []
+    if fraction > 0.0:
+        which = (
+            f"the parameters matching {', '.join(only)}"
+            if only
+            else "every inertial parameter, link length and damping"
+        )
+        parts.append(f"{which} drawn uniformly within ±{100 * fraction:g} %")
+    parts += [
+        f"{key} uniform in [{low:g}, {high:g}]"
+        for key, (low, high) in (summary.get("vary") or {}).items()
+    ]
+    return "; ".join(parts)

@@ -35,7 +35,8 @@ import numpy as np
 
 from .controllers.registry import tunable_parameters
 from .errors import ConfigError
-from .experiments import Experiment, Setup, as_setup, run_controller
+from .events import EventRange
+from .experiments import Experiment, PlantDraws, Setup, as_setup, plant_draws, run_controller
 from .experiments.portable import PortableExperiment
 from .metrics import Metrics
 
@@ -211,6 +212,8 @@ def _score(
     base: dict[str, list[float]],
     weights: dict[str, float],
     plants: tuple[dict[str, float], ...] = (),
+    varied: tuple[dict[str, float], ...] = (),
+    draws: PlantDraws | None = None,
 ) -> float:
     overrides, offset = [], 0
     for name, values in base.items():
@@ -220,7 +223,7 @@ def _score(
     # Built once per process (candidates reuse its loaded models).
     candidate = experiment.setup().with_overrides(overrides)
     if plants:
-        return _robust_score(candidate, controller, weights, plants)
+        return _robust_score(candidate, controller, weights, plants, varied, draws)
     return _weighted(run_controller(candidate, controller).metrics, weights)
 
 
@@ -229,14 +232,18 @@ def _robust_score(
     controller: str,
     weights: dict[str, float],
     plants: tuple[dict[str, float], ...],
+    varied: tuple[dict[str, float], ...] = (),
+    draws: PlantDraws | None = None,
 ) -> float:
-    """Mean objective over ``plants`` (perturbed parameter values), run as one batch; the
-    penalty when any of them diverged."""
-    from .experiments import batch_metrics, run_on_plants
+    """Mean objective over ``plants`` (perturbed parameter values; with ``draws``, each
+    plant's drawn event values ``varied``), run as one batch; the penalty when any of them
+    diverged."""
+    from .experiments import batch_metrics, drawn_plants, run_on_plants
 
     setup = as_setup(experiment)
-    arms = [setup.plant.perturbed(dict(values)) for values in plants]
-    batch = run_on_plants(setup, controller, arms)
+    draws = draws or PlantDraws(0.0)
+    arms, events = drawn_plants(setup, draws, plants, varied or tuple({} for _ in plants))
+    batch = run_on_plants(setup, controller, arms, events=events)
     scores = [
         _weighted(metrics, weights) for metrics in batch_metrics(batch, setup.config.aggregation)
     ]
@@ -258,12 +265,16 @@ def tune(
     perturb: float = 0.2,
     executor: Any = None,
     progress: Callable[[int], None] | None = None,
+    perturb_only: Sequence[str] | None = None,
+    vary: Sequence[EventRange] = (),
 ) -> TuneResult:
     """Minimise ``objective`` over ``params`` of ``controller`` with at most ``budget`` runs.
 
     With ``robust = N > 0`` each evaluation is the mean over N plants perturbed by ±``perturb``
-    (drawn once, from ``seed``). See the module docstring for the budget and for diverged
-    candidates.
+    (drawn once, from ``seed``; only the parameters of ``perturb_only``, and the event
+    parameters of ``vary`` drawn too, as a Monte Carlo sweep draws them:
+    :func:`~pdrbf_pin.experiments.plant_draws`). See the module docstring for the budget and
+    for diverged candidates.
     """
     from scipy.optimize import differential_evolution
 
@@ -283,17 +294,15 @@ def tune(
             f"expected a number of plants >= 0, got {robust}", field="robust", value=robust
         )
     plants: tuple[dict[str, float], ...] = ()
+    varied: tuple[dict[str, float], ...] = ()
+    draws = None
     if robust:
-        from .urdf_tools import RandomPerturbation
-
-        if not 0.0 < perturb < 1.0:
-            raise ConfigError(
-                f"expected a fraction in (0, 1), got {perturb:g}", field="perturb", value=perturb
-            )
-        sampler = RandomPerturbation(perturb, include_lengths=True)
+        draws = plant_draws(setup, perturb, perturb_only=perturb_only, vary=vary, field="perturb")
         original = setup.plant.parameters()
         seeds = np.random.SeedSequence(seed).spawn(robust)
-        plants = tuple(sampler.sample(original, np.random.default_rng(s)) for s in seeds)
+        drawn = [draws.draw(original, s) for s in seeds]
+        plants = tuple(values for values, _ in drawn)
+        varied = tuple(events for _, events in drawn)
     only = PortableExperiment.of(setup.experiment.with_controllers([controller]))
     base = search_centre(setup, controller, params)
     dims = sum(len(values) for values in base.values())
@@ -304,6 +313,8 @@ def tune(
         base=base,
         weights=weights,
         plants=plants,
+        varied=varied,
+        draws=draws,
     )
     population, generations = plan(budget, dims)
     bound = math.log(spread)

@@ -27,6 +27,7 @@ set. With ``include_lengths`` the joint origins (link lengths) are drawn too.
 from __future__ import annotations
 
 import csv
+import fnmatch
 import io
 import json
 import math
@@ -241,10 +242,14 @@ class RandomPerturbation:
     Attributes:
         fraction: P in (0, 1): each parameter is drawn in value·[1 - P, 1 + P].
         include_lengths: Also perturb joint origins (link lengths).
+        only: fnmatch globs over the flat names (``*.mass``, ``link2.*``): only the
+            parameters matching one are drawn (empty: all). A link's inertia is drawn as six
+            factors either way (the unmatched ones left at 1), so that it stays physical.
     """
 
     fraction: float
     include_lengths: bool = False
+    only: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not 0.0 < self.fraction < 1.0:
@@ -273,6 +278,7 @@ class RandomPerturbation:
                 key.rsplit(".", 1)[1] in keep
                 or (key.endswith(".friction") and original[key] != 0.0)
             )
+            and (not self.only or any(fnmatch.fnmatchcase(key, glob) for glob in self.only))
         ]
 
     def sample(self, original: Mapping[str, float], rng: np.random.Generator) -> dict[str, float]:
@@ -282,16 +288,21 @@ class RandomPerturbation:
         for key in keys:
             if key.rsplit(".", 1)[1] not in INERTIA_PARAMS:
                 sampled[key] = original[key] * (1.0 + rng.uniform(-self.fraction, self.fraction))
-        links = sorted({key.rsplit(".", 1)[0] for key in keys if key.endswith(".ixx")})
+        chosen = set(keys)
+        links = sorted(
+            {key.rsplit(".", 1)[0] for key in keys if key.rsplit(".", 1)[1] in INERTIA_PARAMS}
+        )
         for link in links:
+            full = {f"{link}.{name}": original[f"{link}.{name}"] for name in INERTIA_PARAMS}
             for _ in range(MAX_INERTIA_DRAWS):
                 factors = 1.0 + rng.uniform(-self.fraction, self.fraction, size=6)
-                candidate = {
-                    f"{link}.{name}": float(original[f"{link}.{name}"] * factor)
-                    for name, factor in zip(INERTIA_PARAMS, factors, strict=True)
+                candidate = {  # all six without `only`; else the matched ones
+                    key: float(full[key] * factor)
+                    for key, factor in zip(full, factors, strict=True)
+                    if key in chosen
                 }
                 try:
-                    check_inertia(_inertia_of(candidate, link), link, "sample")
+                    check_inertia(_inertia_of({**full, **candidate}, link), link, "sample")
                 except UrdfError:
                     continue
                 sampled.update(candidate)

@@ -88,6 +88,8 @@ def test_the_examples_are_valid_experiment_tables(validator):
                 raw.update(table)
             elif key.startswith("controllers."):
                 raw["controllers"] = {"c": copy.deepcopy(table)}
+            elif key.startswith("events."):  # an array of tables
+                raw["events"] = [copy.deepcopy(table)]
             else:
                 raw[key.split(".")[0]] = copy.deepcopy(table)
             Experiment.from_dict(raw)  # raises on an invalid example

@@ -115,6 +115,7 @@ def test_every_kind_is_documented():
         "start-range",
         "friction-off",
         "after-end",
+        "event-timing",
         "tuning-budget",
     }
 

@@ -12,7 +12,8 @@ threads share no per-step barrier. Per run and sample, in this order (the stages
     → law torque (:func:`pdrbf_pin.laws.law_torque`) → actuators (saturation)
     → log τ, signals / stream the metrics (:func:`pdrbf_pin.metrics.stream_sample`)
     → law update (:func:`pdrbf_pin.laws.law_update`)
-    → plant sub-steps (RK4 or semi-implicit Euler, Pinocchio's ABA in the extension)
+    → plant sub-steps (RK4 or semi-implicit Euler, Pinocchio's ABA in the extension; the
+      plant of the sample's phase, :mod:`pdrbf_pin.events`)
     → monitor (divergence: the run stops there, its last sample logged)
 
 A continuous-time law (:attr:`~pdrbf_pin.laws.LawProgram.state`) is evaluated at every stage
@@ -139,8 +140,8 @@ def _run_row(
 ) -> None:
     """Samples first … stop - 1 of run b (all of them: 0 … N, unless the sensors' noise comes
     in blocks), or up to its divergence; see the module docstring."""
-    step_address, law_step_address, actuators_address, plant_address = plant[:4]
-    integrator, h, substeps, max_speed = plant[4:]
+    step_address, law_step_address, actuators_address, plant_addresses, phase = plant[:5]
+    integrator, h, substeps, max_speed = plant[5:]
     kind, ints, reals, memory, period, signal_width, requests = law
     varies, state_at, state_size, frames, work, stage_law = continuous
     q_d, v_d, a_d, times = reference
@@ -171,6 +172,7 @@ def _run_row(
     q_b, v_b, tau_b = q[b], v[b], tau[b]
     applied_b, memory_b = borrowed(applied)[b], borrowed(memory)[b]
     for k in range(first, stop):
+        plant_address = plant_addresses[phase[k]]  # the plant of this sample's phase
         if full:
             _log_state(b, k, q_b, v_b, logs)
         # The sensors, then the delay: the law sees the measurement of sample k - delay.
@@ -588,7 +590,8 @@ def run_compiled(run: Run) -> None:
             entry["plant_step_row"],
             entry["plant_step_law_row"],
             entry["actuators_row"],
-            run.plant.address,
+            np.array([plants.address for plants in run.plants], dtype=np.int64),
+            np.ascontiguousarray(run.phase, dtype=np.int64),
             integrators.integrator(settings.integrator).code,
             float(settings.step),
             settings.substeps,
@@ -627,7 +630,7 @@ def run_compiled(run: Run) -> None:
         (logs is None, np.arange(batch, dtype=np.int64).reshape(batch, 1), stream.kernel_state()),
         (run.last, run.adaptation, speed_at),
     )
-    owners = (run.plant, model, law, controller.memory, stage_rows)
+    owners = (run.plants, model, law, controller.memory, stage_rows)
     for first, stop, sensing in _sensor_blocks(run.sensors, count, batch, n):
         run_blocks(batch, run.threads, first, stop, (*arguments, sensing, *rest), owners)
     controller.samples = int(run.adaptation.max())  # as the Python loop's commits count

@@ -125,7 +125,7 @@ def run_python(run: Run) -> None:
         assert run.stages is not None
         stepper = _ContinuousPlant(run.plant, controller, run.stages, h, integrator, saturation)
     compute, commit = controller._torque_batch, controller.commit
-    step = run.plant.step
+    plants, phase = run.plants, run.phase.tolist()
     signal_items = list(controller.batch_signals.items())
     # Per-sample rows as lists: cheaper to index in the loop than the arrays.
     references = list(zip(run.q_d, run.v_d, run.a_d, strict=True))
@@ -150,6 +150,7 @@ def run_python(run: Run) -> None:
         log_signals = _log_sample if uniform else _log_sample_numpy
 
     for k in range(count):
+        plant = plants[phase[k]]  # the plant of this sample's phase (events)
         if logs is not None:
             _log_sample(k, (q, v), state_series)
         measured_q, measured_v = (q, v) if sensors is None else sensors.measure(k, q, v)
@@ -162,7 +163,7 @@ def run_python(run: Run) -> None:
             tau = compute(measured_q, measured_v, *references[k])
         received = tau
         if saturation:  # the actuators: what the plant receives
-            received = run.plant.actuate(np.ascontiguousarray(tau, dtype=float), applied)
+            received = plant.actuate(np.ascontiguousarray(tau, dtype=float), applied)
         if logs is not None:
             log_signals(k, (tau, *sources), series)
         else:
@@ -172,12 +173,15 @@ def run_python(run: Run) -> None:
             break
         window = windows[k]
         if stepper is not None:
+            stepper.plant = plant
             for sub in range(substeps):
                 pushed = no_disturbance if window is None else window[sub]
                 stepper.advance(k * substeps + sub, q, v, pushed, alive, speed)
             fast = int(np.count_nonzero(alive & (speed > max_speed)))
         else:
-            fast = step(q, v, received, window, h, substeps, integrator, alive, speed, max_speed)
+            fast = plant.step(
+                q, v, received, window, h, substeps, integrator, alive, speed, max_speed
+            )
         if fast:  # +inf when the state is not finite
             for b in np.flatnonzero(alive & (speed > max_speed)).tolist():
                 reasons[b] = divergence_reason(float(speed[b]), max_speed)

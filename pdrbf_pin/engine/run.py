@@ -55,7 +55,9 @@ class Run:
     Attributes:
         settings: Timing (with the plant step resolved), integrator, divergence, delay.
         controller: The law, set up for the B runs with the engine's control period.
-        plant: The B plants' compiled (or numpy) step.
+        plants: The B plants' compiled (or numpy) step, one batch per plant phase (see
+            :mod:`pdrbf_pin.events`; one without events); ``phase``: the phase of each
+            control sample ``(K,)`` int64, whose batch steps the plant from that sample on.
         sensors: What the law measures (``None``: the true state).
         reference: The desired trajectory; ``times`` [s] ``(K,)`` and ``q_d``, ``v_d``,
             ``a_d`` ``(K, n)`` its samples.
@@ -73,7 +75,8 @@ class Run:
 
     settings: SimulationSettings
     controller: Controller
-    plant: PlantBatch
+    plants: tuple[PlantBatch, ...]
+    phase: np.ndarray
     sensors: Sensors | None
     reference: Reference
     times: np.ndarray
@@ -94,6 +97,11 @@ class Run:
     reasons: list[str | None]
     threads: int
     stages: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    @property
+    def plant(self) -> PlantBatch:
+        """The first phase's plants (all phases take the same path: compiled or numpy)."""
+        return self.plants[0]
 
     @property
     def batch(self) -> int:

@@ -4,6 +4,7 @@ an integrator stable on it (``plant_step = "auto"``)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -62,7 +63,7 @@ def damping_pole(
 
 
 def resolve_plant_step(
-    plant: ArmModel,
+    plant: ArmModel | Sequence[ArmModel],
     settings: SimulationSettings,
     plant_step: float | str | None = AUTO,
     actuators: Actuators | None = None,
@@ -74,9 +75,11 @@ def resolve_plant_step(
     ``plant_step = "auto"``: the largest h = T_c / m (m whole) with h·λ ≤ AUTO_MARGIN × the
     integrator's bound, λ the plant's stiffest damping pole. A given step (or ``None``: T_c)
     is kept if h·λ is within the bound, else a :class:`SimulationError` names the joint and
-    a step that works, before anything runs.
+    a step that works, before anything runs. A sequence of plants (the phases of a run with
+    events, :func:`pdrbf_pin.events.plant_phases`) is held to its stiffest.
     """
-    pole = damping_pole(plant, actuators, q0)
+    arms = [plant] if isinstance(plant, ArmModel) else list(plant)
+    pole = max((damping_pole(arm, actuators, q0) for arm in arms), key=lambda item: item.rate)
     bound = integrators.integrator(settings.integrator).stability_limit
     period = settings.control_period
     why = (

@@ -64,6 +64,7 @@ from ..controllers.custom import resolve_class_path, resolve_table_paths
 from ..controllers.registry import BuildContext, ControllerSettings
 from ..digests import check_digest
 from ..errors import ConfigError, MissingFileError, PdrbfError
+from ..events import Event, EventRange, PayloadEvent, SetEvent, plant_phases
 from ..field_meta import about
 from ..model import ArmModel
 from ..names import label
@@ -271,6 +272,100 @@ class SensingConfig(_Strict):
     ] = _SENSING["seed"]
 
 
+class PayloadEventConfig(_Strict):
+    """A payload picked up by the plant (the controllers' nominal model is not told): its
+    inertia is added to the body that carries ``frame`` from ``time`` on, and taken off
+    again at ``release``. An event acts from the first control instant at or after its
+    time."""
+
+    kind: Literal["payload"]
+    time: Annotated[float, about("when it is picked up", unit="s")]
+    frame: Annotated[str, about("the plant frame it is attached to (a link's name, say)")]
+    mass: Annotated[float, about("its mass (> 0)", unit="kg")]
+    com: Annotated[
+        Vector | None, about("its centre of mass in the frame (default: the origin)", unit="m")
+    ] = None
+    inertia: Annotated[
+        Vector | None,
+        about(
+            "about its centre of mass, in the frame's axes: [ixx, iyy, izz] or [ixx, ixy, ixz, "
+            "iyy, iyz, izz] (default: zero, a point mass)",
+            unit="kg·m²",
+        ),
+    ] = None
+    release: Annotated[
+        float | None, about("when it is let go (after time; default: held to the end)", unit="s")
+    ] = None
+
+    def event(self) -> PayloadEvent:
+        inertia = list(self.inertia or [0.0] * 6)
+        if len(inertia) == 3:  # principal moments along the frame's axes
+            inertia = [inertia[0], 0.0, 0.0, inertia[1], 0.0, inertia[2]]
+        elif len(inertia) != 6:
+            raise ConfigError(
+                f"expected 3 or 6 numbers, got {len(inertia)}: {inertia}", field="inertia"
+            )
+        com = list(self.com or [0.0] * 3)
+        if len(com) != 3:
+            raise ConfigError(f"expected 3 numbers (x, y, z), got {com}", field="com")
+        return PayloadEvent(
+            self.time, self.frame, self.mass, tuple(com), tuple(inertia), self.release
+        )
+
+
+class SetEventConfig(_Strict):
+    """Plant parameters changed from ``time`` on (the nominal model is not told), with the
+    plant's ``set`` / ``scale`` syntax: ``set = {joint2 = {damping = 0.4}}``, ``scale =
+    {joint2 = {damping = 2.0}}`` (a factor on the value at that time)."""
+
+    kind: Literal["set"]
+    time: Annotated[float, about("when the change happens", unit="s")]
+    set: Annotated[
+        dict[str, dict[str, float]] | None,
+        about(
+            "values set, ELEMENT = {PARAM = VALUE}",
+            unit="the parameter's own (kg, m, kg·m², N·m·s/rad, N·m)",
+        ),
+    ] = None
+    scale: Annotated[
+        dict[str, dict[str, float]] | None,
+        about("factors applied, ELEMENT = {PARAM = FACTOR}", unit="dimensionless"),
+    ] = None
+
+    def event(self) -> SetEvent:
+        return SetEvent.from_tables(self.time, self.set, self.scale)
+
+
+class MonteCarloConfig(_Strict):
+    """What ``sweep montecarlo`` and ``tune --robust`` draw for each plant, besides the
+    ``--perturb`` fraction: ``--perturb-only`` replaces ``perturb_only``, ``--vary`` adds to
+    ``vary`` (the same key: replaced)."""
+
+    perturb_only: Annotated[
+        list[str] | None,
+        about(
+            "perturb only the parameters matching one of these globs (`*.mass`, `link2.*`, "
+            "`joint2.damping`; default: all)"
+        ),
+    ] = None
+    vary: Annotated[
+        dict[str, list[float]] | None,
+        about(
+            "event parameters drawn uniformly per plant, KEY = [LOW, HIGH]: events.I.mass, "
+            "events.I.set.ELEMENT.PARAM, events.I.scale.ELEMENT.PARAM",
+            unit="the parameter's own (kg, N·m·s/rad, a factor)",
+        ),
+    ] = None
+
+    def ranges(self) -> tuple[EventRange, ...]:
+        out = []
+        for key, bounds in (self.vary or {}).items():
+            if len(bounds) != 2:
+                raise ConfigError(f"expected [LOW, HIGH], got {bounds}", field=f"vary.{key}")
+            out.append(EventRange(key, float(bounds[0]), float(bounds[1])))
+        return tuple(out)
+
+
 class ExperimentConfig(_Strict):
     """A validated experiment (see the module docstring for the file format)."""
 
@@ -334,6 +429,13 @@ class ExperimentConfig(_Strict):
         Field(discriminator="kind"),
         about("a torque added at the plant's joints"),
     ] = NoDisturbanceConfig()
+    events: Annotated[
+        list[Annotated[PayloadEventConfig | SetEventConfig, Field(discriminator="kind")]] | None,
+        about("what happens to the plant during the run, one [[events]] table each"),
+    ] = None
+    montecarlo: Annotated[
+        MonteCarloConfig | None, about("what a Monte Carlo sweep or robust tuning draws")
+    ] = None
     # Tables validated by the registry's discriminated union on ``type`` (built-ins and any
     # type registered with :func:`pdrbf_pin.controllers.registry.register`).
     controllers: Annotated[
@@ -382,10 +484,28 @@ def apply_override(raw: dict[str, Any], assignment: str) -> None:
             f"expected KEY=VALUE, got {assignment!r}", field="overrides", value=assignment
         )
     parts = key.split(".")
-    node = raw
+    node: Any = raw
     for depth, part in enumerate(parts[:-1]):
+        if isinstance(node, list):  # an array of tables: events.0.time
+            if not all(isinstance(item, dict) for item in node):
+                raise ConfigError(
+                    f"{'.'.join(parts[:depth])} is a value, not a table",
+                    field=key,
+                    value=assignment,
+                )
+            if not (part.isdigit() and int(part) < len(node)):
+                raise ConfigError(
+                    f"{'.'.join(parts[:depth])} has {len(node)} table"
+                    f"{'' if len(node) == 1 else 's'}: expected an index from 0, got {part!r}",
+                    field=key,
+                    value=assignment,
+                )
+            node = node[int(part)]
+            continue
         child = node.setdefault(part, {})
-        if not isinstance(child, dict):
+        if not isinstance(child, dict) and not (
+            isinstance(child, list) and depth < len(parts) - 2
+        ):
             raise ConfigError(
                 f"{'.'.join(parts[: depth + 1])} is a value, not a table",
                 field=key,
@@ -631,6 +751,18 @@ class Experiment:
             ),
         )
 
+    def events(self, plant: ArmModel) -> tuple[Event, ...]:
+        """The ``[[events]]`` tables, each checked against ``plant`` (its frames, its
+        parameters), and all of them together (a ``set`` on a ``set``)."""
+        events: list[Event] = []
+        for index, table in enumerate(self.config.events or ()):
+            event = _wrap(self.source, f"events.{index}", table.event)
+            _wrap(self.source, f"events.{index}", lambda event=event: plant_phases(plant, [event]))
+            events.append(event)
+        if len(events) > 1:
+            _wrap(self.source, "events", lambda: plant_phases(plant, events))
+        return tuple(events)
+
     def disturbance(self) -> Disturbance | None:
         d = self.config.disturbance
         if isinstance(d, StepDisturbanceConfig):
@@ -715,11 +847,13 @@ class Experiment:
             self._controller(name, nominal, context)
         steps = reference.step_instants() if isinstance(reference, StepReference) else None
         actuators, sensing = self.actuators(plant.n), self.sensing()
+        events = self.events(plant)
+        phases = plant_phases(plant, events)  # the plant step must suit every phase
         settings, step_note = _wrap(
             self.source,
             "",
             lambda: resolve_plant_step(
-                plant, settings, self.config.plant_step, actuators, context.q0
+                phases, settings, self.config.plant_step, actuators, context.q0
             ),
         )
         return Setup(
@@ -737,6 +871,7 @@ class Experiment:
             sensing=sensing,
             step_note=step_note,
             model_cache=cache,
+            events=events,
         )
 
     def actuators(self, n: int) -> Actuators:
@@ -808,6 +943,8 @@ class Setup:
         sensing: What the controllers measure (``[sensing]``), ``None``: the true state.
         step_note: Which plant step is used and why (``plant_step = "auto"`` or given).
         model_cache: Models loaded so far by source; derived setups reuse them.
+        events: What happens to the plant during the run (``[[events]]``, checked against
+            it; :mod:`pdrbf_pin.events`).
     """
 
     experiment: Experiment
@@ -824,6 +961,7 @@ class Setup:
     sensing: Sensing | None = None
     step_note: str = ""
     model_cache: dict[str, ArmModel] = field(default_factory=dict, repr=False)
+    events: tuple[Event, ...] = ()
 
     @property
     def config(self) -> ExperimentConfig:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from .._io import atomic_write_text, results_directory
 from ..errors import MissingResultsError, ResultsError
+from ..events import event_records
 from ..plots import save_result_figures
 from ..simulation import RunResult
 from .config import Experiment
@@ -168,6 +169,22 @@ def _plant_lines(run: ExperimentRun) -> list[str]:
     lines: list[str] = []
     notes = {controller.plant_step for controller in run.runs.values() if controller.plant_step}
     lines += [f"Plant: {note}." for note in sorted(notes)]
+    if run.events:
+        config = run.experiment.config
+        records = event_records(run.events, config.control_period, config.duration)
+        lines.append("Events (the controllers' nominal model is not told):")
+        for record in records:
+            acting = record["applied"]
+            when = (
+                f"acts from sample {acting['sample']} (t = {acting['at']:g} s)"
+                if acting["sample"] is not None
+                else "after the end: never acts"
+            )
+            released = record.get("released")
+            if released is not None and released["sample"] is not None:
+                when += f", released from sample {released['sample']} (t = {released['at']:g} s)"
+            lines.append(f"- {record['description']}: {when}.")
+        lines.append("")
     saturation = run.experiment.config.actuators.saturation
     lines.append(
         "Actuators: torque saturated at the effort limits."

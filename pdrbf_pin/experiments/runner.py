@@ -7,18 +7,28 @@ experiment as a dict and rebuilds it once per task.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from ..controllers.regressor import add_parameter_error
+from ..errors import ConfigError
+from ..events import (
+    Event,
+    EventRange,
+    check_patterns,
+    draw_events,
+    event_records,
+    with_values,
+)
 from ..executors import Executor, SerialExecutor, make_executor
 from ..limits import LimitReport, limit_report
 from ..metrics import Metrics, compute_metrics, mark_divergence, weight_drift
 from ..model import ArmModel
 from ..simulation import RunResult, SimulationResult, simulate
+from ..urdf_tools import RandomPerturbation
 from .config import Experiment, Setup, as_setup
 from .portable import PortableExperiment
 
@@ -50,6 +60,8 @@ class ExperimentRun:
 
     experiment: Experiment
     runs: dict[str, ControllerRun] = field(default_factory=dict)
+    #: What happened to the plant during the runs (the setup's ``[[events]]``).
+    events: tuple[Event, ...] = ()
 
     @property
     def diverged(self) -> dict[str, str]:
@@ -71,13 +83,17 @@ class ExperimentRun:
                 entry["limits"] = run.limits.to_dict()
             entry["plant_step"] = run.plant_step
             controllers[name] = entry
-        return {
+        out = {
             "experiment": self.experiment.name,
             "aggregation": self.experiment.config.aggregation,
             "duration": self.experiment.config.duration,
             "controllers": controllers,
             "improvement_pct": improvement(self),
         }
+        if self.events:  # what happened to the plant, when, from which sample
+            config = self.experiment.config
+            out["events"] = event_records(self.events, config.control_period, config.duration)
+        return out
 
 
 def improvement(run: ExperimentRun) -> dict[str, dict[str, float | None]]:
@@ -120,6 +136,7 @@ def run_controller(setup: Setup | Experiment, name: str) -> ControllerRun:
         name=name,
         actuators=setup.actuators,
         sensing=setup.sensing,
+        events=setup.events,
     )[0]
     add_parameter_error(result, plant)  # θ̂ − θ of the true plant, after the run
     metrics = compute_metrics(
@@ -136,6 +153,7 @@ def run_on_plants(
     threads: int = 1,
     samples: Sequence[int] | None = None,
     q0: np.ndarray | None = None,
+    events: Sequence[Sequence[Event]] | None = None,
 ) -> SimulationResult:
     """Controller ``name`` of ``setup`` on every plant of ``plants`` in lock-step, with the
     metrics streamed (no trajectories kept): the run of a Monte Carlo batch, a robust score
@@ -144,6 +162,7 @@ def run_on_plants(
     ``samples``: each run's sample index, which seeds its sensor noise (child i of the
     ``[sensing]`` seed), so a run's noise does not depend on the batch it ran in.
     ``q0``: initial positions [rad], ``(B, n)`` one per run (default: the setup's).
+    ``events``: one list per run (a sweep's drawn payload masses; default: the setup's).
     """
     seeds = None
     if setup.sensing is not None:
@@ -166,7 +185,94 @@ def run_on_plants(
         actuators=setup.actuators,
         sensing=setup.sensing,
         sensing_seeds=seeds,
+        events=setup.events if events is None else events,
     )
+
+
+@dataclass(frozen=True)
+class PlantDraws:
+    """What each plant of a Monte Carlo sweep or a robust tuning is drawn with: its
+    parameters perturbed by ±``fraction`` (those matching ``only``, or all: the URDF tool's
+    sampler, :class:`~pdrbf_pin.urdf_tools.RandomPerturbation`, with link lengths), then the
+    event parameters of ``ranges``, each uniform, from the same generator (the plant's own
+    seed: a table does not depend on the batching). ``fraction`` 0 perturbs no parameter
+    (only the events vary)."""
+
+    fraction: float
+    only: tuple[str, ...] = ()
+    ranges: tuple[EventRange, ...] = ()
+
+    def draw(
+        self, original: dict[str, float], seed: np.random.SeedSequence
+    ) -> tuple[dict[str, float], dict[str, float]]:
+        """(parameter values, event values by range key) of the plant of ``seed``."""
+        rng = np.random.default_rng(seed)
+        values = {}
+        if self.fraction > 0.0:
+            sampler = RandomPerturbation(self.fraction, include_lengths=True, only=self.only)
+            values = sampler.sample(original, rng)
+        return values, draw_events(self.ranges, rng)
+
+    def to_dict(self) -> dict[str, Any]:
+        """What ``sweep.json`` and ``tuning.json`` record (beside the fraction)."""
+        return {
+            "perturb_only": list(self.only) or None,
+            "vary": {item.key: [item.low, item.high] for item in self.ranges},
+        }
+
+
+def plant_draws(
+    setup: Setup,
+    fraction: float,
+    *,
+    perturb_only: Sequence[str] | None = None,
+    vary: Sequence[EventRange] = (),
+    field: str = "fraction",
+) -> PlantDraws:
+    """The draws of ``setup``'s sweep: ``perturb_only`` (default: the file's
+    ``[montecarlo] perturb_only``) and the file's ``[montecarlo] vary`` with ``vary`` on top
+    (same key: replaced), each checked against the plant's parameters and events.
+
+    Raises:
+        ConfigError: a fraction outside [0, 1) (0 only with something to vary), a pattern
+            that matches no perturbed parameter (naming close ones), a range that names no
+            event parameter.
+    """
+    table = setup.config.montecarlo
+    if perturb_only is None:
+        perturb_only = table.perturb_only if table is not None else None
+    only = tuple(perturb_only or ())
+    ranges = {item.key: item for item in (table.ranges() if table is not None else ())}
+    ranges.update({item.key: item for item in vary})
+    if not (0.0 <= fraction < 1.0) or (fraction == 0.0 and not ranges):
+        zero = " (0 perturbs no parameter: only with event ranges to vary)" * (fraction == 0)
+        raise ConfigError(
+            f"expected a fraction in (0, 1), got {fraction:g}{zero}",
+            field=field,
+            value=fraction,
+        )
+    for item in ranges.values():
+        item.check(setup.events, field="vary")
+    if only:
+        if fraction == 0.0:
+            raise ConfigError(
+                "perturb_only needs a fraction > 0 to perturb them", field="perturb_only"
+            )
+        sampler = RandomPerturbation(fraction, include_lengths=True)
+        check_patterns(only, sampler.perturbable(setup.plant.parameters()), field="perturb_only")
+    return PlantDraws(fraction, only, tuple(ranges.values()))
+
+
+def drawn_plants(
+    setup: Setup,
+    draws: PlantDraws,
+    values: Sequence[Mapping[str, float]],
+    varied: Sequence[Mapping[str, float]],
+) -> tuple[list[ArmModel], list[tuple[Event, ...]]]:
+    """The plants and their events of drawn ``values`` and ``varied`` event values."""
+    plants = [setup.plant.perturbed(dict(item)) if item else setup.plant for item in values]
+    events = [with_values(setup.events, draws.ranges, item) for item in varied]
+    return plants, events
 
 
 def batch_metrics(batch: SimulationResult, aggregation: str = "sum") -> list[Metrics]:
@@ -232,7 +338,7 @@ def run_experiments(
     finally:
         if own:
             executor.close()
-    runs = [ExperimentRun(setup.experiment) for setup in setups]
+    runs = [ExperimentRun(setup.experiment, events=setup.events) for setup in setups]
     for (index, name), run in zip(pairs, results, strict=True):
         assert run is not None
         runs[index].runs[name] = run
