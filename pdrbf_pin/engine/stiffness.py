@@ -111,7 +111,7 @@ def _spring_pole(
 
 
 def resolve_plant_step(
-    plant: ArmModel,
+    plant: ArmModel | Sequence[ArmModel],
     settings: SimulationSettings,
     plant_step: float | str | None = AUTO,
     actuators: Actuators | None = None,
@@ -124,10 +124,14 @@ def resolve_plant_step(
     ``plant_step = "auto"``: the largest h = T_c / m (m whole) with h·λ ≤ AUTO_MARGIN × the
     integrator's bound, λ the plant's stiffest damping pole. A given step (or ``None``: T_c)
     is kept if h·λ is within the bound, else a :class:`SimulationError` names the joint and
-    a step that works, before anything runs. ``springs``: the plant's spring-dampers (their
-    poles count, see :class:`DampingPole`).
+    a step that works, before anything runs. A sequence of plants (the phases of a run with
+    events, :func:`pdrbf_pin.events.plant_phases`) is held to its stiffest. ``springs``: the
+    plant's spring-dampers (their poles count, see :class:`DampingPole`).
     """
-    pole = damping_pole(plant, actuators, q0, springs)
+    arms = [plant] if isinstance(plant, ArmModel) else list(plant)
+    pole = max(
+        (damping_pole(arm, actuators, q0, springs) for arm in arms), key=lambda item: item.rate
+    )
     bound = integrators.integrator(settings.integrator).stability_limit
     period = settings.control_period
     if pole.springs:
