@@ -47,8 +47,19 @@ def test_csv_task_smooths_the_recording_close_to_the_noise_free_motion():
     assert np.abs(a - exact).max() < 0.6  # [rad/s²], against peaks of 5.2 rad/s²
 
 
-@pytest.mark.parametrize("name", ["panda_reach", "csv_trajectory"])
+@pytest.mark.parametrize("name", ["ur5_pick_place", "panda_reach", "csv_trajectory"])
 def test_task_experiments_have_no_warning_and_all_three_controllers(name):
     setup = Experiment.load(TASKS / f"{name}.toml").build()
     assert setup.controller_names == ("pdg", "pdg_rbfnn", "slotine_li")
     assert [warning.line() for warning in setup_warnings(setup)] == []
+
+
+def test_pick_and_place_grasps_at_rest_at_the_part_and_the_ik_follows_the_path():
+    setup = Experiment.load(TASKS / "ur5_pick_place.toml").build()
+    (payload,) = setup.events
+    times = np.array([payload.time, payload.release])
+    _, velocity, _ = setup.reference.evaluate(times)
+    assert np.abs(velocity).max() < 1e-9  # [rad/s]: picked up and set down at rest
+    assert payload.mass == 2.0
+    record = setup.reference.describe()
+    assert record["kind"] == "cartesian"
