@@ -38,7 +38,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import ConfigError, SimulationError, UrdfError, did_you_mean, listing
-from .model import ArmModel, check_inertia
+from .model import ArmModel, check_inertia, frame_named
 from .urdf_tools import Perturbation
 
 #: Slack, in control periods, when an event time is compared with the control instants (the
@@ -200,26 +200,10 @@ Event = PayloadEvent | SetEvent
 
 
 def frame_index(model: pin.Model, name: str) -> int:
-    """The id of frame ``name`` of ``model``, which must move with a joint (a payload on the
-    base moves nothing); else :class:`~pdrbf_pin.errors.SimulationError` with the names."""
-    names = [str(frame.name) for frame in model.frames]
-    moving = [str(frame.name) for frame in model.frames if frame.parentJoint > 0]
-    if name not in names:
-        raise SimulationError(
-            f"no frame {name!r} in the plant{did_you_mean(name, moving)}; expected one of "
-            f"{listing(moving, 8)}",
-            field="frame",
-            value=name,
-        )
-    frame_id = int(model.getFrameId(name))
-    if model.frames[frame_id].parentJoint == 0:
-        raise SimulationError(
-            f"frame {name!r} is fixed to the base: a payload there moves nothing; expected one "
-            f"of {listing(moving, 8)}",
-            field="frame",
-            value=name,
-        )
-    return frame_id
+    """The id of the plant frame ``name``, which must move with a joint."""
+    return frame_named(
+        model, name, field="frame", owner="the plant", moving_for="a payload there moves nothing"
+    )
 
 
 def instants(events: Sequence[Event]) -> tuple[float, ...]:

@@ -27,7 +27,15 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from .errors import ModelError, PerturbationError, UnknownRobotError, UrdfError, did_you_mean
+from .errors import (
+    ConfigError,
+    ModelError,
+    PerturbationError,
+    UnknownRobotError,
+    UrdfError,
+    did_you_mean,
+    listing,
+)
 
 FloatArray = np.ndarray
 
@@ -186,6 +194,42 @@ def inertia_matrix(element: ET.Element, where: str, path: Path) -> FloatArray:
             [values["ixz"], values["iyz"], values["izz"]],
         ]
     )
+
+
+def frame_named(
+    model: pin.Model, name: str, *, field: str, owner: str, moving_for: str | None = None
+) -> int:
+    """The id of the Pinocchio frame ``name`` of ``model``.
+
+    Args:
+        field: The key to blame in the error.
+        owner: How the message names the model ("the plant", "arm2dof").
+        moving_for: When given, the frame must move with a joint, and this says why
+            ("a payload there moves nothing").
+
+    Raises:
+        ConfigError: no such frame (the closest one named), or a base frame where a moving
+            one is needed.
+    """
+    names = [str(frame.name) for frame in model.frames]
+    moving = [str(frame.name) for frame in model.frames if frame.parentJoint > 0]
+    candidates = names if moving_for is None else moving
+    if name not in names:
+        raise ConfigError(
+            f"{owner} has no frame {name!r}{did_you_mean(name, candidates)}; it has "
+            f"{listing(candidates, 6)}",
+            field=field,
+            value=name,
+        )
+    frame_id = int(model.getFrameId(name))
+    if moving_for is not None and model.frames[frame_id].parentJoint == 0:
+        raise ConfigError(
+            f"frame {name!r} is fixed to the base: {moving_for}; expected one of "
+            f"{listing(moving, 6)}",
+            field=field,
+            value=name,
+        )
+    return frame_id
 
 
 def check_inertia(inertia: FloatArray, where: str, path: Path | str) -> None:

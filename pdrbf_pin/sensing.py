@@ -125,6 +125,14 @@ class Sensing:
                 f"unknown velocity source {self.velocity!r}; expected one of {VELOCITY_SOURCES}",
                 field="sensing.velocity",
             )
+        if self.velocity != "measured" and np.any(self.velocity_noise):
+            # An estimate from the position carries the position's noise, not this one.
+            raise SimulationError(
+                f"velocity_noise is the noise of a velocity sensor; with velocity = "
+                f"{self.velocity!r} the velocity is estimated from the position: set "
+                'velocity = "measured" or leave velocity_noise out',
+                field="sensing.velocity_noise",
+            )
         self._check_filters()
         self._check_observers()
 

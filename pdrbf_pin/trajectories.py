@@ -34,7 +34,7 @@ import pinocchio as pin
 from scipy.interpolate import BPoly, CubicSpline, make_smoothing_spline
 
 from .errors import ConfigError, MissingFileError, did_you_mean, listing
-from .model import ArmModel
+from .model import ArmModel, frame_named
 from .references import Reference, Trajectory
 
 #: End conditions of a cubic spline (scipy's ``bc_type``): zero end velocities, zero end
@@ -490,20 +490,8 @@ def _first_sample(
 
 
 def frame_id(arm: ArmModel, frame: str) -> int:
-    """The Pinocchio frame ``frame`` of ``arm``.
-
-    Raises:
-        ConfigError: no such frame (the closest named).
-    """
-    names = [str(item.name) for item in arm.model.frames]
-    if frame not in names:
-        raise ConfigError(
-            f"the arm has no frame {frame!r}{did_you_mean(frame, names)}; it has "
-            f"{listing(names[1:], 6)}",
-            field="reference.frame",
-            value=frame,
-        )
-    return int(arm.model.getFrameId(frame))
+    """The Pinocchio frame ``frame`` of ``arm`` (ConfigError naming the closest one)."""
+    return frame_named(arm.model, frame, field="reference.frame", owner="the arm")
 
 
 def cartesian_reference(

@@ -202,6 +202,11 @@ def test_the_estimators_beat_the_difference_on_a_4096_count_encoder():
     [
         ({"velocity": "observer"}, r"sensing\.velocity: unknown velocity source 'observer'"),
         (
+            {"velocity": "difference", "velocity_noise": 0.01},
+            r"sensing\.velocity_noise: velocity_noise is the noise of a velocity sensor; with "
+            r"velocity = 'difference' the velocity is estimated from the position",
+        ),
+        (
             {"velocity": "filtered"},
             r'sensing\.cutoff_hz: velocity = "filtered" needs the cut-off f_c of its filter',
         ),

@@ -178,7 +178,7 @@ PICK = {"kind": "payload", "time": 0.2, "frame": "tool", "mass": 1.0}
 @pytest.mark.parametrize(
     ("event", "message"),
     [
-        ({**PICK, "frame": "tol"}, r"events\.0\.frame: no frame 'tol' in the plant \(did you mean 'tool'\?\)"),
+        ({**PICK, "frame": "tol"}, r"events\.0\.frame: the plant has no frame 'tol' \(did you mean 'tool'\?\)"),
         ({**PICK, "frame": "base_link"}, r"events\.0\.frame: frame 'base_link' is fixed to the base"),
         ({**PICK, "release": 0.1}, r"events\.0\.release: expected a release after the pick-up at t = 0\.2 s"),
         ({**PICK, "mass": -1.0}, r"events\.0\.mass: expected a mass > 0 kg, got -1"),

@@ -76,8 +76,15 @@ EFFECTS: dict[str, dict[str, list[str]]] = {
     },
     "delay 2 ms": {"step": ["delay_samples=2"], "payload": ["delay_samples=2"]},
 }
+# Without the velocity sensor's noise: the encoder's differenced velocity replaces that sensor.
 EFFECTS["all of the above (tight actuators)"] = {
-    test: [item for name, sets in EFFECTS.items() if name != "ideal" for item in sets[test]]
+    test: [
+        item
+        for name, sets in EFFECTS.items()
+        if name != "ideal"
+        for item in sets[test]
+        if not item.startswith("sensing.velocity_noise")
+    ]
     for test in ("step", "payload")
 }
 __doc__ += "\n".join(f"    {name}" for name in EFFECTS) + "\n"

@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..errors import SimulationError, did_you_mean
-from ..model import ArmModel
+from ..errors import SimulationError
+from ..model import ArmModel, frame_named
 from ..plant import SpringRows
 
 
@@ -156,15 +156,14 @@ class SpringDisturbance(Disturbance):
         return (self,)
 
     def frame_id(self, plant: ArmModel) -> int:
-        """The frame's id in ``plant``'s model (SimulationError naming the closest one)."""
-        names = [frame.name for frame in plant.model.frames]
-        if self.frame not in names:
-            raise SimulationError(
-                f"{plant.name} has no frame {self.frame!r}{did_you_mean(self.frame, names)}",
-                field="disturbance.frame",
-                value=self.frame,
-            )
-        return int(plant.model.getFrameId(self.frame))
+        """The frame's id in ``plant``'s model (ConfigError naming the closest one)."""
+        return frame_named(
+            plant.model,
+            self.frame,
+            field="disturbance.frame",
+            owner=plant.name,
+            moving_for="a spring there acts on nothing",
+        )
 
     def gains(self) -> tuple[np.ndarray, np.ndarray]:
         """(K [N/m], D [N·s/m]) per world axis, each ``(3,)``."""
