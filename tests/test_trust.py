@@ -392,12 +392,13 @@ def test_ctrl_c_exits_130_with_a_resume_hint(tmp_path, cache):
         ),
         (
             lambda t: t["reference"].__setitem__("kind", "stepp"),
-            r"reference.kind: expected one of 'step', 'sinusoid', got 'stepp' "
+            r"reference.kind: expected one of 'step', 'sinusoid', 'waypoints', 'csv', 'cartesian', got 'stepp' "
             r"\(did you mean 'step'\?\)$",
         ),
         (
             lambda t: t["reference"].pop("kind"),
-            r"reference.kind: required key is missing; expected one of 'step', 'sinusoid'$",
+            r"reference.kind: required key is missing; expected one of 'step', 'sinusoid', 'waypoints', 'csv',"
+            r" 'cartesian'$",
         ),
     ],
 )
