@@ -884,6 +884,7 @@ def run_command(
         metrics_table,
         metrics_table_notes,
         run_experiment,
+        sample_count,
         save_run,
     )
     from .roundoff import ensemble_summary, ensemble_tasks, run_ensemble_task, verdict
@@ -902,14 +903,16 @@ def run_command(
     warnings = _setup_checks(setup)
     _warn(warnings, strict, ran=False)
     tasks = ensemble_tasks(setup, members=roundoff) if roundoff else []
-    # One step per controller run and per round-off ensemble (a bar only on a terminal).
-    bar = _progress(len(setup.controller_names) + len(tasks), "runs")
+    # Control samples, as they are simulated here (a run on a worker: when it ends); a bar
+    # only on a terminal.
+    runs = len(setup.controller_names) + roundoff * len(tasks)
+    bar = _progress(sample_count(setup, runs), "simulating")
     with _executor(jobs, dask, default_jobs=1) as executor, bar:
-        run = run_experiment(setup, executor=executor, progress=bar.update)
+        run = run_experiment(setup, executor=executor, samples=bar.update)
         ensembles = {}
         for position, ensemble in executor.map_unordered(run_ensemble_task, tasks):
             ensembles[position] = ensemble
-            bar.update(1)
+            bar.update(sample_count(setup, roundoff))
         ensembles = dict(sorted(ensembles.items()))
     after = run_warnings(run)
     _warn(after, strict, ran=True)

@@ -39,7 +39,7 @@ automatic plant step), ``run`` (the stages' shared state), ``compiled`` and ``py
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -142,6 +142,7 @@ def simulate(
     sensing_seeds: Sequence[int | np.random.SeedSequence] | None = None,
     compiled: bool | None = None,
     events: Sequence[Event] | Sequence[Sequence[Event]] = (),
+    progress: Callable[[int], None] | None = None,
 ) -> SimulationResult:
     """Run ``controller`` on one plant or on B plants in lock-step, tracking ``reference``.
 
@@ -180,6 +181,9 @@ def simulate(
             every run, or one list per run (the same instants in each: a sweep's payload
             masses, say). Each event acts from the first control instant at or after its
             time; the automatic plant step sees every phase's plant.
+        progress: Called with the control samples simulated (of every run at once) as the
+            run advances, e.g. a progress bar's ``update``; the counts add up to the run's
+            K = N + 1 samples.
     """
     plants = [plant] if isinstance(plant, ArmModel) else list(plant)
     if not plants:
@@ -279,6 +283,7 @@ def simulate(
         reasons=[None] * batch,
         threads=threads,
         stages=stage_reference(reference, times, substeps, h) if continuous else None,
+        progress=progress,
     )
     why_not = why_not_compiled(run)
     if compiled and why_not is not None:

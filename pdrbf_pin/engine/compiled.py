@@ -65,7 +65,7 @@ from .native_calls import (
     plant_step_row,
     state_row,
 )
-from .run import Run, divergence_reason
+from .run import PROGRESS_UPDATES, Run, divergence_reason
 
 #: The frame of a run under a continuous-time law: what the stage cfunc reads, in order (each
 #: an int64: an address, a size or a code). FIRST is the stage row of the sample's first step.
@@ -496,17 +496,20 @@ RUN_STEPS_PER_CALL = 1_000_000
 
 
 def _sensor_blocks(
-    sensors: Sensors | None, count: int, batch: int, n: int
+    sensors: Sensors | None, count: int, batch: int, n: int, *, reporting: bool = False
 ) -> Iterator[tuple[int, int, tuple[Any, ...]]]:
     """(first, stop, the loop's sensing arguments) of each block of samples: blocks of at
     least :data:`RUN_STEPS_PER_CALL` run-steps for ideal sensors (all ``count`` samples of a
-    single run in one), else one per block of noise (drawn when its block starts, by numpy,
-    as the Python loop draws it)."""
+    single run in one; with ``reporting``, at most 1/:data:`PROGRESS_UPDATES` of the run, so
+    that its progress is heard), else one per block of noise (drawn when its block starts, by
+    numpy, as the Python loop draws it). The blocks do not change the results."""
     if sensors is None:
         unused = np.zeros((batch, n))
         state = np.zeros((batch, n, STATE))
         sensing = (False, 0, np.zeros((batch, 1, 2, n)), IDEAL_PARAMETERS, state, unused, unused)
         span = max(Sensors.block, -(-RUN_STEPS_PER_CALL // batch))
+        if reporting:
+            span = min(span, -(-count // PROGRESS_UPDATES))
         for first in range(0, count, span):
             yield first, min(first + span, count), sensing
         return
@@ -629,8 +632,11 @@ def run_compiled(run: Run) -> None:
         (run.last, run.adaptation, speed_at),
     )
     owners = (run.plants, model, law, controller.memory, stage_rows)
-    for first, stop, sensing in _sensor_blocks(run.sensors, count, batch, n):
+    blocks = _sensor_blocks(run.sensors, count, batch, n, reporting=run.progress is not None)
+    for first, stop, sensing in blocks:
         run_blocks(batch, run.threads, first, stop, (*arguments, sensing, *rest), owners)
+        if run.progress is not None:
+            run.progress(stop - first)
     controller.samples = int(run.adaptation.max())  # as the Python loop's commits count
     for b in np.flatnonzero(speed_at >= 0.0).tolist():
         run.reasons[b] = divergence_reason(float(speed_at[b]), settings.max_speed)

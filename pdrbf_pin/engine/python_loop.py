@@ -13,7 +13,7 @@ from numba import njit
 from .. import integrators
 from ..controllers.base import ContinuousController
 from ..plant import PlantBatch
-from .run import Run, divergence_reason
+from .run import PROGRESS_UPDATES, Run, divergence_reason
 
 
 @njit(cache=True)
@@ -152,7 +152,13 @@ def run_python(run: Run) -> None:
         uniform = all(value.dtype == np.float64 and value.flags.c_contiguous for value in sources)
         log_signals = _log_sample if uniform else _log_sample_numpy
 
+    # Every `report` samples (and at the end), the progress callback hears of them.
+    report = max(1, -(-count // PROGRESS_UPDATES)) if run.progress is not None else count + 1
+    reported = 0
     for k in range(count):
+        if k - reported >= report:
+            run.progress(k - reported)  # type: ignore[misc]
+            reported = k
         plant = plants[phase[k]]  # the plant of this sample's phase (events)
         if logs is not None:
             _log_sample(k, (q, v), state_series)
@@ -214,6 +220,8 @@ def run_python(run: Run) -> None:
             alive_rows = np.flatnonzero(alive).astype(np.int64)
             if not alive.any():
                 break
+    if run.progress is not None:  # the rest (all of it when every run diverged early)
+        run.progress(count - reported)
 
     if logs is not None:
         for b, values in frozen.items():

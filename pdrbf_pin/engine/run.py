@@ -10,6 +10,7 @@ The stages of a sample, in order: sensor → delay → law (its model requests, 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,6 +22,9 @@ from ..plant import PlantBatch
 from ..references import Reference
 from ..sensing import Sensors
 from .settings import SimulationSettings
+
+#: The least number of progress calls over a run that reports its progress (a bar that moves).
+PROGRESS_UPDATES = 50
 
 
 @dataclass
@@ -71,6 +75,9 @@ class Run:
         threads: Threads the loop may use (results do not depend on it).
         stages: A continuous-time law's reference at every integrator stage (see
             :func:`stage_reference`); ``None`` for a discrete-time law.
+        progress: Called with the number of control samples just simulated (of every run
+            at once) as the run advances, about :data:`PROGRESS_UPDATES` times over it (with
+            noisy sensors, the compiled loop's once per block of noise); ``None``: never.
     """
 
     settings: SimulationSettings
@@ -97,6 +104,7 @@ class Run:
     reasons: list[str | None]
     threads: int
     stages: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    progress: Callable[[int], None] | None = None
 
     @property
     def plant(self) -> PlantBatch:

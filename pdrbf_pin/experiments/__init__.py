@@ -53,6 +53,7 @@ from .runner import (
     run_experiments,
     run_on_plants,
     run_task,
+    sample_count,
 )
 
 __all__ = [
@@ -98,6 +99,7 @@ __all__ = [
     "run_on_plants",
     "run_summary_markdown",
     "run_task",
+    "sample_count",
     "save_run",
     "step_amplitudes",
 ]

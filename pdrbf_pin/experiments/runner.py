@@ -159,8 +159,12 @@ def improvement(run: ExperimentRun) -> dict[str, dict[str, float | None]]:
     return out
 
 
-def run_controller(setup: Setup | Experiment, name: str) -> ControllerRun:
-    """Run a fresh controller ``name`` of ``setup`` (an experiment is built first)."""
+def run_controller(
+    setup: Setup | Experiment, name: str, *, progress: Callable[[int], None] | None = None
+) -> ControllerRun:
+    """Run a fresh controller ``name`` of ``setup`` (an experiment is built first);
+    ``progress`` hears of the control samples as they are simulated (see
+    :func:`~pdrbf_pin.simulation.simulate`)."""
     setup = as_setup(setup)
     plant, reference, settings = setup.plant, setup.reference, setup.settings
     q0, v0 = setup.q0, setup.v0
@@ -177,6 +181,7 @@ def run_controller(setup: Setup | Experiment, name: str) -> ControllerRun:
         actuators=setup.actuators,
         sensing=setup.sensing,
         events=setup.events,
+        progress=progress,
     )[0]
     add_parameter_error(result, plant)  # θ̂ − θ of the true plant, after the run
     metrics = compute_metrics(
@@ -343,6 +348,7 @@ def run_experiments(
     jobs: int = 1,
     executor: Executor | None = None,
     progress: Callable[[int], None] | None = None,
+    samples: Callable[[int], None] | None = None,
 ) -> list[ExperimentRun]:
     """Run every controller of every experiment.
 
@@ -353,6 +359,9 @@ def run_experiments(
         executor: Where to run (see :func:`~pdrbf_pin.executors.make_executor`); a
             :class:`~pdrbf_pin.executors.SerialExecutor` runs on the built setups directly.
         progress: Called with 1 after each finished run.
+        samples: Called with control samples simulated: as they are, for runs in this
+            process; with a run's K samples when it finishes, for a run on a worker (a
+            progress bar of :func:`sample_count` steps).
     """
     setups = [as_setup(item) for item in experiments]
     pairs = [
@@ -368,7 +377,7 @@ def run_experiments(
     try:
         if isinstance(executor, SerialExecutor):
             for position, (index, name) in enumerate(pairs):
-                results[position] = run_controller(setups[index], name)
+                results[position] = run_controller(setups[index], name, progress=samples)
                 if progress is not None:
                     progress(1)
         else:
@@ -376,6 +385,8 @@ def run_experiments(
             tasks = [ControllerTask(portables[index], name) for index, name in pairs]
             for position, run in executor.map_unordered(run_task, tasks):
                 results[position] = run
+                if samples is not None:
+                    samples(setups[pairs[position][0]].settings.samples + 1)
                 if progress is not None:
                     progress(1)
     finally:
@@ -402,6 +413,15 @@ def run_experiment(
     jobs: int = 1,
     executor: Executor | None = None,
     progress: Callable[[int], None] | None = None,
+    samples: Callable[[int], None] | None = None,
 ) -> ExperimentRun:
     """Run every controller of one experiment (see :func:`run_experiments`)."""
-    return run_experiments([experiment], jobs=jobs, executor=executor, progress=progress)[0]
+    return run_experiments(
+        [experiment], jobs=jobs, executor=executor, progress=progress, samples=samples
+    )[0]
+
+
+def sample_count(setup: Setup, runs: int = 1) -> int:
+    """The control samples of ``runs`` runs of ``setup`` (K = N + 1 each): the length of a
+    progress bar fed by ``samples`` (:func:`run_experiments`)."""
+    return runs * (setup.settings.samples + 1)
