@@ -481,7 +481,7 @@ def tests_table(setups: Mapping[str, Setup], tables: Mapping[str, int]) -> list[
         elif isinstance(disturbance, StepDisturbance):
             dist = f"{_vector(disturbance.amplitude)} N·m from t = {_g(disturbance.time)} s"
         else:
-            dist = type(disturbance).__name__
+            dist = disturbance.describe()
         lines.append(
             f"| {test} | {tables.get(test, '–')} | {_g(setup.settings.duration)} | "
             f"{_g(1e3 * setup.settings.control_period)} | {reference} | {dist} | "

@@ -110,9 +110,13 @@ def setup_warnings(setup: Setup) -> list[RunWarning]:
         for name, instant in zip(plant.joint_names, setup.step_instants, strict=True):
             if instant >= duration:
                 late.append(f"{name}'s step at t = {instant:g} s (reference.step_time)")
-    disturbance_time = getattr(config.disturbance, "time", None)
-    if disturbance_time is not None and disturbance_time >= duration:
-        late.append(f"the disturbance at t = {disturbance_time:g} s (disturbance.time)")
+    listed = isinstance(config.disturbance, list)  # [[disturbance]] tables, or one table
+    for index, table in enumerate(config.disturbance if listed else [config.disturbance]):
+        where = f"disturbance[{index}]" if listed else "disturbance"
+        for key in ("time", "start"):  # a step's onset, a spring's start
+            moment = getattr(table, key, None)
+            if moment is not None and moment >= duration:
+                late.append(f"the disturbance at t = {moment:g} s ({where}.{key})")
     period = config.control_period
     off_instant = []
     for index, event in enumerate(setup.events):

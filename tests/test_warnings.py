@@ -48,6 +48,18 @@ def test_a_step_after_the_end_is_named_with_its_field():
     assert "joint2's step" not in late.message  # at 5 s, inside the 6 s run
 
 
+def test_a_spring_in_a_list_of_disturbances_starting_after_the_end():
+    springs = Experiment.load(REPO / "experiments" / "examples" / "spring_disturbance.toml")
+    two = [
+        'disturbance=[{kind = "step", time = 0.5, amplitude = [0.1, 0.0]}, '
+        '{kind = "spring", frame = "tool", stiffness = 20.0, start = 4.0}]'
+    ]
+    (late,) = setup_warnings(springs.with_overrides(two).build())
+    assert late.kind == "after-end"
+    assert "the disturbance at t = 4 s (disturbance[1].start)" in late.message
+    assert "disturbance[0]" not in late.message  # the step at 0.5 s is inside the 3 s run
+
+
 def test_the_start_outside_the_joint_range():
     setup = Experiment.load(
         GENERIC, ["plant.robot=kinova", "nominal.robot=kinova", "duration=0.1"]

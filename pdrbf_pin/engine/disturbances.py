@@ -18,6 +18,7 @@ import pinocchio as pin
 from ..errors import SimulationError
 from ..model import ArmModel, frame_named
 from ..plant import SpringRows
+from ..references import qualified_name
 
 
 class Disturbance(ABC):
@@ -28,6 +29,10 @@ class Disturbance(ABC):
     @abstractmethod
     def sample(self, times: np.ndarray, n: int) -> np.ndarray:
         """τ_dist at ``times`` ``(T,)``, as ``(T, n)``."""
+
+    @abstractmethod
+    def describe(self) -> str:
+        """What it is, in a few words with its numbers (reports and READMEs)."""
 
     @property
     def springs(self) -> tuple[SpringDisturbance, ...]:
@@ -55,6 +60,9 @@ class StepDisturbance(Disturbance):
             )
         return (times[:, None] >= self.time) * np.asarray(self.amplitude, dtype=float)
 
+    def describe(self) -> str:
+        return f"a step of {_numbers(self.amplitude)} N·m from t = {self.time:g} s"
+
 
 @dataclass(frozen=True)
 class SinusoidDisturbance(Disturbance):
@@ -79,6 +87,12 @@ class SinusoidDisturbance(Disturbance):
         wave = np.sin(2.0 * np.pi * self.frequency * times + self.phase)
         return wave[:, None] * np.asarray(self.amplitude, dtype=float)
 
+    def describe(self) -> str:
+        return (
+            f"a sinusoid of {_numbers(self.amplitude)} N·m at {self.frequency:g} Hz "
+            f"(phase {self.phase:g} rad)"
+        )
+
 
 @dataclass(frozen=True)
 class FunctionDisturbance(Disturbance):
@@ -94,6 +108,9 @@ class FunctionDisturbance(Disturbance):
                 field="disturbance",
             )
         return values
+
+    def describe(self) -> str:
+        return f"the Python function {qualified_name(self.function)}"
 
 
 @dataclass(frozen=True)
@@ -151,6 +168,17 @@ class SpringDisturbance(Disturbance):
     def sample(self, times: np.ndarray, n: int) -> np.ndarray:
         return np.zeros((times.shape[0], n))
 
+    def describe(self) -> str:
+        anchor = "its start" if self.anchor is None else f"{_numbers(self.anchor)} m"
+        window = f"from t = {self.start:g} s" + (
+            "" if self.stop is None else f" to {self.stop:g} s"
+        )
+        return (
+            f"a spring-damper pulling {self.frame!r} toward {anchor} "
+            f"(K = {_numbers(self.stiffness)} N/m, D = {_numbers(self.damping)} N·s/m, "
+            f"{window})"
+        )
+
     @property
     def springs(self) -> tuple[SpringDisturbance, ...]:
         return (self,)
@@ -203,9 +231,19 @@ class Disturbances(Disturbance):
                 total = total + part.sample(times, n)
         return total
 
+    def describe(self) -> str:
+        return "; ".join(part.describe() for part in self.parts)
+
     @property
     def springs(self) -> tuple[SpringDisturbance, ...]:
         return tuple(spring for part in self.parts for spring in part.springs)
+
+
+def _numbers(values: float | Sequence[float]) -> str:
+    """``2`` or ``[0.3, 0]``: a number, or a list of them, as :g prints them."""
+    if isinstance(values, int | float):
+        return f"{values:g}"
+    return "[" + ", ".join(f"{value:g}" for value in values) + "]"
 
 
 def spring_rows(
