@@ -1000,6 +1000,13 @@ class ArmModel:
         return np.array(self.model.upperPositionLimit, dtype=float)
 
     @property
+    def effort_limits(self) -> FloatArray:
+        """The URDF's effort limits [N·m], ``(n,)``; +inf where a joint gives none (0 or not
+        finite)."""
+        urdf = np.array(self.model.effortLimit, dtype=float)
+        return np.where(np.isfinite(urdf) & (urdf > 0.0), urdf, np.inf)
+
+    @property
     def B(self) -> FloatArray:
         """Viscous damping matrix ``diag(b)`` [N·m·s/rad], ``(n, n)``, from the URDF."""
         return np.diag(self.damping)

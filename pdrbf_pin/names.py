@@ -15,6 +15,8 @@ LABELS = {
     "rbfnn_filtered": "K_d s+Ĝ+RBFNN (eq. 30)",
     "pid": "PID",
     "pidg": "PID+G",
+    "pidg_2dof": "2-DOF PID+G",
+    "pdg_rbfnn_linear": "PD+G+constant neuron (linear ablation)",
     "adaptive_gravity": "PD+adaptive G",
     "slotine_li": "Slotine–Li",
 }

@@ -225,6 +225,19 @@ EXAMPLES: dict[str, list[dict[str, Any]]] = {
             "integral_limit": [10.0, 5.0],
         }
     ],
+    "controllers.PID2DOFConfig": [
+        {
+            "type": "pidg_2dof",
+            "label": "2-DOF PID+G",
+            "kp": [49.8072, 18.4379],
+            "kd": [16.0914, 19.6671],
+            "ki": [20.0, 5.0],
+            "integral_limit": [40.0, 10.0],
+            "setpoint_weight_p": [0.5, 0.5],
+            "setpoint_weight_d": 1.0,
+            "effort_limit": [30.0, 10.0],
+        }
+    ],
     "controllers.AdaptiveGravityConfig": [
         {
             "type": "adaptive_gravity",

@@ -28,7 +28,7 @@ from pdrbf_pin.simulation import SimulationSettings, StepDisturbance, simulate
 from pdrbf_pin.tuning import search_centre
 
 PAPER_KP, PAPER_KD = [49.8072, 18.4379], [16.0914, 19.6671]
-BASELINES = ("pid", "pidg", "adaptive_gravity", "slotine_li")
+BASELINES = ("pid", "pidg", "pidg_2dof", "adaptive_gravity", "slotine_li")
 
 
 @pytest.fixture(scope="module")

@@ -26,6 +26,7 @@ from pdrbf_pin.controllers import (
     PDController,
     PDGravityController,
     PIDController,
+    PIDGravity2DOFController,
     PIDGravityController,
     RBFNNController,
     SlotineLiController,
@@ -50,6 +51,22 @@ LAWS = {
     "pid": lambda arm: PIDController(arm.n, PAPER_KP, PAPER_KD, [30.0, 10.0], integral_limit=2.0),
     "pidg": lambda arm: PIDGravityController(
         arm, PAPER_KP, PAPER_KD, [30.0, 10.0], integral_limit=[1.0, 0.5]
+    ),
+    # Setpoint weights, and an effort limit the saturation case's steps reach (the
+    # conditional integration holds there).
+    "pidg_2dof": lambda arm: PIDGravity2DOFController(
+        arm,
+        PAPER_KP,
+        PAPER_KD,
+        [30.0, 10.0],
+        integral_limit=[1.0, 0.5],
+        setpoint_weight_p=[0.3, 0.8],
+        setpoint_weight_d=[0.5, 1.0],
+        effort_limit=[6.0, 2.0],
+        operating_point=[0.1, -0.2],
+    ),
+    "rbf_constant": lambda arm: RBFNNController(
+        arm, PAPER_KP, PAPER_KD, alpha=0.05, basis="constant", leakage=0.1
     ),
     "ctc": lambda arm: ComputedTorqueController(arm),
     "adaptive_gravity": lambda arm: AdaptiveGravityController(arm, PAPER_KP, PAPER_KD, rate=20.0),

@@ -109,6 +109,8 @@ def test_rbf_works_for_seven_joints():
         ({"layout": "deep"}, r"layout: unknown layout 'deep'"),
         ({"centres": [[1, 2, 3]]}, r"centres: expected a 2×M matrix or 2×2×M, got shape \(1, 3\)"),
         ({"widths": [1.0, 0.0]}, r"widths: expected positive widths"),
+        ({"basis": "cubic"}, r"basis: unknown basis 'cubic'"),
+        ({"basis": "constant", "widths": 1.0}, r"widths: a constant basis has no centres"),
         (
             {"initial_weights": [1.0, 2.0, 3.0]},
             r"initial_weights: expected a number or shape \(2, 5\)",

@@ -5,7 +5,7 @@ from .adaptive_gravity import AdaptiveGravityController
 from .base import ContinuousController, Controller, default_joint_gains
 from .computed_torque import ComputedTorqueController
 from .pd import PAPER_KD, PAPER_KP, PDController, PDGravityController
-from .pid import PIDController, PIDGravityController
+from .pid import PIDController, PIDGravity2DOFController, PIDGravityController
 from .rbf import RBFNNController
 from .slotine_li import SlotineLiController
 
@@ -19,6 +19,7 @@ CONTROLLER_KINDS: dict[str, type[Controller]] = {
         RBFNNController,
         FilteredRBFController,
         PIDController,
+        PIDGravity2DOFController,
         PIDGravityController,
         AdaptiveGravityController,
         SlotineLiController,
@@ -37,6 +38,7 @@ __all__ = [
     "PDController",
     "PDGravityController",
     "PIDController",
+    "PIDGravity2DOFController",
     "PIDGravityController",
     "RBFNNController",
     "SlotineLiController",

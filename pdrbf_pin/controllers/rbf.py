@@ -21,6 +21,11 @@ Two network layouts:
 ``stacked``: one network with input x = [e; ė] ∈ R^{2n}, M neurons, centres ∈ R^{M×2n},
     widths ∈ R^M and weights W ∈ R^{M×n}. A 2×M centre matrix given for this layout is
     expanded by using its first row for every e_j and its second row for every ė_j.
+
+The linear ablation (``basis = "constant"``): one neuron with φ ≡ 1 (γ = 0: the same kernels,
+exp(0) = 1 exactly), so W_j is a per-joint adaptive bias, W ← W + α·PD, the integral of α·PD
+per sample. Near e = 0 the Gaussian network is this plus the variation of φ with x: the
+ablation shows what the Gaussian basis adds beyond an integral action.
 """
 
 from __future__ import annotations
@@ -50,6 +55,8 @@ PAPER_WIDTHS = (1.0, 1.0)
 PAPER_ALPHA = 0.01
 
 LAYOUTS = ("per_joint", "stacked")
+#: The network's basis: Gaussians (eq. 8), or one constant neuron φ ≡ 1 (the linear ablation).
+BASES = ("gaussian", "constant")
 
 
 def _array(values: object, name: str) -> np.ndarray:
@@ -109,6 +116,9 @@ class RBFNNController(PDGravityController):
         alpha: Adaptation gain α per control sample (dimensionless: W is in N·m).
         centres: See :func:`per_joint_centres` / :func:`stacked_centres`; default Table 3.
         widths: σ > 0; default Table 3 (1 for every neuron).
+        basis: ``"gaussian"`` (eq. 8) or ``"constant"``: one neuron φ ≡ 1 per joint
+            (per_joint) or one shared (stacked), without centres or widths (the linear
+            ablation; see the module docstring).
         layout: ``"per_joint"`` or ``"stacked"``.
         initial_weights: W(0) [N·m], a number or an array of W's shape; default 0.
         leakage: σ ≥ 0 of the σ-modification W ← W + α(PD·φ - σW); 0 is the paper's law.
@@ -126,9 +136,10 @@ class RBFNNController(PDGravityController):
         kd: object,
         *,
         alpha: float = PAPER_ALPHA,
-        centres: object = PAPER_CENTRES,
-        widths: object = 1.0,
+        centres: object = None,
+        widths: object = None,
         layout: str = "per_joint",
+        basis: str = "gaussian",
         initial_weights: object = 0.0,
         leakage: float = 0.0,
         error_scale: object = 1.0,
@@ -146,7 +157,21 @@ class RBFNNController(PDGravityController):
             raise ConfigError(f"expected a finite alpha >= 0, got {alpha}", field="alpha")
         self.alpha = float(alpha)
         self.layout = layout
+        if basis not in BASES:
+            raise ConfigError(f"unknown basis {basis!r}; expected one of {BASES}", field="basis")
+        self.basis_kind = basis
         n = self.n
+        if basis == "constant":
+            for name, value in (("centres", centres), ("widths", widths)):
+                if value is not None:
+                    raise ConfigError(
+                        "a constant basis has no centres or widths: leave them out", field=name
+                    )
+            # One neuron at the origin of infinite width (γ = 0 below): φ = exp(0) = 1.
+            centres = np.zeros((n, 2, 1)) if layout == "per_joint" else np.zeros((2 * n, 1))
+            widths = 1.0
+        centres = PAPER_CENTRES if centres is None else centres
+        widths = 1.0 if widths is None else widths
         if layout == "per_joint":
             self.centres = per_joint_centres(centres, n)  # (n, M, 2)
             neurons = self.centres.shape[1]
@@ -158,7 +183,9 @@ class RBFNNController(PDGravityController):
             self.widths = _widths(widths, (neurons,))  # (M,)
             weight_shape = (neurons, n)
         self.neurons = neurons
-        self._gamma = -0.5 / self.widths**2
+        if basis == "constant":
+            self.widths = np.full_like(self.widths, np.inf)
+        self._gamma = -0.5 / self.widths**2 if basis == "gaussian" else np.zeros_like(self.widths)
         initial = _array(initial_weights, "initial_weights")
         try:
             self.initial_weights = np.broadcast_to(initial, weight_shape).copy()
@@ -218,6 +245,7 @@ class RBFNNController(PDGravityController):
             **super().describe(),
             "alpha": self.alpha,
             "layout": self.layout,
+            "basis": self.basis_kind,
             "neurons": self.neurons,
             "leakage": self.leakage,
         }
@@ -281,6 +309,13 @@ class RBFNNConfig(ControllerSettings):
             "= [e; ė]"
         ),
     ] = "per_joint"
+    basis: Annotated[
+        Literal["gaussian", "constant"],
+        about(
+            "`gaussian`: eq. 8; `constant`: one neuron φ ≡ 1 (an adaptive bias W, the linear "
+            "ablation; no centres or widths)"
+        ),
+    ] = "gaussian"
     initial_weights: Annotated[float | list[list[float]], about("W(0)", unit="N·m")] = 0.0
     leakage: Annotated[
         float, about("σ-modification; 0 = the paper's law", unit="dimensionless")
@@ -298,14 +333,17 @@ class RBFNNConfig(ControllerSettings):
 def build_rbfnn(config: RBFNNConfig, nominal: ArmModel, context: BuildContext) -> Controller:
     """PD+G+RBFNN on ``nominal``; unset gains from the nominal inertia at q0."""
     kp, kd = context.gains(nominal, config.kp, config.kd)
+    # A constant basis refuses centres and widths the table gives (not the defaults).
+    given = config.model_fields_set if config.basis == "constant" else {"centres", "widths"}
     return RBFNNController(
         nominal,
         kp,
         kd,
         alpha=config.alpha,
-        centres=config.centres,
-        widths=config.widths,
+        centres=config.centres if "centres" in given else None,
+        widths=config.widths if "widths" in given else None,
         layout=config.layout,
+        basis=config.basis,
         initial_weights=config.initial_weights,
         leakage=config.leakage,
         error_scale=resolve_error_scale(config.error_scale, context),

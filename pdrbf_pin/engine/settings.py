@@ -146,8 +146,7 @@ class Actuators:
                     field="plant.effort_limit",
                 )
             return limits
-        urdf = np.array(plant.model.effortLimit, dtype=float)
-        return np.where(np.isfinite(urdf) & (urdf > 0.0), urdf, np.inf)
+        return plant.effort_limits
 
 
 def field_defaults(cls: type) -> dict[str, Any]:
