@@ -155,10 +155,12 @@ def test_constant_neuron_weight_is_the_running_sum_of_alpha_pd(paper_arm):
     np.testing.assert_allclose(weights, running, rtol=1e-12, atol=1e-12)
     np.testing.assert_array_equal(result.signals["tau_nn"], weights)
     assert np.abs(weights[-1]).min() > 1.0  # the sum is far from 0: the check has teeth
+    table = ["controllers.x.type=pdg_rbfnn", 'controllers.x.basis="constant"']
+    setup = Experiment.load(REPO / "experiments/paper/step.toml", table).build()
+    assert setup.controller("x").neurons == 1  # the defaults of the Gaussians are let be
     with pytest.raises(ConfigError, match="centres: a constant basis has no centres"):
         Experiment.load(
-            REPO / "experiments/paper/step.toml",
-            ['controllers.pdg_rbfnn.basis="constant"'],
+            REPO / "experiments/paper/step.toml", [*table, "controllers.x.centres=[[0.5], [0.0]]"]
         ).build()
 
 

@@ -333,8 +333,15 @@ class RBFNNConfig(ControllerSettings):
 def build_rbfnn(config: RBFNNConfig, nominal: ArmModel, context: BuildContext) -> Controller:
     """PD+G+RBFNN on ``nominal``; unset gains from the nominal inertia at q0."""
     kp, kd = context.gains(nominal, config.kp, config.kd)
-    # A constant basis refuses centres and widths the table gives (not the defaults).
-    given = config.model_fields_set if config.basis == "constant" else {"centres", "widths"}
+    # A constant basis refuses centres and widths other than the defaults (a table may come
+    # back with every field set: a resolved experiment's, say).
+    defaults = RBFNNConfig.model_fields
+    given = {
+        name
+        for name in ("centres", "widths")
+        if config.basis == "gaussian"
+        or getattr(config, name) != defaults[name].get_default(call_default_factory=True)
+    }
     return RBFNNController(
         nominal,
         kp,
