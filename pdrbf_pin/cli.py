@@ -473,9 +473,11 @@ def sweep_delay(
         else:
             text = "none (fails without delay)" if margin is None else f"{margin:g} ms"
         diverges = "" if first is None else f"; at {first[0]:g} ms it {first[1]}"
+        predicted = sweep.predicted_ms.get(name)
+        linear = "" if predicted is None else f"; predicted unstable from {predicted:g} ms"
         click.echo(
             f"{name}: tolerates delays up to {text} (ITAE ≤ {threshold:g}× its delay-free value)"
-            f"{diverges}"
+            f"{diverges}{linear}"
         )
     for name, why in sweep.skipped.items():
         click.echo(f"{name}: skipped ({why})")
@@ -834,6 +836,105 @@ def perturb_command(
     for key, value in values.items():
         click.echo(f"  {key} = {value:g}")
     click.echo(f"wrote {out}")
+
+
+# ---------------------------------------------------------------------------- analyze
+
+
+@main.command("analyze")
+@click.argument("file", type=str)
+@click.option(
+    "--max-delay",
+    type=int,
+    default=100,
+    show_default=True,
+    help="Cap of the delay-margin search [control samples].",
+)
+@click.option("--set", "overrides", multiple=True, help="KEY=VALUE applied to FILE.")
+@click.option("--json", "as_json", is_flag=True)
+@_controllers_option
+@handle_errors
+def analyze(
+    file: str,
+    max_delay: int,
+    overrides: tuple[str, ...],
+    as_json: bool,
+    controllers: str | None,
+) -> None:
+    """Each controller's discrete closed loop linearised at the final target (with FILE's
+    delay): eigenvalues, predicted delay margin, noise-to-torque gain."""
+    from .analysis import analyse
+    from .experiments import Experiment
+
+    setup = _selected(Experiment.load(file, overrides), controllers).build()
+    result = analyse(setup, max_delay=max_delay)
+    if as_json:
+        click.echo(json.dumps(result.to_dict(), indent=2))
+        return
+    for name, item in result.controllers.items():
+        _echo_analysis(name, item)
+    for name, why in result.skipped.items():
+        click.echo(f"{name}: skipped ({why})")
+
+
+def _echo_analysis(name: str, item: Any) -> None:
+    """One controller's table of ``pdrbf analyze``."""
+    lin, period_ms = item.linearisation, item.period * 1e3
+
+    def vector(values: Any) -> str:
+        return "[" + ", ".join(f"{value:.4g}" for value in values) + "]"
+
+    def mode(row: dict[str, Any] | None) -> str:
+        if row is None:
+            return "none"
+        return f"|λ| {row['modulus']:.6f}, {_seconds(row['time_constant_s'])}, " + (
+            f"{row['frequency_hz']:.3g} Hz"
+        )
+
+    click.echo(
+        f"{name} ({item.kind}): at q* = {vector(lin.q)} rad, τ* = {vector(lin.torque)} N·m; "
+        f"T_c = {period_ms:g} ms, delay {item.delay} samples"
+    )
+    marginal = sum(row["marginal"] for row in item.modes())
+    click.echo(
+        f"  {item.eigenvalues.shape[0]} states ({lin.neutral} neutral memory directions left "
+        f"out); spectral radius {item.spectral_radius:.6f}; {marginal} marginal"
+    )
+    slowest, fastest = item.slowest_fastest()
+    click.echo(f"  slowest mode: {mode(slowest)}; fastest: {mode(fastest)}")
+    click.echo("   |λ|        time constant   frequency   eigenvalue")
+    for row in item.modes():
+        flag = "  marginal" if row["marginal"] else ""
+        click.echo(
+            f"   {row['modulus']:.6f}   {_seconds(row['time_constant_s']):>13}   "
+            f"{row['frequency_hz']:7.3g} Hz   {row['real']:+.6f}{row['imag']:+.6f}j{flag}"
+        )
+    if item.unstable_delay is None:
+        text = (
+            f"stable up to the cap, {item.max_delay} samples ({item.max_delay * period_ms:g} ms)"
+        )
+    elif item.margin is None:
+        text = "unstable without delay"
+    else:
+        text = (
+            f"unstable from {item.unstable_delay} samples ({item.unstable_delay * period_ms:g} "
+            f"ms): stable up to {item.margin} ({item.margin * period_ms:g} ms)"
+        )
+    click.echo(f"  predicted delay margin: {text}")
+    gains = ", ".join(
+        f"τ{j + 1} {total:.4g} (" + ", ".join(f"q{i + 1} {g:.3g}" for i, g in enumerate(row)) + ")"
+        for j, (total, row) in enumerate(zip(item.total_noise_gain, item.noise_gain, strict=True))
+    )
+    click.echo(f"  noise → torque [N·m/rad RMS per rad RMS of position noise]: {gains}")
+    for note in item.notes:
+        click.echo(f"  note: {note}")
+
+
+def _seconds(value: float) -> str:
+    """A time constant [s] for the table (inf: marginal or growing)."""
+    if not math.isfinite(value):
+        return "inf"
+    return f"{value * 1e3:.4g} ms" if value < 1.0 else f"{value:.4g} s"
 
 
 # ---------------------------------------------------------------------------- run

@@ -537,13 +537,16 @@ def line_figure(
     logy: bool = False,
     missing: str = "diverged",
     notes: Sequence[str] = (),
+    marks: Mapping[str, float] | None = None,
+    mark: str = "",
 ) -> Any:
     """A single-panel line plot of several named series against ``x``.
 
     The x axis spans all of ``x``, also where a series has no value: NaN values are gaps,
     marked ``missing`` (the toolkit's convention: a diverged run) by a cross at the foot of
     the panel, labelled in the legend. ``title``: at most two lines (see :func:`set_titles`);
-    ``notes``: the caption's paragraphs.
+    ``notes``: the caption's paragraphs. ``marks``: an x value per series name, drawn as a
+    dashed vertical line in the series' colour, labelled ``mark`` (a predicted margin).
     """
     from matplotlib.transforms import blended_transform_factory
 
@@ -567,6 +570,16 @@ def line_figure(
                 transform=foot,
                 clip_on=False,
                 label=f"{label(name)}: {missing}",
+            )
+        if marks and name in marks:
+            # Interleaved dashes: series marked at the same x all stay visible.
+            others = max(1, len(marks) - 1)
+            axis.axvline(
+                marks[name],
+                color=colour,
+                ls=(3.0 * list(marks).index(name), (3.0, 3.0 * others)),
+                lw=1.2,
+                label=f"{label(name)}: {mark}",
             )
     if logy:
         from matplotlib.ticker import FuncFormatter

@@ -30,6 +30,7 @@ from ._io import (
     write_marker,
     writing,
 )
+from .analysis import analyse
 from .controllers import ContinuousController
 from .errors import ConfigError, listing
 from .events import EventRange
@@ -43,7 +44,9 @@ class DelaySweep:
     """ITAE against delay per controller (NaN where a run diverged: not a result).
 
     ``notes[name][i]`` is ``"diverged at t = … s (reason)"`` where the run at delay i
-    diverged, else ``None``.
+    diverged, else ``None``. ``predicted_ms[name]``: the smallest delay [ms], a whole
+    number of samples up to the largest swept, at which the loop linearised at the target is
+    unstable (:mod:`pdrbf_pin.analysis`; ``None``: none, or a law it does not analyse).
     """
 
     experiment: str
@@ -57,6 +60,7 @@ class DelaySweep:
     reasons: dict[str, list[str | None]] = field(default_factory=dict)
     #: Display names by controller key (:meth:`Experiment.labels`).
     labels: dict[str, str] = field(default_factory=dict)
+    predicted_ms: dict[str, float | None] = field(default_factory=dict)
 
     def first_divergence(self, name: str) -> tuple[float, str] | None:
         """(delay [ms], note) of the smallest delay at which ``name`` diverged, or ``None``."""
@@ -88,6 +92,7 @@ class DelaySweep:
                     "diverged_at": self.diverged_at.get(name, []),
                     "reason": self.reasons.get(name, []),
                     "margin_ms": self.margin_ms(name),
+                    "predicted_unstable_ms": self.predicted_ms.get(name),
                 }
                 for name in self.itae
             },
@@ -158,6 +163,10 @@ def delay_sweep(
         sweep.notes[name] = [item.note for item in metrics]
         sweep.diverged_at[name] = [item.diverged_at for item in metrics]
         sweep.reasons[name] = [item.reason for item in metrics]
+    predicted = analyse(setup, names=kept, max_delay=samples[-1])
+    for name, item in predicted.controllers.items():
+        unstable = item.unstable_delay
+        sweep.predicted_ms[name] = None if unstable is None else unstable * period_ms
     return sweep
 
 
@@ -188,7 +197,8 @@ def _write_delay_sweep(sweep: DelaySweep, out_dir: str | Path) -> Path:
 
 def delay_sweep_figure(sweep: DelaySweep) -> Any:
     """ITAE against delay [ms] per controller (log scale; gaps and crosses: diverged), the
-    first divergence of each controller, when and why, in the caption."""
+    predicted unstable delay of the linearised loop as a dashed line, the first divergence
+    of each controller, when and why, in the caption."""
     from .names import label
     from .plots import line_figure
 
@@ -207,6 +217,12 @@ def delay_sweep_figure(sweep: DelaySweep) -> Any:
         title=f"{sweep.experiment}: ITAE against delay (gaps: diverged)",
         logy=True,
         notes=notes,
+        marks={
+            label(name, sweep.labels): value
+            for name, value in sweep.predicted_ms.items()
+            if value is not None
+        },
+        mark="predicted unstable (linearised)",
     )
 
 
