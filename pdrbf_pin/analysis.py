@@ -23,10 +23,11 @@ law with exact gravity compensation has q* = q_d(T); a PD without it settles sho
 
 Memory. Only the memory entries that act (on τ or on the next memory) are state; the rest
 (logged signals such as τ_PD, model outputs) are rewritten every sample. Of those, only the
-directions the measurement reaches, the Krylov space of (U_m, U_u), can ever move: an
-adaptive law's weights orthogonal to its regressor at the target (W ⊥ φ(x*)) neither move nor
-act, marginal modes |λ| = 1 of the equilibrium set. They are counted (``neutral``) and left
-out; the rest of an adaptive law's weights act as an integral state and stay in.
+directions the measurement reaches (the Krylov space of (U_m, U_u)) can ever move, and only
+the ones among them that act on the torque (of (U_mᵀ, C_mᵀ)) matter: the law's minimal
+part. An adaptive law's weights orthogonal to its regressor at the target (W ⊥ φ(x*))
+neither move nor act, marginal modes |λ| = 1 of the equilibrium set: they are counted
+(``neutral``) and left out; the rest of its weights act as an integral state and stay in.
 
 Outputs. The eigenvalues of the loop at the experiment's delay; the predicted delay margin
 (the smallest d with spectral radius ≥ 1, searched d = 0, 1, … up to a cap); the
