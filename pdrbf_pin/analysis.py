@@ -282,6 +282,8 @@ def linearise(
             f"the reference still moves at t = {settings.duration:g} s: linearised at its "
             "last position, held"
         )
+    if setup.disturbance is not None:
+        notes.append(f"the disturbance ({setup.disturbance.describe()}) is left out")
     sensing = setup.sensing
     if sensing is not None and sensing.velocity != "measured":
         notes.append(
