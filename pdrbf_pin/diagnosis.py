@@ -1,9 +1,16 @@
 """The reproduction report's words: what each table and figure shows, generated from the data.
 
 Every number in these sentences is computed from the runs the report tabulates (or from the
-models and gains they used); nothing is typed in. Each function returns sentences, or none
-when the data do not support the statement (a diverged run, a missing controller): the report
-then says less rather than something untrue. ``docs/paper-notes.md`` keeps the long form.
+models and gains they used); nothing is typed in. So is every qualitative word (heavier,
+over-compensates, faster, lags, drifts, below the printed value, chaotic, ...): each is chosen
+by a comparison against a named threshold of this module (:data:`SAME_WITHIN`,
+:data:`IN_PHASE_FRACTION`, :data:`DRIFT_FRACTION`, :data:`LEARNED_FRACTION`, ...; the paper's
+:data:`~pdrbf_pin.agreement.FLAG_THRESHOLD` for "the printed value", the round-off
+:data:`~pdrbf_pin.roundoff.CHAOS_THRESHOLD` for "chaotic"), and a comparison within its
+threshold says "about the same" rather than pick a side. Each function returns sentences, or
+none when the data do not support the statement (a diverged run, a missing controller): the
+report then says less rather than something untrue. ``docs/paper-notes.md`` keeps the long
+form.
 """
 
 from __future__ import annotations
@@ -11,6 +18,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -19,6 +27,7 @@ from .agreement import FLAG_THRESHOLD, closest_variant
 from .controllers.pd import PDController
 from .experiments import ControllerRun, Setup, step_amplitudes
 from .metrics import integral_indices, weight_norm
+from .model import ArmModel
 from .names import label
 from .references import SinusoidReference
 from .report_glossary import total_mass
@@ -39,7 +48,18 @@ LOSS_FACTOR = 3.0
 LEARNED_FRACTION = 0.1
 #: The last part of a run taken as its end state [s].
 END_WINDOW = 1.0
+#: Two quantities whose relative difference is within this fraction (of the larger magnitude)
+#: are "about the same" in the report's words: masses, gravity moments, loop speeds, errors.
+SAME_WITHIN = 0.02
+#: A delay of the response behind the reference below this fraction of the reference's period
+#: is "in phase" (1 %: 3.6°); beyond it the response lags (or leads).
+IN_PHASE_FRACTION = 0.01
+#: ‖W‖ changing over the last tenth of a run by more than this fraction of its final value per
+#: run length is "still growing" (or "still falling"); less is "levelled off".
+DRIFT_FRACTION = 0.01
 WITHIN = f"{100 * FLAG_THRESHOLD:g} %"
+#: The indices the step amplitudes are fitted to (reproduction.FIT_INDICES), as labelled.
+FITTED = ("ITAE", "ISE", "IAE")
 
 
 def _g(value: float, digits: int = 4) -> str:
@@ -52,6 +72,28 @@ def _vector(values: Sequence[float] | np.ndarray, digits: int = 3) -> str:
 
 def _pct(fraction: float, digits: int = 2) -> str:
     return f"{100 * fraction:+.{digits}g} %"
+
+
+def relation(value: float, reference: float, within: float = SAME_WITHIN) -> int:
+    """+1 when ``value`` exceeds ``reference`` by more than ``within`` (a fraction of the larger
+    magnitude), −1 when it falls short by as much, 0 when they are about the same: the one
+    comparison behind every qualitative word of the report."""
+    if not (math.isfinite(value) and math.isfinite(reference)):
+        raise ValueError(f"no relation between {value} and {reference}")
+    scale = max(abs(value), abs(reference))
+    if scale == 0.0 or abs(value - reference) <= within * scale:
+        return 0
+    return 1 if value > reference else -1
+
+
+def _side(side: int, above: str, below: str, same: str) -> str:
+    """The word of a :func:`relation`."""
+    return above if side > 0 else below if side < 0 else same
+
+
+def _ratio(value: float, reference: float) -> str:
+    """``"0.12×"``: ``value`` as a multiple of ``reference``."""
+    return f"{_g(value / reference, 2)}×" if reference != 0.0 else "–"
 
 
 _UNIT = re.compile(r"^(.*) \[(.+)\]$")
@@ -165,11 +207,22 @@ def step_reason(result: Reproduction) -> list[str]:
     if setup is None or not math.isfinite(fit.get("rms_log", math.inf)):
         return []
     amplitude = step_amplitudes(setup.config)
+    fitted = [
+        row
+        for row in result.comparisons
+        if row.test == "step" and row.controller == "pdg" and row.quantity in FITTED
+    ]
+    missed = [row for row in fitted if row.flagged]
+    agree = (
+        f"so its indices agree by construction (within {WITHIN})"
+        if fitted and not missed
+        else f"yet {len(missed)} of its {len(fitted)} fitted indices miss by more than {WITHIN}"
+    )
     return [
         f"The step amplitudes ({_vector(amplitude, 4)} rad, not printed in the paper) are "
-        f"fitted to the PD+G row (RMS log-residual {_g(fit['rms_log'], 2)}), so its indices "
-        "agree by construction; the proposed controller's row, the settling times and the "
-        "overshoots are the out-of-sample check."
+        f"fitted to the PD+G row (RMS log-residual {_g(fit['rms_log'], 2)}), {agree}; the "
+        "proposed controller's row, the settling times and the overshoots are the "
+        "out-of-sample check."
     ]
 
 
@@ -183,22 +236,32 @@ def sinusoid_reason(result: Reproduction) -> list[str]:
     q0 = np.zeros(setup.nominal.n) if setup.q0 is None else setup.q0
     inertia = np.diag(setup.nominal.mass_matrix(q0))
     natural = np.sqrt(kp / inertia)  # [rad/s]
-    reference = 2.0 * math.pi * sine.frequency  # [rad/s]
-    rmse = [joint.rmse for joint in pdg.metrics.joints]
-    amplitude = np.abs(sine.amplitude)
-    slow = natural < reference
-    if not slow.any():
+    reference = 2.0 * math.pi * np.asarray(sine.frequency, dtype=float)  # [rad/s]
+    reference = np.broadcast_to(reference, natural.shape)
+    rmse = np.array([joint.rmse for joint in pdg.metrics.joints])
+    amplitude = np.abs(np.broadcast_to(np.asarray(sine.amplitude, dtype=float), natural.shape))
+    sides = [relation(float(a), float(b)) for a, b in zip(natural, reference, strict=True)]
+    loops = (
+        f"ω_n = √(K_p/D_jj(q0)) = {_vector(natural)} rad/s against 2πf = "
+        f"{_vector(reference)} rad/s"
+    )
+    if all(side > 0 for side in sides):
         return [
-            f"PD+G's joint loops (ω_n = √(K_p/D_jj(q0)) = {_vector(natural)} rad/s) are faster "
-            f"than the reference ({_vector(reference)} rad/s); its RMSE is {_vector(rmse)} rad."
+            f"PD+G's joint loops are faster than the reference ({loops}); its RMSE is "
+            f"{_vector(rmse)} rad."
         ]
-    joints = ", ".join(f"θ{j + 1}" for j in np.flatnonzero(slow))
-    return [
-        f"PD+G's loop is slower than the reference on {joints}: ω_n = √(K_p/D_jj(q0)) = "
-        f"{_vector(natural)} rad/s against 2πf = {_vector(reference)} rad/s, so its error is of "
-        f"the order of the amplitude (RMSE {_vector(rmse)} rad for amplitudes "
-        f"{_vector(amplitude)} rad) — physics of Table 2's gains, not a numerical effect."
-    ]
+    words = [_side(side, "faster", "slower", "about as fast") for side in sides]
+    per_joint = ", ".join(f"θ{j + 1} {word}" for j, word in enumerate(words))
+    share = rmse / (amplitude / math.sqrt(2.0))  # against the reference's own RMS
+    text = (
+        f"PD+G's loop is not faster than the reference on every joint ({per_joint}: {loops}), "
+        f"so its RMSE {_vector(rmse)} rad is {_vector(100 * share, 2)} % of the reference's RMS "
+        f"(amplitudes {_vector(amplitude)} rad) — physics of Table 2's gains"
+    )
+    ensemble = result.ensembles.get("sinusoid", {}).get("pdg")
+    if ensemble is not None and not ensemble.chaotic and not ensemble.diverged:
+        text += ", not a numerical effect (its round-off ensemble agrees)"
+    return [text + "."]
 
 
 def _same_model(setup: Setup) -> bool:
@@ -219,19 +282,14 @@ def disturbance_reason(result: Reproduction) -> list[str]:
     setup, pdg, kp = context
     d = np.asarray(step.amplitude, dtype=float)  # [N·m]
     onset, duration = step.time, setup.settings.duration
+    if onset >= duration:
+        return [_after_the_end(onset, duration)]
     out = []
     if _same_model(setup):
         steady = d / kp  # |e| = K_p⁻¹|d| with exact gravity compensation [rad]
         predicted = float(np.abs(steady).sum() * (duration**2 - onset**2) / 2.0)
         ours = pdg.metrics.index("itae")
-        paper = next(
-            (
-                row.paper
-                for row in result.comparisons
-                if row.test == "disturbance" and row.controller == "pdg" and row.quantity == "ITAE"
-            ),
-            None,
-        )
+        paper = _published(result, "disturbance", "pdg", "ITAE")
         text = (
             f"With exact gravity compensation a constant disturbance d = {_vector(d)} N·m leaves "
             f"PD+G the steady error |e| = K_p⁻¹|d| = {_vector(np.abs(steady))} rad whatever the "
@@ -240,7 +298,7 @@ def disturbance_reason(result: Reproduction) -> list[str]:
         )
         if paper is not None:
             text += f", the paper {_g(paper)}"
-            if abs(paper - predicted) > FLAG_THRESHOLD * predicted and ours is not None:
+            if relation(paper, predicted, FLAG_THRESHOLD) != 0 and ours is not None:
                 text += ", a value Table 2's gains cannot produce with this disturbance"
         out.append(text + ".")
     learned = _usable(result, "disturbance", "pdg_rbfnn")
@@ -257,44 +315,126 @@ def disturbance_reason(result: Reproduction) -> list[str]:
             if late.size and late[-1] == run.t.shape[0] - 1
             else (float(run.t[late[-1] + 1]) - onset if late.size else 0.0)
         )
-        timing = (
-            f"within {_g(learnt_in, 2)} s of the onset"
-            if learnt_in is not None
-            else "not within the run"
-        )
-        out.append(
+        text = (
             f"The proposed controller's network torque τ_NN ends at {_vector(end)} N·m (mean of "
-            f"the last {_g(END_WINDOW)} s), −d to {100 * LEARNED_FRACTION:g} % {timing}: with α "
-            "applied every control sample the learning law acts as a strong integral action, "
-            "which is why its errors are far smaller than the paper prints."
+            f"the last {_g(END_WINDOW)} s), "
         )
+        side, paper_itae = _against_paper(result, "disturbance", learned[0])
+        if learnt_in is None:
+            text += f"not −d to {100 * LEARNED_FRACTION:g} % within the run"
+            own = learned[0].metrics.index("itae") or math.nan
+            text += f"; its ITAE {_g(own)} is {paper_itae}." if paper_itae else "."
+        else:
+            why = ", so " if side < 0 else "; "
+            itae = f"its ITAE {_g(learned[0].metrics.index('itae') or math.nan)} is {paper_itae}"
+            text += (
+                f"−d to {100 * LEARNED_FRACTION:g} % within {_g(learnt_in, 2)} s of the onset: "
+                "with α applied every control sample the learning law acts as an integral "
+                "action" + (f"{why}{itae}." if paper_itae else ".")
+            )
+        out.append(text)
     return out
 
 
-def _steady_gravity_error(setup: Setup, kp: np.ndarray, q_d: np.ndarray) -> np.ndarray:
-    """e with K_p e = G(q) − Ĝ(q) at q = q_d − e (PD+G at rest), by fixed-point iteration."""
-    error = np.zeros_like(q_d)
-    for _ in range(50):
-        q = q_d - error
-        updated = (setup.plant.gravity(q) - setup.nominal.gravity(q)) / kp
-        if np.max(np.abs(updated - error)) < 1e-12:
-            return np.asarray(updated)
-        error = updated
-    return np.asarray(error)
-
-
-def _mass_comparison(setup: Setup) -> str:
-    """How the plant's total mass compares with the controllers' model's, from the models."""
-    plant, nominal = total_mass(setup.plant), total_mass(setup.nominal)
-    if math.isclose(plant, nominal, rel_tol=1e-9):
-        return (
-            f"weighs as much as the model the controllers use ({_g(plant)} kg in all) but "
-            "carries its mass differently (*Parameters used*)"
-        )
-    word = "heavier" if plant > nominal else "lighter"
+def _after_the_end(onset: float, duration: float) -> str:
     return (
-        f"is {word} than the model the controllers use ({_g(plant)} kg against {_g(nominal)} kg)"
+        f"The disturbance starts at t = {_g(onset)} s, not before the run's end "
+        f"({_g(duration)} s): nothing in these runs shows its effect."
     )
+
+
+@dataclass(frozen=True)
+class GravityRest:
+    """Where PD+G comes to rest on a target with a gravity mismatch (eq. (7) at rest).
+
+    At rest τ = K_p e + Ĝ(q) must hold the plant's G(q) at the measured q = q_d − e, so the
+    steady error solves K_p e = G(q_d − e) − Ĝ(q_d − e); every moment below is evaluated at
+    that q, so the printed mismatch and the quoted e agree.
+
+    Attributes:
+        target: The target q_d [rad], shape ``(n,)``.
+        error: The steady error e = q_d − q [rad], shape ``(n,)``.
+        plant: The plant's gravity torque G(q_d − e) [N·m], shape ``(n,)``.
+        model: The controllers' model's Ĝ(q_d − e) [N·m], shape ``(n,)``.
+    """
+
+    target: np.ndarray
+    error: np.ndarray
+    plant: np.ndarray
+    model: np.ndarray
+
+    @property
+    def position(self) -> np.ndarray:
+        """The rest position q = q_d − e [rad]."""
+        return np.asarray(self.target - self.error)
+
+    @property
+    def mismatch(self) -> np.ndarray:
+        """G − Ĝ at the rest position [N·m] (= K_p e)."""
+        return np.asarray(self.plant - self.model)
+
+
+def gravity_rest(
+    plant: ArmModel, nominal: ArmModel, kp: np.ndarray, target: np.ndarray
+) -> GravityRest | None:
+    """PD+G's rest on ``target`` q_d [rad] with gains ``kp`` [N·m/rad]: e solving
+    K_p e = G(q_d − e) − Ĝ(q_d − e) by scipy's root finder (``None`` when it finds none)."""
+    from scipy.optimize import root
+
+    target = np.asarray(target, dtype=float)
+
+    def residual(error: np.ndarray) -> np.ndarray:
+        q = target - error
+        return np.asarray(kp * error - (plant.gravity(q) - nominal.gravity(q)))
+
+    solution = root(residual, np.zeros_like(target))  # hybr: relative xtol 1.5e-8
+    if not solution.success:
+        return None
+    error = np.asarray(solution.x, dtype=float)
+    q = target - error
+    return GravityRest(target, error, plant.gravity(q), nominal.gravity(q))
+
+
+def mass_comparison(plant: ArmModel, nominal: ArmModel) -> str:
+    """How the plant's total mass compares with the controllers' model's, from the models:
+    heavier, lighter, about as heavy (within :data:`SAME_WITHIN`) or exactly as heavy."""
+    ours, model = total_mass(plant), total_mass(nominal)
+    against = "the model the controllers use"
+    if math.isclose(ours, model, rel_tol=1e-12):
+        links = [key for key in plant.parameters() if key.endswith(".mass")]
+        moved = any(
+            not math.isclose(plant.parameters()[key], nominal.parameters().get(key, math.nan))
+            for key in links
+        )
+        spread = ", distributed differently over its links" if moved else ""
+        return f"weighs as much as {against} ({_g(ours)} kg in all{spread})"
+    side = relation(ours, model)
+    amount = f"{_g(ours)} kg against {_g(model)} kg"
+    if side == 0:
+        return f"weighs about as much as {against} ({amount}, {_pct(ours / model - 1.0)})"
+    return f"is {_side(side, 'heavier', 'lighter', '')} than {against} ({amount})"
+
+
+def gravity_comparison(rest: GravityRest) -> str:
+    """Per joint, the plant's gravity moment against the model's at the rest position, and
+    what that makes of Ĝ: larger (Ĝ under-compensates), smaller (over-compensates), about the
+    same (within :data:`SAME_WITHIN`: Ĝ about matches), or of the other sign."""
+    parts = []
+    for joint, (ours, model) in enumerate(zip(rest.plant, rest.model, strict=True)):
+        name = f"θ{joint + 1}"
+        if ours * model < 0.0:
+            parts.append(f"{name} of the other sign (Ĝ pushes the wrong way)")
+            continue
+        side = relation(abs(ours), abs(model))
+        change = abs(ours) / abs(model) - 1.0 if model != 0.0 else math.inf
+        amount = f"{_g(100 * abs(change), 2)} % " if math.isfinite(change) else ""
+        if side == 0:
+            parts.append(f"{name} about the same ({_pct(change)}: Ĝ about matches G)")
+        else:
+            size = _side(side, "larger", "smaller", "")
+            compensates = _side(side, "under-compensates", "over-compensates", "")
+            parts.append(f"{name} {amount}{size} (Ĝ {compensates})")
+    return ", ".join(parts)
 
 
 def uncertainty_reason(result: Reproduction) -> list[str]:
@@ -304,27 +444,86 @@ def uncertainty_reason(result: Reproduction) -> list[str]:
         return []
     setup, pdg, kp = context
     run = pdg.result
-    target = run.q_d[-1]
-    mismatch = setup.plant.gravity(target) - setup.nominal.gravity(target)
-    steady = _steady_gravity_error(setup, kp, target)
+    rest = gravity_rest(setup.plant, setup.nominal, kp, run.q_d[-1])
+    head = f"The plant (Table 7) {mass_comparison(setup.plant, setup.nominal)}"
+    if rest is None:
+        return [f"{head}; no rest position of PD+G solves K_p e = G − Ĝ."]
     final = _end_mean(run, run.error)
+    # How far the run's end is from the predicted rest, as a fraction of the predicted error.
+    scale = max(float(np.linalg.norm(rest.error)), 1e-300)  # [rad]; e = 0 only where G = Ĝ
+    off = float(np.linalg.norm(final - rest.error)) / scale
+    settled = (
+        f"where the prediction puts it (within {100 * SAME_WITHIN:g} %, ‖·‖)"
+        if off <= SAME_WITHIN
+        else f"{_g(100 * off, 2)} % (‖·‖) from the prediction"
+    )
     out = [
-        f"The plant (Table 7) {_mass_comparison(setup)}: at the final target q_d = "
-        f"{_vector(target)} rad its gravity torque G = {_vector(setup.plant.gravity(target))} "
-        f"N·m against the model's Ĝ = {_vector(setup.nominal.gravity(target))} N·m (eq. (4)), "
-        f"G − Ĝ = {_vector(mismatch)} N·m, which PD+G can only hold with the steady "
-        f"error e = K_p⁻¹(G − Ĝ) = {_vector(steady)} rad; its run ends at {_vector(final)} rad "
-        f"(mean of the last {_g(END_WINDOW)} s)."
+        f"{head}; at PD+G's rest on the final target q_d = {_vector(rest.target)} rad, where "
+        f"K_p e = G(q_d − e) − Ĝ(q_d − e) (eq. (4)) gives e = {_vector(rest.error)} rad, that "
+        f"is at q = q_d − e = {_vector(rest.position)} rad, the plant's gravity torque "
+        f"G = {_vector(rest.plant)} N·m against the model's Ĝ = {_vector(rest.model)} N·m: "
+        f"{gravity_comparison(rest)}; G − Ĝ = {_vector(rest.mismatch)} N·m = K_p e.",
+        f"PD+G holds that mismatch only with the steady error e = K_p⁻¹(G − Ĝ); its run ends "
+        f"at {_vector(final)} rad (mean of the last {_g(END_WINDOW)} s), {settled}.",
     ]
     proposed = _usable(result, "uncertainty", "pdg_rbfnn")
     if proposed is not None:
-        own = proposed[0].result
-        out.append(
-            f"The proposed controller ends at {_vector(_end_mean(own, own.error), 2)} rad: its "
-            "network learns the mismatch, so its indices are far below PD+G's and below the "
-            "printed ones."
-        )
+        out.append(_proposed_against(result, "uncertainty", proposed[0], pdg, rest.error))
     return out
+
+
+def _published(result: Reproduction, test: str, controller: str, quantity: str) -> float | None:
+    """The value the paper prints for ``controller``'s ``quantity`` in ``test``."""
+    return next(
+        (
+            row.paper
+            for row in result.comparisons
+            if row.test == test and row.controller == controller and row.quantity == quantity
+        ),
+        None,
+    )
+
+
+def _against_paper(result: Reproduction, test: str, run: ControllerRun) -> tuple[int, str]:
+    """The :func:`relation` of ``run``'s ITAE to the printed one by :data:`FLAG_THRESHOLD`,
+    and ``"below the printed 1.2 (0.25×)"`` (``(0, "")``: either missing)."""
+    ours = run.metrics.index("itae")
+    paper = _published(result, test, run.name, "ITAE")
+    if ours is None or paper is None or not math.isfinite(ours):
+        return 0, ""
+    side = relation(ours, paper, FLAG_THRESHOLD)
+    word = _side(side, "above", "below", f"within {WITHIN} of")
+    return side, f"{word} the printed {_g(paper)} ({_ratio(ours, paper)})"
+
+
+def _proposed_against(
+    result: Reproduction,
+    test: str,
+    proposed: ControllerRun,
+    pdg: ControllerRun,
+    steady: np.ndarray,
+) -> str:
+    """Where the proposed controller ends against PD+G's steady error ``steady`` [rad], and
+    its ITAE against PD+G's and the printed one."""
+    own = proposed.result
+    end = _end_mean(own, own.error)
+    fraction = float(np.linalg.norm(end) / np.linalg.norm(steady))
+    learned = (
+        "its network has learned the mismatch"
+        if fraction <= LEARNED_FRACTION
+        else "its network has not removed the mismatch within the run"
+    )
+    text = (
+        f"The proposed controller ends at {_vector(end, 2)} rad, {_g(100 * fraction, 2)} % of "
+        f"PD+G's steady error (‖·‖; {100 * LEARNED_FRACTION:g} % counts as learned): {learned}"
+    )
+    ours, base = proposed.metrics.index("itae"), pdg.metrics.index("itae")
+    if ours is None or base is None:
+        return text + "."
+    word = _side(relation(ours, base), "above", "below", "about")
+    _, paper = _against_paper(result, test, proposed)
+    printed = f" and {paper}" if paper else ""
+    return f"{text}; its ITAE {_g(ours)} is {word} PD+G's ({_ratio(ours, base)}){printed}."
 
 
 REASONS = {
@@ -443,21 +642,79 @@ def chaotic_sentence(name: str, ensemble: RoundoffEnsemble, who: str) -> str:
 # ---------------------------------------------------------------------------- figures
 
 
-def _weights_sentence(run: ControllerRun) -> str | None:
+def _weights_sentence(run: ControllerRun, leakage: float = 0.0) -> str | None:
+    """‖W‖ at the end, and whether it is still moving (:data:`DRIFT_FRACTION`); ``leakage``
+    is the run's σ of the σ-modification (0: eq. (12) as printed)."""
     result = run.result
     norm = weight_norm(result)  # [N·m]
     if norm is None or result.t.shape[0] < 10:
         return None
     tail = result.t >= result.t[-1] * 0.9
     rate = float(np.polyfit(result.t[tail], norm[tail], 1)[0])  # [N·m/s]
-    growing = rate > 0.01 * max(float(norm[-1]), 1e-12) / max(float(result.t[-1]), 1e-12)
-    trend = (
-        f"still growing at {_g(rate, 2)} N·m/s over the last tenth of the run: the weights "
-        "drift (eq. 12 has no leakage)"
-        if growing
-        else "levelled off"
-    )
+    # The change over a run length at this rate, against the final ‖W‖.
+    moving = abs(rate) * float(result.t[-1]) > DRIFT_FRACTION * float(norm[-1])
+    law = "eq. (12) has no leakage" if leakage == 0.0 else f"with leakage σ = {_g(leakage)}"
+    if not moving:
+        trend = "levelled off"
+    elif rate > 0.0:
+        trend = (
+            f"still growing at {_g(rate, 2)} N·m/s over the last tenth of the run: the weights "
+            f"drift ({law})"
+        )
+    else:
+        trend = f"still falling at {_g(rate, 2)} N·m/s over the last tenth of the run ({law})"
     return f"‖W‖ reaches {_g(float(norm[-1]), 3)} N·m at t = {_g(float(result.t[-1]))} s, {trend}."
+
+
+def _leakage(result: Reproduction, test: str) -> float:
+    """σ of the proposed controller in ``test`` (0 when unknown: the paper's law)."""
+    setup = result.setups.get(test)
+    built = None if setup is None else setup.controller("pdg_rbfnn")
+    return float(getattr(built, "leakage", 0.0))
+
+
+def phase_delay(
+    t: np.ndarray, reference: np.ndarray, response: np.ndarray, longest: float
+) -> float:
+    """How long ``response`` trails ``reference`` (both ``(K,)`` on the uniform times ``t``
+    [s]) [s], negative when it leads: the lag of their cross-correlation's peak (scipy.signal)
+    within ±``longest`` [s], half the period of a periodic reference (its delay is defined
+    modulo the period)."""
+    from scipy.signal import correlate
+
+    step = float(t[1] - t[0])  # [s]
+    reach = min(int(longest / step), (t.shape[0] - 1) // 4)  # [samples]
+    a = np.asarray(response - response.mean())
+    b = np.asarray(reference - reference.mean())
+    # The response's inner part slid along the whole reference: every lag in ±reach compares
+    # the same samples (a full correlation's shrinking overlap would favour short lags), and
+    # they span whole periods of 2·reach samples (a part-period would tilt the peak).
+    periods = max((a.shape[0] - 2 * reach) // (2 * reach), 1)
+    inner = a[reach : reach + periods * 2 * reach]
+    b = b[: inner.shape[0] + 2 * reach]
+    correlation = correlate(b, inner, mode="valid")  # lag = reach − index [samples]
+    return float((reach - int(np.argmax(correlation))) * step)
+
+
+def _lag_words(result: RunResult, frequency: np.ndarray, start: float) -> str:
+    """Per joint, ``"θ1 lags by 0.12 s (43°)"``, ``"leads"`` or ``"in phase"`` (within
+    :data:`IN_PHASE_FRACTION` of the period), from ``start`` [s] on."""
+    keep = result.t >= start
+    parts = []
+    for joint in range(result.q.shape[1]):
+        period = 1.0 / float(frequency[joint])  # [s]
+        delay = phase_delay(
+            result.t[keep], result.q_d[keep, joint], result.q[keep, joint], period / 2.0
+        )
+        degrees = 360.0 * delay / period
+        if abs(delay) <= IN_PHASE_FRACTION * period:
+            parts.append(f"θ{joint + 1} in phase with it, {_g(degrees, 2)}°")
+        else:
+            word = "lags" if delay > 0 else "leads"
+            parts.append(
+                f"θ{joint + 1} {word} it by {_g(abs(delay), 2)} s, {_g(abs(degrees), 2)}°"
+            )
+    return "; ".join(parts)
 
 
 def _window_rms(result: RunResult, window: float) -> tuple[np.ndarray, np.ndarray]:
@@ -530,9 +787,15 @@ def sinusoid_figure(result: Reproduction, test: str = "sinusoid") -> list[str]:
         ]
     steady = float(np.median(pdg_rms[1:]))
     loss = tracking_loss(proposed.result)
+    sine = result.setups[test].reference if test in result.setups else None
+    phase = (
+        f" ({_lag_words(pdg.result, np.asarray(sine.frequency), TRACKING_WINDOW)})"
+        if isinstance(sine, SinusoidReference)
+        else ""
+    )
     out = [
-        f"PD+G lags the reference with a steady windowed RMS error of {_g(steady, 3)} rad "
-        f"({_g(TRACKING_WINDOW)} s windows)."
+        f"PD+G tracks the reference{phase} with a steady windowed RMS error of {_g(steady, 3)} "
+        f"rad ({_g(TRACKING_WINDOW)} s windows)."
     ]
     if loss is None:
         out.append(
@@ -541,13 +804,14 @@ def sinusoid_figure(result: Reproduction, test: str = "sinusoid") -> list[str]:
         )
     else:
         best, lost_at, final = loss
+        first = _side(relation(best, steady), "worse than", "better than", "about as well as")
+        last = _side(relation(final, steady), "above", "still below", "about")
         out.append(
-            f"The proposed controller first tracks better (windowed RMS error down to "
-            f"{_g(best, 2)} rad) and then loses the reference from t ≈ {_g(lost_at, 3)} s on "
-            f"(windowed RMS {_g(final, 2)} rad in the last window, "
-            f"{'above' if final > steady else 'still below'} PD+G's)."
+            f"The proposed controller first tracks {first} PD+G (windowed RMS error down "
+            f"to {_g(best, 2)} rad) and then loses the reference from t ≈ {_g(lost_at, 3)} s on "
+            f"(windowed RMS {_g(final, 2)} rad in the last window, {last} PD+G's)."
         )
-    weights = _weights_sentence(proposed)
+    weights = _weights_sentence(proposed, _leakage(result, test))
     if weights:
         out.append(weights)
     return out
@@ -561,6 +825,8 @@ def disturbance_figure(result: Reproduction, test: str = "disturbance") -> list[
         return []
     d = np.asarray(setup.disturbance.amplitude, dtype=float)
     onset = setup.disturbance.time
+    if onset >= setup.settings.duration:
+        return [_after_the_end(onset, setup.settings.duration)]
     out = [f"The disturbance {_vector(d)} N·m starts at t = {_g(onset)} s (dotted line)."]
     proposed = _usable(result, test, "pdg_rbfnn")
     baseline = _usable(result, "step", "pdg_rbfnn")
@@ -573,8 +839,13 @@ def disturbance_figure(result: Reproduction, test: str = "disturbance") -> list[
     if not toward:
         return out
     joint = max(toward, key=lambda j: abs(error[j]))
+    # e = q_d − q has the sign of the move still to make toward q_d: short of the target when
+    # that is the way the target moved from the start, past it otherwise.
+    start = run.q[0, joint]
+    moved = float(run.q_d[min(at, run.t.shape[0] - 1), joint] - start)
+    where = "still short of" if np.sign(moved) == np.sign(error[joint]) else "past"
     text = (
-        f"At the onset the proposed controller's θ{joint + 1} is still short of its target "
+        f"At the onset the proposed controller's θ{joint + 1} is {where} its target "
         f"(e = {_g(float(error[joint]), 2)} rad, the sign of d): the disturbance pushes it "
         "toward the target"
     )
@@ -584,11 +855,13 @@ def disturbance_figure(result: Reproduction, test: str = "disturbance") -> list[
         without = _itae_until(baseline[0].result, joint, horizon)
         table6 = proposed[0].metrics.index("itae")
         table4 = baseline[0].metrics.index("itae")
+        lowered = relation(with_d, without)
+        change = _side(lowered, "raising", "lowering", "leaving about the same")
         text += (
-            f", lowering θ{joint + 1}'s ITAE over the first {_g(horizon)} s from "
-            f"{_g(without, 3)} (step test) to {_g(with_d, 3)}"
+            f", {change} θ{joint + 1}'s ITAE over the first {_g(horizon)} s: "
+            f"{_g(without, 3)} (step test) against {_g(with_d, 3)}"
         )
-        if table6 is not None and table4 is not None and table6 < table4:
+        if table6 is not None and table4 is not None and lowered < 0 and table6 < table4:
             text += (
                 f" — which is why the proposed controller's Table 6 ITAE ({_g(table6)}, over "
                 f"{_g(float(run.t[-1]))} s) is lower than its Table 4 one ({_g(table4)}, over "
@@ -625,7 +898,7 @@ def final_errors(result: Reproduction, test: str) -> list[str]:
 def uncertainty_figure(result: Reproduction, test: str = "uncertainty") -> list[str]:
     out = final_errors(result, test)
     runs = _usable(result, test, "pdg_rbfnn")
-    weights = None if runs is None else _weights_sentence(runs[0])
+    weights = None if runs is None else _weights_sentence(runs[0], _leakage(result, test))
     return [*out, weights] if weights else out
 
 

@@ -1101,7 +1101,7 @@ def _sensitivity_section(result: Reproduction) -> list[str]:
             lines.append(_sensitivity_row(row.variant.choice, shown, row.comparisons, measured))
         fixes = [row.variant.label for row in rows if row.reproduces]
         verdict = (
-            f"within 5 % under {'; '.join(fixes)}"
+            f"within {100 * FLAG_THRESHOLD:g} % under {'; '.join(fixes)}"
             if fixes
             else "no single variant reproduces the table"
         )
@@ -1109,7 +1109,8 @@ def _sensitivity_section(result: Reproduction) -> list[str]:
         closest = (
             "none (every variant diverged)"
             if best is None
-            else f"{best.variant.label} ({best.within}/{len(best.comparisons)} within 5 %)"
+            else f"{best.variant.label} ({best.within}/{len(best.comparisons)} within "
+            f"{100 * FLAG_THRESHOLD:g} %)"
         )
         skipped = sum(bool(row.diverged) for row in rows)
         plural = "variant" if skipped == 1 else "variants"

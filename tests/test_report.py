@@ -126,10 +126,47 @@ def test_the_parameters_shown_are_those_the_runs_used(short):
     assert "Table 7: `arm2dof_table7.urdf` (plant in uncertainty)" in parameters
     kp = result.setups["step"].controller("pdg").kp
     assert f"| PD+G | {', '.join(TESTS)} | [{kp[0]:g}, {kp[1]:g}] |" in parameters
-    # The Table 8 diagnosis compares the masses it read: heavier here, as heavy in the paper's.
+    # The Table 8 diagnosis compares the masses it read: heavier here, as heavy in the paper's;
+    # and, separately, the gravity moments where PD+G rests: heavier in all, this plant still
+    # needs less gravity torque on θ2 than the model gives (link 2 is lighter, its COM nearer).
     table8 = _section(report, "## Table 8")
     total = 0.8 + HEAVY_LINK1
     assert f"is heavier than the model the controllers use ({total:g} kg against 2 kg)" in table8
+    rest = re.search(r"θ1 (.+?), θ2 (.+?); G − Ĝ", table8)
+    assert rest is not None
+    assert rest.group(1) == "about the same (-0.73 %: Ĝ about matches G)"
+    assert rest.group(2) == "36 % smaller (Ĝ over-compensates)"
+
+
+def _numbers(text: str) -> list[float]:
+    return [float(value) for value in text.split(", ")]
+
+
+def test_table8_prints_the_mismatch_where_the_steady_error_solves_it(short):
+    """The G − Ĝ printed is K_p times the e printed (to the 3 digits printed): both are taken
+    at the rest q = q_d − e."""
+    result, _ = short
+    table8 = _section((result.out_dir / "report.md").read_text(), "## Table 8")
+    error = re.search(r"\) gives e = \[([^\]]+)\] rad", table8)
+    mismatch = re.search(r"G − Ĝ = \[([^\]]+)\] N·m = K_p e", table8)
+    assert error is not None
+    assert mismatch is not None
+    kp = result.setups["uncertainty"].controller("pdg").kp
+    for joint, (e, gap) in enumerate(
+        zip(_numbers(error.group(1)), _numbers(mismatch.group(1)), strict=True)
+    ):
+        # Each printed to 3 digits: up to 0.5 % off apiece; at q_d they would differ by 8-11 %.
+        assert kp[joint] * e == pytest.approx(gap, rel=1e-2), joint
+
+
+def test_a_disturbance_after_the_run_is_not_diagnosed(short):
+    """The fixture's runs end at 5.5 s, before the disturbance's onset (8 s): nothing is said
+    of what it does (no "learnt within 0 s", no negative predicted ITAE)."""
+    result, _ = short
+    table6 = _section((result.out_dir / "report.md").read_text(), "## Table 6")
+    assert "starts at t = 8 s, not before the run's end (5.5 s)" in table6
+    assert "τ_NN" not in table6
+    assert "pushes it toward the target" not in table6
 
 
 def test_table9_is_compared_in_percentage_points(short):

@@ -142,6 +142,11 @@ def test_diagnosis_numbers_come_from_the_runs(reproduction):
     uncertainty = reproduction.runs["uncertainty"].runs["pdg"].result
     final = uncertainty.error[uncertainty.t >= uncertainty.t[-1] - 1.0].mean(axis=0)
     assert f"its run ends at [{final[0]:.3g}, {final[1]:.3g}] rad" in report
+    # Table 7's plant weighs what the model weighs; its gravity moments are smaller.
+    table8 = _diagnosis(_section(report, "## Table 8"))
+    assert "weighs as much as the model the controllers use (2 kg in all" in table8
+    assert "heavier" not in table8
+    assert "θ1 10 % smaller (Ĝ over-compensates), θ2 36 % smaller (Ĝ over-compensates)" in table8
 
 
 def test_figures_are_described(reproduction):
