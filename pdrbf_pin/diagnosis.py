@@ -28,7 +28,7 @@ from .controllers.pd import PDController
 from .experiments import ControllerRun, Setup, step_amplitudes
 from .metrics import integral_indices, weight_norm
 from .model import ArmModel
-from .names import label
+from .names import INDEX_LABELS, label
 from .references import SinusoidReference
 from .report_glossary import total_mass
 from .roundoff import CHAOS_THRESHOLD, RoundoffEnsemble
@@ -58,8 +58,6 @@ IN_PHASE_FRACTION = 0.01
 #: run length is "still growing" (or "still falling"); less is "levelled off".
 DRIFT_FRACTION = 0.01
 WITHIN = f"{100 * FLAG_THRESHOLD:g} %"
-#: The indices the step amplitudes are fitted to (reproduction.FIT_INDICES), as labelled.
-FITTED = ("ITAE", "ISE", "IAE")
 
 
 def _g(value: float, digits: int = 4) -> str:
@@ -207,10 +205,12 @@ def step_reason(result: Reproduction) -> list[str]:
     if setup is None or not math.isfinite(fit.get("rms_log", math.inf)):
         return []
     amplitude = step_amplitudes(setup.config)
+    # The fit's residual is keyed by the indices it fitted (and its RMS log-residual).
+    labels = {INDEX_LABELS[key] for key in fit if key in INDEX_LABELS}
     fitted = [
         row
         for row in result.comparisons
-        if row.test == "step" and row.controller == "pdg" and row.quantity in FITTED
+        if row.test == "step" and row.controller == "pdg" and row.quantity in labels
     ]
     missed = [row for row in fitted if row.flagged]
     agree = (
