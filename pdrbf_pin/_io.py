@@ -93,6 +93,10 @@ WRITTEN_NAMES: tuple[str, ...] = (
     "summary.json",
     "summary.md",
     "improvement.png",
+    # benchmark (with README.md and samples.csv)
+    "benchmark.json",
+    "table.md",
+    "intervals.png",
     # perturb --random
     "manifest.json",
     "manifest.csv",

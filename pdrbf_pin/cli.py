@@ -734,6 +734,126 @@ def tune_command(
     _report_divergence(run.diverged)
 
 
+# ---------------------------------------------------------------------------- benchmark
+
+
+@main.command("benchmark")
+@click.argument("files", nargs=-1, required=True, type=str)
+@_controllers_option
+@click.option("--reference", default=None, help="Controller compared against [default: first].")
+@click.option("--plants", type=int, default=30, show_default=True, help="Held-out plants.")
+@click.option("--perturb", type=float, default=0.2, show_default=True, help="±P relative.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option(
+    "--tune/--no-tune",
+    "tune",
+    default=True,
+    show_default=True,
+    help="Tune every controller first (--no-tune: the files' gains as they are).",
+)
+@click.option("--generations", type=int, default=10, show_default=True, help="Per search (>= 10).")
+@click.option(
+    "--tuning-seeds", type=int, default=3, show_default=True, help="Searches per controller."
+)
+@click.option(
+    "--tuning-plants", type=int, default=5, show_default=True, help="Plants of the objective."
+)
+@click.option("--spread", type=float, default=5.0, show_default=True, help="Search ×/÷ this.")
+@click.option(
+    "--objective",
+    default="itae,torque_excess:1e-3",
+    show_default=True,
+    help="The tuning objective (tune's syntax).",
+)
+@click.option("--params", default=None, help="Tuned parameters [default: kp, kd, alpha held].")
+@click.option("--index", default="itae", show_default=True, help="The index compared.")
+@click.option("--out", type=str, default=None, help="Folder [default: results/benchmark].")
+@click.option("--jobs", type=int, default=None, help="Local processes [default: all cores].")
+@click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
+@_force_option
+@click.option("--set", "overrides", multiple=True, help="KEY=VALUE applied to every FILE.")
+@_strict_option
+@_draw_options
+@handle_errors
+def benchmark_command(
+    files: tuple[str, ...],
+    controllers: str | None,
+    reference: str | None,
+    plants: int,
+    perturb: float,
+    seed: int,
+    tune: bool,
+    generations: int,
+    tuning_seeds: int,
+    tuning_plants: int,
+    spread: float,
+    objective: str,
+    params: str | None,
+    index: str,
+    out: str | None,
+    jobs: int | None,
+    dask: str | None,
+    force: bool,
+    overrides: tuple[str, ...],
+    strict: bool,
+    perturb_only: str | None,
+    vary: tuple[str, ...],
+) -> None:
+    """Is controller A better than B, and how sure are we? Tune every controller of the
+    FILEs (the tests) under one protocol, run all on the same held-out --plants, and write
+    per test × controller the median index with its 95 % bootstrap interval, the paired
+    ratio and win rate against --reference with theirs, and Holm-corrected Wilcoxon
+    p-values (the protocol: the results' README and benchmark.json)."""
+    from .benchmark import (
+        BENCHMARK_FILES,
+        Protocol,
+        benchmark,
+        benchmark_markdown,
+        planned_runs,
+        save_benchmark,
+    )
+    from .executors import make_executor
+    from .experiments import Experiment
+    from .tuning import parse_objective
+
+    setups = [_selected(Experiment.load(file, overrides), controllers).build() for file in files]
+    target = _check_out(out or Path("results") / "benchmark", force)
+    chosen = _chosen(params)
+    protocol = Protocol(
+        plants=plants,
+        perturb=perturb,
+        seed=seed,
+        tune=tune,
+        generations=generations,
+        tuning_seeds=tuning_seeds,
+        tuning_plants=tuning_plants,
+        spread=spread,
+        objective=objective,
+        params=None if chosen is None else tuple(chosen),
+        index=index,
+        perturb_only=None if perturb_only is None else tuple(_chosen(perturb_only) or ()),
+        vary=tuple(_ranges(vary)),
+    )
+    protocol.check()
+    if tune:
+        parse_objective(objective)  # refused before anything runs
+    _warn([w for setup in setups for w in _setup_checks(setup)], strict, ran=False)
+    _note_engine()
+    with make_executor(jobs, dask) as executor:
+        click.echo(f"benchmark on {executor.description}", err=True)
+        with _progress(planned_runs(setups, protocol), "runs") as bar:
+            result = benchmark(
+                setups,
+                protocol=protocol,
+                reference=reference,
+                executor=executor,
+                progress=bar.update,
+            )
+    save_benchmark(result, target, force=force)
+    click.echo(benchmark_markdown(result))
+    click.echo(f"results: {target} ({', '.join(BENCHMARK_FILES)})")
+
+
 # ---------------------------------------------------------------------------- perturb
 
 

@@ -267,11 +267,13 @@ def tune(
     progress: Callable[[int], None] | None = None,
     perturb_only: Sequence[str] | None = None,
     vary: Sequence[EventRange] = (),
+    plants_seed: int | None = None,
 ) -> TuneResult:
     """Minimise ``objective`` over ``params`` of ``controller`` with at most ``budget`` runs.
 
     With ``robust = N > 0`` each evaluation is the mean over N plants perturbed by ±``perturb``
-    (drawn once, from ``seed``; only the parameters of ``perturb_only``, and the event
+    (drawn once, from ``plants_seed``, default ``seed``: several searches, each with its own
+    ``seed``, may then meet the same plants; only the parameters of ``perturb_only``, and the event
     parameters of ``vary`` drawn too, as a Monte Carlo sweep draws them:
     :func:`~pdrbf_pin.experiments.plant_draws`). See the module docstring for the budget and
     for diverged candidates.
@@ -299,7 +301,7 @@ def tune(
     if robust:
         draws = plant_draws(setup, perturb, perturb_only=perturb_only, vary=vary, field="perturb")
         original = setup.plant.parameters()
-        seeds = np.random.SeedSequence(seed).spawn(robust)
+        seeds = np.random.SeedSequence(seed if plants_seed is None else plants_seed).spawn(robust)
         drawn = [draws.draw(original, s) for s in seeds]
         plants = tuple(values for values, _ in drawn)
         varied = tuple(events for _, events in drawn)

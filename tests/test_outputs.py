@@ -382,6 +382,7 @@ def test_the_names_pdrbf_writes_are_listed(tmp_path):
             *short,
         ],
         "urdfs": ["perturb", str(PAPER_URDF), "--random", "0.1", "--count", "2"],
+        "bench": ["benchmark", str(STEP), "--plants", "6", "--no-tune", "--jobs", "1", *short],
         "paper": ["reproduce", "--experiments", str(experiments), "--roundoff", "0", "--jobs", "1"],
     }  # fmt: skip
     for out, args in commands.items():
