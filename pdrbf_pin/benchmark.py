@@ -199,7 +199,8 @@ class Protocol:
             from the evaluation plants.
         spread: Search box: each tuned entry within ×/÷ ``spread`` of the file's value.
         objective: Tuning objective (``tune``'s syntax), penalties included.
-        params: Parameters tuned (None: those of kp, kd, alpha each controller has).
+        params: Parameters tuned (None: every one each controller can tune,
+            :func:`tuned_params`).
         index: The index compared.
     """
 
@@ -318,12 +319,19 @@ class Tuned:
 
 
 def tuned_params(setup: Setup, controller: str, params: Sequence[str] | None) -> list[str]:
-    """The parameters the protocol tunes for ``controller``: ``params``, or those of kp, kd
-    and alpha it has."""
+    """The parameters the protocol tunes for ``controller``: ``params``, or every one
+    ``pdrbf tune`` can search for it (those of kp, kd, alpha it has, and those its type
+    declares: PID's ki and integral_limit, the adaptive laws' lam and rate), so that no
+    controller is compared with a gain left at its file's value."""
     if params is not None:
         return list(params)
+    from .controllers.registry import tunable_parameters
+
+    declared = tunable_parameters(
+        setup.config.controllers[controller], setup.controller(controller)
+    )
     own = []
-    for name in TUNABLE:
+    for name in dict.fromkeys((*TUNABLE, *declared)):
         try:
             search_centre(setup, controller, [name])
         except ConfigError:
@@ -425,6 +433,16 @@ def _evaluate_batch(task: MonteCarloTask) -> list[dict[str, Any]]:
     return rows
 
 
+def _draws(setup: Setup, protocol: Protocol) -> PlantDraws:
+    return plant_draws(
+        setup,
+        protocol.perturb,
+        perturb_only=protocol.perturb_only,
+        vary=protocol.vary,
+        field="perturb",
+    )
+
+
 def _evaluation_tasks(
     setups: Sequence[Setup], protocol: Protocol, batch_size: int
 ) -> tuple[list[MonteCarloTask], PlantDraws]:
@@ -432,9 +450,7 @@ def _evaluation_tasks(
     seeds = evaluation.spawn(protocol.plants)
     tasks, draws = [], None
     for setup in setups:
-        draws = plant_draws(
-            setup, protocol.perturb, perturb_only=protocol.perturb_only, vary=protocol.vary
-        )
+        draws = _draws(setup, protocol)
         original = setup.plant.parameters()
         drawn = [draws.draw(original, s) for s in seeds]
         portable = portable_setup(setup, "a benchmark")
@@ -594,22 +610,16 @@ class Benchmark:
         }
 
 
-def benchmark(
-    setups: Sequence[Setup],
-    *,
-    protocol: Protocol,
-    reference: str | None = None,
-    executor: Executor | None = None,
-    batch_size: int = 64,
-    progress: Callable[[int], None] | None = None,
-) -> Benchmark:
-    """Tune (per ``protocol``) and evaluate every controller of ``setups`` (the tests; each
-    has the same controllers) on the same held-out plants; the table against ``reference``
-    (default: the first controller).
+def check_benchmark(
+    setups: Sequence[Setup], protocol: Protocol, reference: str | None = None
+) -> tuple[list[str], str]:
+    """(the controllers, the reference) of a benchmark of ``setups``, or what
+    :func:`benchmark` would refuse, before anything runs.
 
     Raises:
         ConfigError: a protocol below its minimums, tests with other controllers or the same
-            name, an unknown reference.
+            name, an unknown reference, bad draws (``perturb``, ``perturb_only``, ``vary``),
+            or fewer than two controllers.
     """
     protocol.check()
     if not setups:
@@ -640,7 +650,29 @@ def benchmark(
             field="controllers",
         )
     for setup in setups:
-        portable_setup(setup, "a benchmark")  # before any run
+        portable_setup(setup, "a benchmark")  # a Python reference cannot travel to workers
+        _draws(setup, protocol)
+    return controllers, reference
+
+
+def benchmark(
+    setups: Sequence[Setup],
+    *,
+    protocol: Protocol,
+    reference: str | None = None,
+    executor: Executor | None = None,
+    batch_size: int = 64,
+    progress: Callable[[int], None] | None = None,
+) -> Benchmark:
+    """Tune (per ``protocol``) and evaluate every controller of ``setups`` (the tests; each
+    has the same controllers) on the same held-out plants; the table against ``reference``
+    (default: the first controller).
+
+    Raises:
+        ConfigError: what :func:`check_benchmark` refuses.
+    """
+    controllers, reference = check_benchmark(setups, protocol, reference)
+    tests = [setup.name for setup in setups]
     executor = executor or SerialExecutor()
     tuning: list[Tuned] = []
     if protocol.tune:

@@ -765,7 +765,9 @@ def tune_command(
     show_default=True,
     help="The tuning objective (tune's syntax).",
 )
-@click.option("--params", default=None, help="Tuned parameters [default: kp, kd, alpha held].")
+@click.option(
+    "--params", default=None, help="Tuned parameters [default: all each controller has]."
+)
 @click.option("--index", default="itae", show_default=True, help="The index compared.")
 @click.option("--out", type=str, default=None, help="Folder [default: results/benchmark].")
 @click.option("--jobs", type=int, default=None, help="Local processes [default: all cores].")
@@ -809,6 +811,7 @@ def benchmark_command(
         Protocol,
         benchmark,
         benchmark_markdown,
+        check_benchmark,
         planned_runs,
         save_benchmark,
     )
@@ -834,9 +837,9 @@ def benchmark_command(
         perturb_only=None if perturb_only is None else tuple(_chosen(perturb_only) or ()),
         vary=tuple(_ranges(vary)),
     )
-    protocol.check()
+    check_benchmark(setups, protocol, reference)  # refused before anything runs
     if tune:
-        parse_objective(objective)  # refused before anything runs
+        parse_objective(objective)
     _warn([w for setup in setups for w in _setup_checks(setup)], strict, ran=False)
     _note_engine()
     with make_executor(jobs, dask) as executor:

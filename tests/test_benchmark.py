@@ -19,6 +19,7 @@ from pdrbf_pin.benchmark import (
     median_interval,
     paired_ratio,
     save_benchmark,
+    tuned_params,
     wilcoxon_p,
     win_rate,
 )
@@ -127,6 +128,18 @@ def test_two_identical_controllers_differ_in_nothing() -> None:
     assert cell.ties == 30
 
 
+def test_holm_runs_across_the_tests() -> None:
+    setups = [
+        Experiment.load(str(REPO / "experiments" / "paper" / f"{test}.toml"), [SHORT]).build()
+        for test in ("step", "sinusoid")
+    ]
+    result = benchmark(setups, protocol=Protocol(plants=6, tune=False))
+    cells = [result.cell(test, "pdg_rbfnn") for test in ("step", "sinusoid")]
+    assert [cell.p_holm for cell in cells] == holm([cell.p for cell in cells])
+    assert cells[0].p_holm != cells[0].p  # corrected for two comparisons
+    assert result.cell("step", "pdg").p_holm is None  # the reference is not compared
+
+
 def test_a_protocol_below_its_minimums_is_refused() -> None:
     setup = Experiment.load(STEP, [SHORT]).build()
     with pytest.raises(
@@ -139,6 +152,14 @@ def test_a_protocol_below_its_minimums_is_refused() -> None:
         benchmark([setup], protocol=Protocol(plants=3, tune=False))
     with pytest.raises(ConfigError, match="no controller 'pid'; the tests have pdg, pdg_rbfnn"):
         benchmark([setup], protocol=Protocol(plants=6, tune=False), reference="pid")
+
+
+def test_every_controller_tunes_every_gain_it_has() -> None:
+    setup = Experiment.load(STEP, [SHORT, "controllers.pidg.type=pidg"]).build()
+    assert tuned_params(setup, "pdg", None) == ["kp", "kd"]
+    assert tuned_params(setup, "pdg_rbfnn", None) == ["kp", "kd", "alpha"]
+    assert tuned_params(setup, "pidg", None) == ["kp", "kd", "ki", "integral_limit"]
+    assert tuned_params(setup, "pidg", ["kp"]) == ["kp"]
 
 
 def test_a_tuned_benchmark_follows_the_protocol(tmp_path) -> None:
@@ -192,6 +213,7 @@ def test_cli_writes_the_results_directory(tmp_path) -> None:
         (["--generations", "4"], "--generations: the protocol tunes for at least 10"),
         (["--reference", "nope"], "--reference: no controller 'nope'"),
         (["--index", "speed"], "--index: unknown index 'speed'"),
+        (["--no-tune", "--perturb", "1.5"], "--perturb: "),
     ],
 )
 def test_cli_bad_input_is_one_line(tmp_path, extra: list[str], message: str) -> None:
@@ -200,4 +222,5 @@ def test_cli_bad_input_is_one_line(tmp_path, extra: list[str], message: str) -> 
     assert result.exit_code == 2
     assert message in result.output
     assert "Traceback" not in result.output
+    assert "warning" not in result.output  # refused before the setup's checks, and any run
     assert not (tmp_path / "b").exists()
