@@ -514,9 +514,10 @@ class Cell:
         }
 
 
-def _median(values: np.ndarray) -> float:
+def _percentile(values: np.ndarray, q: float) -> float:
+    """The ``q``-th percentile of the runs that did not diverge (NaN: none)."""
     finite = values[np.isfinite(values)]
-    return float(np.median(finite)) if finite.size else math.nan
+    return float(np.percentile(finite, q)) if finite.size else math.nan
 
 
 def table_cells(
@@ -538,11 +539,9 @@ def table_cells(
             plants=own.size,
             diverged=int(np.sum(~np.isfinite(own))),
             median=median_interval(own, next(rngs)),
-            p95=float(np.percentile(own[np.isfinite(own)], 95))
-            if np.isfinite(own).any()
-            else math.nan,
-            effort=_median(values["effort"]),
-            torque_excess=_median(values["torque_excess"]),
+            p95=_percentile(own, 95),
+            effort=_percentile(values["effort"], 50),
+            torque_excess=_percentile(values["torque_excess"], 50),
         )
         ratio_rng = next(rngs)
         if name != reference:

@@ -52,6 +52,20 @@ def test_ratio_interval_covers_a_known_shift() -> None:
     assert significant == 100
 
 
+def test_no_shift_is_rarely_significant() -> None:
+    # B = A · exp(N(0, 0.1)): no difference in the median. A 5 % test rejects about 10 of
+    # 200 times (more than 20: P < 0.2 %); the ratio's interval covers 1 about 190 of 200.
+    rejected, covered = 0, 0
+    for repetition in range(200):
+        rng = np.random.default_rng(500 + repetition)
+        a = np.exp(rng.normal(0.0, 0.5, 30))
+        b = a * np.exp(rng.normal(0.0, 0.1, 30))
+        rejected += wilcoxon_p(b, a) < 0.05
+        covered += paired_ratio(b, a, rng).contains(1.0)
+    assert rejected <= 20
+    assert covered >= 180
+
+
 def test_median_interval_covers_the_population_median() -> None:
     # Lognormal(0, 0.5): population median 1.
     hits = sum(
