@@ -176,6 +176,20 @@ def test_every_controller_tunes_every_gain_it_has() -> None:
     assert tuned_params(setup, "pidg", ["kp"]) == ["kp"]
 
 
+def test_searches_of_other_seeds_meet_the_same_tuning_plants() -> None:
+    from pdrbf_pin.tuning import tune
+
+    setup = Experiment.load(STEP, ["duration=0.2"]).build()
+
+    def initial(seed: int, plants_seed: int | None) -> float:
+        arguments = {"controller": "pdg", "params": ["kp"], "budget": 5, "robust": 2}
+        return tune(setup, **arguments, seed=seed, plants_seed=plants_seed).initial_score
+
+    # The file's gains on the same plants score the same whatever the search's seed.
+    assert initial(1, 7) == initial(2, 7)
+    assert initial(1, None) != initial(2, None)
+
+
 def test_a_tuned_benchmark_follows_the_protocol(tmp_path) -> None:
     setup = Experiment.load(STEP, ["duration=0.2"]).build()
     protocol = Protocol(plants=6, params=("kp",), tuning_plants=1, seed=2)
