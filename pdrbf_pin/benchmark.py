@@ -58,6 +58,9 @@ MIN_TUNING_SEEDS = 3
 #: A controller's tuning is "not converged" when the spread (max - min) / min of its
 #: seeds' best scores exceeds this.
 CONVERGENCE_SPREAD = 0.05
+#: A tuned entry closer to its box's bound than this share of the box's (log) width is
+#: reported as at the edge.
+EDGE = 0.02
 #: Fewest evaluation plants: the smallest two-sided Wilcoxon p-value of n pairs is 2 / 2ⁿ,
 #: which falls below 0.05 from n = 6 on (with fewer, no difference could be significant).
 MIN_PLANTS = 6
@@ -302,6 +305,18 @@ class Tuned:
     def converged(self) -> bool:
         return self.spread <= CONVERGENCE_SPREAD
 
+    @property
+    def at_edge(self) -> list[str]:
+        """The tuned entries (``kp[1]``) whose best value lies within :data:`EDGE` (in log
+        space, as the search runs) of its box's bound: the box, not the search, chose it."""
+        found = []
+        for name, values in self.best.items():
+            for i, (value, (low, high)) in enumerate(zip(values, self.box[name], strict=True)):
+                width = math.log(high / low)
+                if min(math.log(value / low), math.log(high / value)) <= EDGE * width:
+                    found.append(f"{name}[{i + 1}]" if len(values) > 1 else name)
+        return found
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "box": self.box,
@@ -314,6 +329,7 @@ class Tuned:
             "spread": _finite(self.spread),
             "converged": self.converged,
             "best": self.best,
+            "at_edge": self.at_edge,
             "diverged_candidates": self.diverged,
         }
 
@@ -787,6 +803,12 @@ def benchmark_markdown(result: Benchmark) -> str:
         "∫Σmax(0, |τ| - τmax)² dt [N²·m²·s], medians.",
     ]
     for item in result.tuning:
+        if item.at_edge:
+            lines += [
+                "",
+                f"At the search box's edge: {', '.join(item.at_edge)} of {item.controller} on "
+                f"{item.test} (a wider --spread may find better).",
+            ]
         if not item.converged:
             spread = "inf" if math.isinf(item.spread) else f"{100 * item.spread:.1f} %"
             lines += [

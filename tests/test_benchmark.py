@@ -14,6 +14,7 @@ from conftest import REPO
 from pdrbf_pin.benchmark import (
     BENCHMARK_FILES,
     Protocol,
+    Tuned,
     benchmark,
     holm,
     median_interval,
@@ -188,6 +189,16 @@ def test_searches_of_other_seeds_meet_the_same_tuning_plants() -> None:
     # The file's gains on the same plants score the same whatever the search's seed.
     assert initial(1, 7) == initial(2, 7)
     assert initial(1, None) != initial(2, None)
+
+
+def test_a_best_value_at_its_box_edge_is_reported() -> None:
+    # Box [1, 100]: 2 % of its log width is a factor 100^0.02 = 1.096 from either bound.
+    def tuned(best: list[float]) -> Tuned:
+        return Tuned("t", "c", {"kp": [[1.0, 100.0]] * len(best)}, 0, 0, 0, (), (1.0,), 1.0,
+                     {"kp": best}, 0)  # fmt: skip
+
+    assert tuned([1.09, 10.0, 95.0]).at_edge == ["kp[1]", "kp[3]"]
+    assert tuned([1.1]).at_edge == []
 
 
 def test_a_tuned_benchmark_follows_the_protocol(tmp_path) -> None:
