@@ -954,7 +954,17 @@ def _seconds(value: float) -> str:
     type=click.IntRange(min=0),
     default=0,
     help="Also run each controller as a round-off ensemble of N runs (q(0) offset by up to "
-    "1e-12 rad) and say whether its indices are reproducible [default: 0, off].",
+    "--roundoff-offset) and say whether it is reproducible to round-off or sensitive to it "
+    "(then: median and 5-95 % quantiles, a finite-time Lyapunov exponent); with sensor noise, "
+    "also a noise ensemble of N sensor seeds [default: 0, off; 30 is a good size].",
+)
+@click.option(
+    "--roundoff-offset",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=1e-12,
+    show_default=True,
+    help="Largest offset of q(0) in a round-off ensemble [rad]; 1e-12 reveals only a strong "
+    "sensitivity (a Lyapunov exponent above about 23 / duration), a larger one a weaker.",
 )
 @_strict_option
 @_controllers_option
@@ -969,6 +979,7 @@ def run_command(
     jobs: int | None,
     dask: str | None,
     roundoff: int,
+    roundoff_offset: float,
     strict: bool,
     controllers: str | None,
 ) -> None:
@@ -988,7 +999,13 @@ def run_command(
         sample_count,
         save_run,
     )
-    from .roundoff import ensemble_summary, ensemble_tasks, run_ensemble_task, verdict
+    from .roundoff import (
+        RoundoffEnsemble,
+        ensemble_summary,
+        ensemble_tasks,
+        run_ensemble_task,
+        verdict,
+    )
     from .run_warnings import run_warnings
 
     loaded = _selected(Experiment.load(file, overrides), controllers)
@@ -1003,7 +1020,12 @@ def run_command(
         )
     warnings = _setup_checks(setup)
     _warn(warnings, strict, ran=False)
-    tasks = ensemble_tasks(setup, members=roundoff) if roundoff else []
+    tasks = (
+        ensemble_tasks(setup, members=roundoff, offset=roundoff_offset)
+        + ensemble_tasks(setup, members=roundoff, kind="noise")
+        if roundoff
+        else []
+    )
     # Control samples, as they are simulated here (a run on a worker: when it ends); a bar
     # only on a terminal.
     runs = len(setup.controller_names) + roundoff * len(tasks)
@@ -1019,13 +1041,16 @@ def run_command(
     _warn(after, strict, ran=True)
     warnings += after
     save_run(run, target, figures=not no_figures, force=force)
-    by_name = {ensemble.controller: ensemble for ensemble in ensembles.values()}
+    by_kind: dict[str, dict[str, RoundoffEnsemble]] = {}
+    for ensemble in ensembles.values():
+        by_kind.setdefault(ensemble.kind, {})[ensemble.controller] = ensemble
     if as_json:
         payload = run.metrics_dict()
         payload["results_dir"] = str(target)
         payload["warnings"] = [warning.to_dict() for warning in warnings]
-        if by_name:
-            payload["roundoff"] = {name: ensemble_summary(e) for name, e in by_name.items()}
+        for kind, key in (("round-off", "roundoff"), ("noise", "noise")):
+            if kind in by_kind:
+                payload[key] = {name: ensemble_summary(e) for name, e in by_kind[kind].items()}
         click.echo(json.dumps(payload, indent=2))
     else:
         click.echo(f"{experiment.config.title or experiment.name}")
@@ -1033,9 +1058,8 @@ def run_command(
         click.echo(format_table(table))
         for line in metrics_table_notes(table):
             click.echo(line)
-        if by_name:
-            offset = next(iter(by_name.values())).offset
-            click.echo(f"round-off ({roundoff} runs, q(0) offset by up to {offset:g} rad):")
+        for kind, by_name in by_kind.items():
+            click.echo(f"{kind} ensemble ({next(iter(by_name.values())).who}):")
             for name, ensemble in by_name.items():
                 click.echo(f"  {name}: {verdict(ensemble)}")
         click.echo(f"results: {target}")
@@ -1056,9 +1080,10 @@ def run_command(
 @click.option(
     "--roundoff",
     type=click.IntRange(min=0),
-    default=10,
+    default=30,  # roundoff.DEFAULT_MEMBERS (not imported here: the CLI starts fast)
     show_default=True,
-    help="Runs per round-off ensemble (q(0) offset by up to 1e-12 rad); 0 skips them.",
+    help="Runs per round-off ensemble (q(0) offset by up to 1e-12 rad), reported as median "
+    "and 5-95 % quantiles where a run is sensitive to round-off; 0 skips them.",
 )
 @_force_option
 @handle_errors

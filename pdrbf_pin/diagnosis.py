@@ -22,7 +22,7 @@ from .metrics import integral_indices, weight_norm
 from .names import label
 from .references import SinusoidReference
 from .report_glossary import total_mass
-from .roundoff import CHAOS_THRESHOLD, RoundoffEnsemble
+from .roundoff import SPREAD_THRESHOLD, RoundoffEnsemble, quantity_label, quantity_unit
 from .simulation import RunResult, StepDisturbance
 
 if TYPE_CHECKING:
@@ -105,7 +105,7 @@ def misses(rows: Sequence[Comparison], shown: int = MISSES_SHOWN) -> str | None:
         assert row.value is not None
         relative = row.relative_difference
         gap = f" ({_pct(relative, 3)})" if relative is not None else f" ({row.shown_difference})"
-        mean = " (round-off ensemble mean)" if row.chaotic else ""
+        mean = " (round-off ensemble median)" if row.sensitive else ""
         texts.append(
             f"{label(row.controller)} {_quantity_value(row, row.value)}{mean} against "
             f"{_paper_value(row)}{gap}"
@@ -404,39 +404,48 @@ def roundoff_sentence(result: Reproduction, test: str) -> list[str]:
     ensembles = result.ensembles.get(test)
     if not ensembles:
         return []
-    sample = next(iter(ensembles.values()))
-    who = f"{sample.size} runs whose q(0) differs by up to {_g(sample.offset, 1)} rad"
+    who = next(iter(ensembles.values())).who
     lost = [name for name, item in ensembles.items() if item.diverged == item.size]
-    chaotic = {name: item for name, item in ensembles.items() if item.chaotic}
-    steady = [item for name, item in ensembles.items() if name not in lost and name not in chaotic]
+    sensitive = {name: item for name, item in ensembles.items() if item.sensitive}
+    steady = [
+        item for name, item in ensembles.items() if name not in lost and name not in sensitive
+    ]
     out = []
     if lost:
         names = " and ".join(label(name) for name in lost)
         out.append(f"Round-off: every one of {who} diverges too for {names}.")
-    out += [chaotic_sentence(name, item, who) for name, item in chaotic.items()]
-    if steady and not chaotic:
+    out += [sensitive_sentence(name, item, who) for name, item in sensitive.items()]
+    if steady and not sensitive:
         largest = max(item.worst()[1].relative for item in steady)
         subject = f"{who} agree" if not lost else f"for the others, {who} agree"
         out.append(
-            f"Round-off: {subject} to {_g(largest, 1)} (largest relative half-range of an "
-            "index): these values are reproducible."
+            f"Round-off: {subject} to {_g(largest, 1)} (largest relative 5–95 % spread of an "
+            "index, settling times and overshoots included): these values are reproducible "
+            "to round-off."
         )
     return out
 
 
-def chaotic_sentence(name: str, ensemble: RoundoffEnsemble, who: str) -> str:
-    """``"chaotic: the value is reproducible only to ±x %"``, with the range that shows it."""
+def sensitive_sentence(name: str, ensemble: RoundoffEnsemble, who: str) -> str:
+    """``"sensitive to round-off"``, with the quantiles that show it and the Lyapunov
+    exponent."""
     if ensemble.diverged:
         return (
-            f"Round-off: {label(name)} is chaotic: of {who}, {ensemble.diverged} diverged; "
-            "its values are not reproducible."
+            f"Round-off: {label(name)} is sensitive to round-off: of {who}, "
+            f"{ensemble.diverged} diverged; its values are not reproducible."
         )
     key, spread = ensemble.worst()
+    growth = (
+        ""
+        if ensemble.lyapunov is None
+        else f"; neighbouring runs separate with a {ensemble.lyapunov.describe()}"
+    )
     return (
-        f"Round-off: {label(name)} is **chaotic: the value is reproducible only to "
-        f"±{100 * spread.relative:.2g} %** — {who} give {key.upper()} {_g(spread.low)}–"
-        f"{_g(spread.high)} (more than the {100 * CHAOS_THRESHOLD:g} % this report calls "
-        "reproducible); its cells show the ensemble's mean ± half-range."
+        f"Round-off: {label(name)} is **sensitive to round-off** — {who} give "
+        f"{quantity_label(key)} {spread.describe(quantity_unit(key))}, a 5–95 % spread of "
+        f"{100 * spread.relative:.2g} % of the median (more than the "
+        f"{100 * SPREAD_THRESHOLD:g} % this report calls reproducible){growth}; its cells show "
+        "the median and quantiles, not a single run's value."
     )
 
 
@@ -694,10 +703,13 @@ def improvement_paragraph(result: Reproduction) -> list[str]:
         "Table 9 is computed from the same runs as Tables 4-8, so it inherits their "
         f"agreement; ITAE improvement: {'; '.join(texts)}."
     ]
-    chaotic = [row.test for row in result.improvements if row.chaotic and row.quantity == "ITAE"]
-    if chaotic:
+    sensitive = [
+        row.test for row in result.improvements if row.sensitive and row.quantity == "ITAE"
+    ]
+    if sensitive:
         out.append(
-            f"The {', '.join(chaotic)} improvement is shown as the mean ± half-range over the "
-            "round-off ensemble (each pair of neighbours started from the same q(0))."
+            f"The {', '.join(sensitive)} improvement is shown as the median and 5–95 % "
+            "quantiles over the round-off ensemble (each pair of neighbours started from the "
+            "same q(0))."
         )
     return out

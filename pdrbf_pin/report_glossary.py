@@ -2,7 +2,8 @@
 
 * :func:`glossary`: each controller the tables name, with its law in one line; each index
   and quantity the tables show, with its definition and unit (for the joint aggregation the
-  runs used); the report's own words (*paper*, *difference*, *ok*, *chaotic*, *variant*).
+  runs used); the report's own words (*paper*, *difference*, *ok*, *sensitive to round-off*,
+  *variant*).
 * :func:`parameter_tables`: the paper's Tables 1 and 7 (the arms), 2 (the gains) and 3 (the
   network) as the runs used them: read from the Pinocchio models and the built controllers of
   the setups, never typed in.
@@ -121,7 +122,7 @@ def glossary(
     flag_threshold: float,
     zero_tolerance: float,
     points_tolerance: float,
-    chaos_threshold: float,
+    spread_threshold: float,
 ) -> list[str]:
     """The report's glossary: controllers, indices and quantities, the report's own terms.
 
@@ -130,7 +131,8 @@ def glossary(
         flag_threshold: Relative difference beyond which a value is flagged (fraction).
         zero_tolerance: Absolute tolerance of published values near zero (their unit).
         points_tolerance: Tolerance of Table 9's improvements [percentage points].
-        chaos_threshold: Relative half-range beyond which a value is called chaotic.
+        spread_threshold: Relative 5–95 % spread (of the median) beyond which a run is
+            called sensitive to round-off.
     """
     lines = ["## Glossary", "", "**Controllers** (as the tables name them):", ""]
     for name, (controller, tests) in _controllers(setups).items():
@@ -190,9 +192,12 @@ def glossary(
         f"±{zero_tolerance:g} (pp for percentages), a Table 9 difference within "
         f"±{points_tolerance:g} pp; **≠** otherwise, or where the run diverged.",
         "- *diverged*: the run stopped (|q̇| beyond its bound): its values are not a result.",
-        f"- *round-off ensemble*: the same run from initial angles moved by a tiny seeded "
-        f"offset; *chaotic*: a value whose relative half-range over that ensemble exceeds "
-        f"{100 * chaos_threshold:g} % (shown as mean ± half-range).",
+        "- *round-off ensemble*: the same run from initial angles moved by a tiny seeded "
+        "offset; *reproducible to round-off*: every index's 5–95 % spread over that ensemble "
+        f"is within {100 * spread_threshold:g} % of its median; *sensitive to round-off* "
+        "otherwise (its values shown as median (5–95 %: quantiles; median in a 95 % "
+        "interval)); *finite-time Lyapunov exponent* [1/s]: the rate at which neighbouring "
+        "runs separate, ln‖δx‖ ∝ λt.",
         "- *open choice*: something the paper leaves unsaid (e.g. the step amplitudes); "
         "*variant*: one alternative reading of an open choice, run in the sensitivity study "
         "to see whether it brings a table closer. A variant is a diagnosis, never the result.",

@@ -49,11 +49,14 @@ from .report_glossary import (
     tests_table,
 )
 from .roundoff import (
-    CHAOS_THRESHOLD,
     DEFAULT_MEMBERS,
+    MEDIAN_CONFIDENCE,
+    SPREAD_THRESHOLD,
     EnsembleTask,
     RoundoffEnsemble,
     Spread,
+    detectable_exponent,
+    ensemble_summary,
     ensemble_tasks,
     run_ensemble_task,
     verdict,
@@ -100,27 +103,30 @@ class Comparison:
     points: bool = False
 
     @property
-    def chaotic(self) -> bool:
-        """Whether the value moves by more than 1 % under 1e-12 rad changes of q(0)."""
-        return self.note is None and self.spread is not None and self.spread.chaotic
+    def sensitive(self) -> bool:
+        """Whether the value is sensitive to round-off: its 5–95 % spread over the round-off
+        ensemble exceeds :data:`~pdrbf_pin.roundoff.SPREAD_THRESHOLD` of its median."""
+        return self.note is None and self.spread is not None and self.spread.sensitive
 
     @property
     def value(self) -> float | None:
-        """What the comparison uses: the ensemble's mean for a chaotic value, else ``ours``."""
-        if self.chaotic and self.spread is not None and self.spread.defined:
-            return self.spread.mean
+        """What the comparison uses: the ensemble's median for a value sensitive to
+        round-off, else ``ours``."""
+        if self.sensitive and self.spread is not None and self.spread.defined:
+            return self.spread.median
         return self.ours
 
     @property
     def shown(self) -> str:
-        """The reproduced value as a table cell: the divergence note for a diverged run,
-        mean ± half-range for a chaotic one."""
+        """The reproduced value as a table cell: the divergence note for a diverged run, the
+        median with its 5–95 % quantiles (and the median's interval) for a value sensitive to
+        round-off, to the figures its spread warrants."""
         if self.note is not None:
             return self.note
-        if self.chaotic and self.spread is not None:
+        if self.sensitive and self.spread is not None:
             if not self.spread.defined:
                 return f"{_fmt(self.ours)} (some round-off neighbours diverged)"
-            return f"{_fmt(self.spread.mean)} ± {_fmt(self.spread.half_range, 2)}"
+            return self.spread.describe()
         return _fmt(self.ours)
 
     @property
@@ -581,8 +587,8 @@ class SensitivityRow:
 
     @property
     def roundoff(self) -> float | None:
-        """Largest relative half-range of the ITAEs over their round-off ensembles (``None``:
-        not measured)."""
+        """Largest relative 5–95 % spread of the ITAEs over their round-off ensembles
+        (``None``: not measured)."""
         spreads = [
             row.spread.relative
             for row in self.comparisons
@@ -601,14 +607,14 @@ def _variant_ensembles(
     progress: Callable[[int], None] | None,
 ) -> dict[int, dict[str, RoundoffEnsemble]]:
     """Round-off ensembles, by position in ``planned``, of the variants' runs of the
-    controllers whose own run is chaotic (such a variant is one draw too)."""
-    chaotic = {
-        test: [name for name, item in pair.items() if item.chaotic]
+    controllers whose own run is sensitive to round-off (such a variant is one draw too)."""
+    sensitive = {
+        test: [name for name, item in pair.items() if item.sensitive]
         for test, pair in ensembles.items()
     }
     tasks: list[tuple[int, EnsembleTask, int]] = []
     for position, (test, variant) in enumerate(planned):
-        names = chaotic.get(test)
+        names = sensitive.get(test)
         if not names or not members:
             continue
         overrides = variant.overrides or (f'aggregation="{variant.aggregation}"',)
@@ -663,7 +669,7 @@ class Reproduction:
         return not any(row.flagged for row in self.comparisons if row.test == test)
 
     def summary_lines(self) -> list[str]:
-        """One line per table (how many values are *ok*), per diverged or chaotic run and
+        """One line per table (how many values are *ok*), per diverged or sensitive run and
         per test of the sensitivity study."""
         lines = []
         for table in RESULT_TABLES:
@@ -681,7 +687,7 @@ class Reproduction:
                 lines.append(f"{test}: {name} {note}; its values are not a result")
         for test, ensembles in self.ensembles.items():
             for name, ensemble in ensembles.items():
-                if ensemble.chaotic or ensemble.diverged:
+                if ensemble.sensitive or ensemble.diverged:
                     lines.append(
                         f"{test}: {label(name)}: {verdict(ensemble)} "
                         f"({ensemble.size} runs, q(0) moved by up to {ensemble.offset:g} rad)"
@@ -749,11 +755,12 @@ def reproduce(
         executor: Where the runs go (see :func:`~pdrbf_pin.executors.make_executor`).
         sensitivity: Whether to run the sensitivity study for tests that do not reproduce.
         roundoff: Members of each reported run's round-off ensemble (q(0) offset by up to
-            1e-12 rad, :mod:`pdrbf_pin.roundoff`); 0 skips them.
+            1e-12 rad, :mod:`pdrbf_pin.roundoff`); 0 skips them. The paper's tests have
+            ideal sensors: no noise ensembles.
         progress: Called with 1 after each finished run (an ensemble counts as one).
         on_total: Called once the number of runs is known (before they start).
         on_more: Called with the number of runs added later (the round-off ensembles of the
-            sensitivity variants of a test found chaotic).
+            sensitivity variants of a test found sensitive to round-off).
     """
     if roundoff == 1 or roundoff < 0:
         raise ConfigError(
@@ -911,8 +918,8 @@ def _comparison_table(rows: Sequence[Comparison], *, by_test: bool = False) -> l
         if by_test:  # the header carries the unit
             diff = diff.removesuffix(" pp")
         flag = "**≠**" if row.flagged else "ok"
-        if row.chaotic:
-            flag += " (chaotic)"
+        if row.sensitive:
+            flag += " (sensitive to round-off)"
         first = row.test if by_test else label(row.controller)
         lines.append(
             f"| {first} | {row.quantity} | {_fmt(row.paper)} | {_cell(row.shown)} | {diff} | "
@@ -1001,16 +1008,25 @@ def assumptions(
 
 
 def _roundoff_assumption(result: Reproduction) -> list[str]:
-    """How the round-off ensembles were made, and what "chaotic" means (none: not run)."""
+    """How the round-off ensembles were made, and what "sensitive to round-off" means (none:
+    not run)."""
     sample = next((item for pair in result.ensembles.values() for item in pair.values()), None)
     if sample is None:
         return ["Round-off: not measured (`--roundoff 0`): single runs only."]
+    longest = max(setup.settings.duration for setup in result.setups.values())
     return [
         f"Round-off: every reported run is rerun as {sample.size} runs in lock-step, from q(0) "
         f"and from q(0) + δ with δ drawn uniformly in ±{sample.offset:g} rad per joint "
-        f"(seeded); a value whose relative half-range exceeds {100 * CHAOS_THRESHOLD:g} % is "
-        "called chaotic and shown as the ensemble's mean ± half-range (its comparison uses "
-        "the mean)."
+        "(seeded). Each index (ITAE, ISE, IAE, RMSE, each joint's settling time and overshoot) "
+        "is summarised by its median and 5 % and 95 % quantiles over those runs, with a "
+        f"{100 * MEDIAN_CONFIDENCE:g} % order-statistic interval for the median; a run whose "
+        f"every index has a 5–95 % spread within {100 * SPREAD_THRESHOLD:g} % of its median is "
+        "*reproducible to round-off*, else *sensitive to round-off*: its values are shown as "
+        "median (5–95 %: quantiles; median in interval), to the figures the spread warrants "
+        "(its comparison uses the median), with a finite-time Lyapunov exponent. Offsets of "
+        f"{sample.offset:g} rad reveal only an exponent above about ln({SPREAD_THRESHOLD:g}/δ)/T "
+        f"(≈ {detectable_exponent(sample.offset, longest):.2g} /s over the {longest:g} s "
+        "runs); a weaker sensitivity passes as reproducible."
     ]
 
 
@@ -1078,9 +1094,10 @@ def _sensitivity_section(result: Reproduction) -> list[str]:
         "run (both controllers) and compared with the published table. *within* counts the",
         "values that are *ok* (*Glossary*); *worst* is the largest relative difference, in %.",
         "A variant that reproduces a table hints at what the authors did; it does not replace",
-        "the as-printed result above. Where a controller's own run is chaotic, its run of",
-        "every variant is a round-off ensemble too: *round-off* is the relative half-range of",
-        "the ITAEs so measured, and chaotic values are shown as mean ± half-range.",
+        "the as-printed result above. Where a controller's own run is sensitive to round-off,",
+        "its run of every variant is a round-off ensemble too: *round-off* is the larger",
+        "relative 5–95 % spread of the ITAEs so measured, and sensitive values are shown as",
+        "median (5–95 % quantiles).",
         "",
     ]
     for test, rows in result.sensitivity.items():
@@ -1132,15 +1149,15 @@ def _sensitivity_row(
 
 
 def _roundoff_cell(rows: Sequence[Comparison]) -> str:
-    """The larger relative half-range of the ITAEs [%], marked when chaotic."""
+    """The larger relative 5–95 % spread of the ITAEs [%], marked when sensitive."""
     spreads = [row.spread for row in rows if row.spread is not None and row.quantity == "ITAE"]
     if not spreads or any(row.note is not None for row in rows):
         return "–"
     worst = max(spread.relative for spread in spreads)
     if not math.isfinite(worst):
         return "neighbours diverged"
-    chaotic = " (chaotic)" if any(spread.chaotic for spread in spreads) else ""
-    return f"±{_fmt(100 * worst, 2)}{chaotic}"
+    sensitive = " (sensitive)" if any(spread.sensitive for spread in spreads) else ""
+    return f"{_fmt(100 * worst, 2)}{sensitive}"
 
 
 def _cell(text: str) -> str:
@@ -1179,7 +1196,7 @@ def _write(result: Reproduction, experiments: dict[str, Experiment]) -> None:
         "flag_threshold": FLAG_THRESHOLD,
         "zero_tolerance": ZERO_TOLERANCE,
         "points_tolerance": POINTS_TOLERANCE,
-        "chaos_threshold": CHAOS_THRESHOLD,
+        "spread_threshold": SPREAD_THRESHOLD,
     }
     tests = ", ".join(TESTS)
     source = result.setups["step"].source if "step" in result.setups else None
@@ -1255,15 +1272,7 @@ def _write(result: Reproduction, experiments: dict[str, Experiment]) -> None:
             key: (value if math.isfinite(value) else None) for key, value in result.fit.items()
         },
         "roundoff": {
-            test: {
-                name: {
-                    "members": ensemble.size,
-                    "offset_rad": ensemble.offset,
-                    "diverged": ensemble.diverged,
-                    "chaotic": ensemble.chaotic,
-                }
-                for name, ensemble in ensembles.items()
-            }
+            test: {name: ensemble_summary(ensemble) for name, ensemble in ensembles.items()}
             for test, ensembles in result.ensembles.items()
         },
         "sensitivity": {

@@ -292,7 +292,7 @@ def test_the_study_script_runs_end_to_end(tmp_path):
     nominal = json.loads((out / "step" / "nominal.json").read_text())
     for name in ("pdg", "slotine_li"):
         roundoff = nominal[name]["file"]["roundoff"]
-        assert roundoff["members"] == 10
-        assert roundoff["chaotic"] is False
-        assert roundoff["relative_half_range"] < 1e-9
-    assert "chaotic" not in table
+        assert roundoff["members"] == 30
+        assert roundoff["sensitive"] is False
+        assert roundoff["itae"]["relative_spread"] < 1e-9
+    assert "sensitive" not in table

@@ -177,28 +177,36 @@ def test_table9_names_its_tests_and_units(reproduction):
         assert all(re.fullmatch(r"[+-]\d+\.\d+ (%|pp)|–", cell) for cell in cells)
 
 
-def test_chaotic_and_reproducible_runs_are_told_apart(reproduction):
-    """The 1 Hz sinusoid's proposed run is marked chaotic with mean ± spread; the step test's
-    values are called reproducible."""
+def test_sensitive_and_reproducible_runs_are_told_apart(reproduction):
+    """The 1 Hz sinusoid's proposed run is marked sensitive to round-off, its cells the
+    median with its 5–95 % quantiles, its sentence with a positive Lyapunov exponent; the step
+    test's values are called reproducible to round-off."""
     report = (reproduction.out_dir / "report.md").read_text()
     sinusoid = _section(report, "## Table 5")
-    assert "chaotic: the value is reproducible only to ±" in sinusoid
+    assert "is **sensitive to round-off** — 30 runs whose q(0) differs by up to 1e-12 rad" in (
+        sinusoid
+    )
+    assert re.search(r"finite-time Lyapunov exponent ≈ \d[\d.]* /s", sinusoid)
     proposed = [row for row in reproduction.comparisons if row.test == "sinusoid"]
-    chaotic = [row for row in proposed if row.chaotic]
-    assert {row.controller for row in chaotic} == {"pdg_rbfnn"}
-    for row in chaotic:
+    sensitive = [row for row in proposed if row.sensitive]
+    assert {row.controller for row in sensitive} == {"pdg_rbfnn"}
+    for row in sensitive:
         assert row.spread is not None
-        assert " ± " in row.shown
+        assert re.fullmatch(r"\S+ \(5–95 %: \S+–\S+; median in \S+–\S+\)", row.shown)
         assert f"| {row.shown} |" in sinusoid
-        assert row.value == pytest.approx(row.spread.mean, rel=1e-12)
+        assert row.value == pytest.approx(row.spread.median, rel=1e-12)
     step = _section(report, "## Table 4")
-    assert "these values are reproducible" in step
-    assert "chaotic" not in step
+    assert "these values are reproducible to round-off" in step
+    assert "sensitive" not in step
     assumptions = _section(report, "## Assumptions")
-    assert "- Round-off: every reported run is rerun as 10 runs in lock-step" in assumptions
+    assert "- Round-off: every reported run is rerun as 30 runs in lock-step" in assumptions
     summary = json.loads((reproduction.out_dir / "reproduction.json").read_text())
-    assert summary["roundoff"]["sinusoid"]["pdg_rbfnn"]["chaotic"] is True
-    assert summary["roundoff"]["step"]["pdg"]["chaotic"] is False
+    ensemble = summary["roundoff"]["sinusoid"]["pdg_rbfnn"]
+    assert ensemble["sensitive"] is True
+    assert ensemble["label"] == "sensitive to round-off"
+    assert ensemble["lyapunov"]["exponent_per_s"] > 1.0
+    assert summary["roundoff"]["step"]["pdg"]["sensitive"] is False
+    assert summary["roundoff"]["step"]["pdg"]["lyapunov"] is None
 
 
 def test_html_report_is_one_self_contained_file(reproduction):
@@ -246,7 +254,7 @@ def test_a_diverged_test_is_reported_as_such(tmp_path):
     assert (
         "Round-off: every one of 3 runs whose q(0) differs by up to 1e-12 rad diverges too" in text
     )
-    assert "chaotic" not in text
+    assert "sensitive" not in text
     assert "reproducible" not in text
     table9 = _section(report, "## Table 9")
     sinusoid = [line for line in table9.splitlines() if line.startswith("| sinusoid")]

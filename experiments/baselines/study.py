@@ -165,9 +165,10 @@ def nominal_stage(test: str, controllers: Sequence[str], out: Path) -> None:
                 "roundoff": {
                     "members": ensemble.size,
                     "diverged": ensemble.diverged,
-                    "chaotic": ensemble.chaotic,
-                    "mean": spread.mean if spread.defined else None,
-                    "relative_half_range": spread.relative if spread.defined else None,
+                    "sensitive": ensemble.sensitive,
+                    "label": ensemble.label,
+                    "itae": spread.to_dict(),
+                    "itae_text": spread.describe() if spread.defined else None,
                 },
             }
         rows[name] = entry
@@ -257,16 +258,17 @@ def table_stage(tests: Sequence[str], controllers: Sequence[str], out: Path) -> 
                 return "∞ (diverged)" if math.isinf(value) else f"{value:.4g}"
 
             def single(run: dict[str, Any]) -> str:
-                """A single run's ITAE, and its round-off spread where it is chaotic."""
+                """A single run's ITAE, and its median and quantiles over the round-off
+                ensemble where it is sensitive to round-off."""
                 text = fmt(run.get("itae"))
                 roundoff = run.get("roundoff") or {}
-                if roundoff.get("chaotic") and roundoff.get("relative_half_range") is not None:
+                if roundoff.get("sensitive") and roundoff.get("itae_text") is not None:
+                    text += f" (sensitive to round-off: {roundoff['itae_text']})"
+                elif roundoff.get("sensitive"):
                     text += (
-                        f" (chaotic: {roundoff['mean']:.4g} ± "
-                        f"{100 * roundoff['relative_half_range']:.2g} %)"
+                        f" (sensitive to round-off: {roundoff['diverged']} round-off "
+                        "neighbours diverge)"
                     )
-                elif roundoff.get("chaotic"):
-                    text += f" (chaotic: {roundoff['diverged']} round-off neighbours diverge)"
                 return text
 
             file_itae = single(entry.get("file", {}))

@@ -199,10 +199,11 @@ def run_on_plants(
     samples: Sequence[int] | None = None,
     q0: np.ndarray | None = None,
     events: Sequence[Sequence[Event]] | None = None,
+    log: str = "metrics",
 ) -> SimulationResult:
     """Controller ``name`` of ``setup`` on every plant of ``plants`` in lock-step, with the
-    metrics streamed (no trajectories kept): the run of a Monte Carlo batch, a robust score
-    or a round-off ensemble.
+    metrics streamed (no trajectories kept; ``log="full"``: kept too): the run of a Monte
+    Carlo batch, a robust score or a round-off ensemble.
 
     ``samples``: each run's sample index, which seeds its sensor noise (child i of the
     ``[sensing]`` seed), so a run's noise does not depend on the batch it ran in.
@@ -223,7 +224,7 @@ def run_on_plants(
         v0=setup.v0,
         disturbance=setup.disturbance,
         name=name,
-        log="metrics",
+        log=log,
         aggregation=setup.config.aggregation,
         step_instants=setup.step_instants,
         threads=threads,
