@@ -22,7 +22,7 @@ from .metrics import integral_indices, weight_norm
 from .names import label
 from .references import SinusoidReference
 from .report_glossary import total_mass
-from .roundoff import SPREAD_THRESHOLD, RoundoffEnsemble, quantity_label, quantity_unit
+from .roundoff import SPREAD_THRESHOLD, RoundoffEnsemble, quantity_label, spread_text
 from .simulation import RunResult, StepDisturbance
 
 if TYPE_CHECKING:
@@ -105,11 +105,12 @@ def misses(rows: Sequence[Comparison], shown: int = MISSES_SHOWN) -> str | None:
         assert row.value is not None
         relative = row.relative_difference
         gap = f" ({_pct(relative, 3)})" if relative is not None else f" ({row.shown_difference})"
-        mean = " (round-off ensemble median)" if row.sensitive else ""
-        texts.append(
-            f"{label(row.controller)} {_quantity_value(row, row.value)}{mean} against "
-            f"{_paper_value(row)}{gap}"
-        )
+        value_text = (
+            f"{row.quantity} {row.shown} over the round-off ensemble"
+            if row.sensitive
+            else _quantity_value(row, row.value)
+        )  # a sensitive value: its quantiles, never four figures of one draw
+        texts.append(f"{label(row.controller)} {value_text} against {_paper_value(row)}{gap}")
     more = len(flagged) - shown
     tail = f" and {more} more" if more > 0 else ""
     return f"furthest: {', '.join(texts)}{tail}."
@@ -440,12 +441,15 @@ def sensitive_sentence(name: str, ensemble: RoundoffEnsemble, who: str) -> str:
         if ensemble.lyapunov is None
         else f"; neighbouring runs separate with a {ensemble.lyapunov.describe()}"
     )
+    partly = "".join(
+        f"; its {quantity_label(key)} is defined in {count} of them only"
+        for key, count in ensemble.partly_defined().items()
+    )
     return (
         f"Round-off: {label(name)} is **sensitive to round-off** — {who} give "
-        f"{quantity_label(key)} {spread.describe(quantity_unit(key))}, a 5–95 % spread of "
-        f"{100 * spread.relative:.2g} % of the median (more than the "
-        f"{100 * SPREAD_THRESHOLD:g} % this report calls reproducible){growth}; its cells show "
-        "the median and quantiles, not a single run's value."
+        f"{spread_text(key, spread)} of the median (more than the "
+        f"{100 * SPREAD_THRESHOLD:g} % this report calls reproducible){partly}{growth}; its "
+        "cells show the median and quantiles, not a single run's value."
     )
 
 

@@ -620,7 +620,8 @@ def _variant_ensembles(
         overrides = variant.overrides or (f'aggregation="{variant.aggregation}"',)
         setup = setups[test].with_overrides(list(overrides))
         cost = setup.settings.samples * setup.settings.substeps
-        for task in ensemble_tasks(setup, members=members, controllers=names):
+        # A variant is a diagnosis: its spread is shown, not its Lyapunov exponent.
+        for task in ensemble_tasks(setup, members=members, controllers=names, lyapunov=False):
             tasks.append((position, task, cost))
     tasks.sort(key=lambda item: -item[2])  # longest first: the workers finish together
     if on_more is not None and tasks:

@@ -163,14 +163,17 @@ class Spread:
         """``"84 (5–95 %: 73–95; median in 80–88)"``, to the decimals the spread warrants."""
         low, high = self.median_interval
         median_in = (
-            f"; median in {self.format(low)}–{self.format(high)}"
+            f"; median in {self._range(low, high)}"
             if math.isfinite(low) and math.isfinite(high)
             else ""
         )
-        return (
-            f"{self.format(self.median)}{unit} (5–95 %: {self.format(self.low)}–"
-            f"{self.format(self.high)}{unit}{median_in})"
-        )
+        quantiles = self._range(self.low, self.high)
+        return f"{self.format(self.median)}{unit} (5–95 %: {quantiles}{unit}{median_in})"
+
+    def _range(self, low: float, high: float) -> str:
+        """``"74–100"``; ``"-43 to -5"`` where a dash would read as a minus sign."""
+        dash = " to " if low < 0.0 or high < 0.0 else "–"
+        return f"{self.format(low)}{dash}{self.format(high)}"
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: median, 5 % and 95 % quantiles, the median's interval, the relative
@@ -304,18 +307,33 @@ class RoundoffEnsemble:
         return out
 
     def worst(self) -> tuple[str, Spread]:
-        """The index that moves most (relatively), and its spread."""
+        """The index that moves most (relatively) among those every member has, and its
+        spread (an aggregate index always is one, unless members diverged)."""
         spreads = self.quantities()
-        key = max(spreads, key=lambda name: spreads[name].relative)
-        return key, spreads[key]
+        defined = {key: spread for key, spread in spreads.items() if spread.defined} or spreads
+        key = max(defined, key=lambda name: defined[name].relative)
+        return key, defined[key]
+
+    def partly_defined(self) -> dict[str, int]:
+        """The indices that some members have and others not (a joint that settles in some
+        runs only), with how many members have them (diverged members aside)."""
+        if self.diverged:
+            return {}
+        return {
+            key: int(np.isfinite(spread.values).sum())
+            for key, spread in self.quantities().items()
+            if not spread.defined
+        }
 
     @property
     def sensitive(self) -> bool:
-        """Whether an index's 5–95 % spread exceeds :data:`SPREAD_THRESHOLD`, or some
-        members diverged and others did not."""
+        """Whether an index's 5–95 % spread exceeds :data:`SPREAD_THRESHOLD`, an index is
+        defined in some members only, or some members diverged and others did not."""
         if 0 < self.diverged < self.size:
             return True
-        return self.diverged == 0 and self.worst()[1].sensitive
+        if self.diverged:
+            return False
+        return bool(self.partly_defined()) or self.worst()[1].sensitive
 
     @property
     def label(self) -> str:
@@ -495,13 +513,15 @@ def noise_ensemble(
 
 @dataclass(frozen=True)
 class EnsembleTask:
-    """One controller's ensemble, self-contained so that any worker can run it."""
+    """One controller's ensemble, self-contained so that any worker can run it
+    (``lyapunov``: whether a sensitive round-off ensemble gets its exponent)."""
 
     experiment: PortableExperiment
     controller: str
     members: int = DEFAULT_MEMBERS
     offset: float = DEFAULT_OFFSET
     kind: str = "round-off"
+    lyapunov: bool = True
 
 
 def run_ensemble_task(task: EnsembleTask) -> RoundoffEnsemble:
@@ -509,7 +529,13 @@ def run_ensemble_task(task: EnsembleTask) -> RoundoffEnsemble:
     setup = task.experiment.setup()
     if task.kind == "noise":
         return noise_ensemble(setup, task.controller, members=task.members)
-    return roundoff_ensemble(setup, task.controller, members=task.members, offset=task.offset)
+    return roundoff_ensemble(
+        setup,
+        task.controller,
+        members=task.members,
+        offset=task.offset,
+        lyapunov=task.lyapunov,
+    )
 
 
 def ensemble_tasks(
@@ -519,16 +545,18 @@ def ensemble_tasks(
     offset: float = DEFAULT_OFFSET,
     controllers: Sequence[str] | None = None,
     kind: str = "round-off",
+    lyapunov: bool = True,
 ) -> list[EnsembleTask]:
     """One task per controller of ``setup`` (default all; the same offsets for all); a
-    noise ensemble's (``kind="noise"``) only where the sensors draw noise (else none)."""
+    noise ensemble's (``kind="noise"``) only where the sensors draw noise (else none);
+    ``lyapunov``: see :func:`roundoff_ensemble`."""
     if kind not in KINDS:
         raise ConfigError(f"unknown ensemble kind {kind!r}; expected one of {KINDS}", field="kind")
     if kind == "noise" and not noisy(setup):
         return []
     portable = portable_setup(setup, f"a {kind} ensemble")
     names = setup.controller_names if controllers is None else controllers
-    return [EnsembleTask(portable, name, members, offset, kind) for name in names]
+    return [EnsembleTask(portable, name, members, offset, kind, lyapunov) for name in names]
 
 
 def ensemble_summary(ensemble: RoundoffEnsemble) -> dict[str, Any]:
@@ -559,12 +587,22 @@ def verdict(ensemble: RoundoffEnsemble) -> str:
             else f"all {ensemble.size} members diverged"
         )
     key, spread = ensemble.worst()
-    if not spread.sensitive and ensemble.kind == "round-off":
+    if not ensemble.sensitive and ensemble.kind == "round-off":
         return (
             f"{ensemble.label} (every index's 5–95 % spread ≤ {spread.relative:.1g} of its median)"
         )
-    text = (
-        f"{ensemble.label}: {quantity_label(key)} {spread.describe(quantity_unit(key))}, a "
-        f"5–95 % spread of {100 * spread.relative:.2g} %"
+    text = f"{ensemble.label}: {spread_text(key, spread)}"
+    partly = "".join(
+        f"; {quantity_label(name)} defined in {count} of {ensemble.size} members only"
+        for name, count in ensemble.partly_defined().items()
     )
+    text += partly
     return text if ensemble.lyapunov is None else f"{text}; {ensemble.lyapunov.describe()}"
+
+
+def spread_text(key: str, spread: Spread) -> str:
+    """``"ITAE 89 (5–95 %: 74–100; median in 84–95), a 5–95 % spread of 30 %"``."""
+    return (
+        f"{quantity_label(key)} {spread.describe(quantity_unit(key))}, a 5–95 % spread of "
+        f"{100 * spread.relative:.2g} %"
+    )

@@ -14,11 +14,12 @@ from scipy.stats import binom
 from pdrbf_pin.errors import ConfigError, SimulationError
 from pdrbf_pin.experiments import Experiment, run_controller
 from pdrbf_pin.experiments.runner import run_on_plants
-from pdrbf_pin.metrics import compute_metrics
+from pdrbf_pin.metrics import AggregateMetrics, JointMetrics, Metrics, compute_metrics
 from pdrbf_pin.roundoff import (
     DEFAULT_MEMBERS,
     OVERSHOOT_SCALE,
     SPREAD_THRESHOLD,
+    RoundoffEnsemble,
     Spread,
     ensemble_tasks,
     finite_time_lyapunov,
@@ -315,3 +316,32 @@ def test_member_zero_is_the_single_run_even_with_sensor_noise():
     # The noise dominates a 1e-12 rad offset: had the members drawn their own noise, the
     # spread would be of the noise's size.
     assert ensemble.worst()[1].relative < 1e-6
+
+
+def _member(itae: float, settling: float | None, overshoot: float) -> Metrics:
+    joint = JointMetrics(itae, 1.0, 1.0, 1.0, settling, overshoot)
+    return Metrics((joint,), AggregateMetrics(itae, 1.0, 1.0, 1.0, "sum"), 1.0)
+
+
+def test_settling_time_and_overshoot_count():
+    """An ensemble whose aggregates agree is still sensitive when a joint settles in some
+    members only, or its overshoot moves; an overshoot of 0 % against 1e-13 % is not."""
+    steady = RoundoffEnsemble("x", 1e-12, tuple(_member(2.0, 1.0, 0.0) for _ in range(3)))
+    assert not steady.sensitive
+    assert set(steady.quantities()) == {
+        "itae", "ise", "iae", "rmse", "settling_time_s_1", "overshoot_pct_1"
+    }  # fmt: skip
+    unsettled = RoundoffEnsemble(
+        "x", 1e-12, (_member(2.0, 1.0, 0.0), _member(2.0, None, 0.0), _member(2.0, 1.0, 1e-13))
+    )
+    assert unsettled.partly_defined() == {"settling_time_s_1": 2}
+    assert unsettled.sensitive
+    assert "settling time θ1 defined in 2 of 3 members only" in verdict(unsettled)
+    overshoot = RoundoffEnsemble(
+        "x", 1e-12, (_member(2.0, 1.0, 4.0), _member(2.0, 1.0, 5.0), _member(2.0, 1.0, 4.5))
+    )
+    assert overshoot.sensitive
+    assert overshoot.worst()[0] == "overshoot_pct_1"
+    assert verdict(overshoot).startswith(
+        "sensitive to round-off: overshoot θ1 4.50 % (5–95 %: 4.05–4.95 %), a 5–95 % spread"
+    )  # 3 members bound no 95 % interval for the median: none shown
