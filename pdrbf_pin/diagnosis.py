@@ -2,15 +2,15 @@
 
 Every number in these sentences is computed from the runs the report tabulates (or from the
 models and gains they used); nothing is typed in. So is every qualitative word (heavier,
-over-compensates, faster, lags, drifts, below the printed value, chaotic, ...): each is chosen
+over-compensates, faster, lags, drifts, below the printed value, sensitive, ...): each is chosen
 by a comparison against a named threshold of this module (:data:`SAME_WITHIN`,
 :data:`IN_PHASE_FRACTION`, :data:`DRIFT_FRACTION`, :data:`LEARNED_FRACTION`, ...; the paper's
 :data:`~pdrbf_pin.agreement.FLAG_THRESHOLD` for "the printed value", the round-off
-:data:`~pdrbf_pin.roundoff.CHAOS_THRESHOLD` for "chaotic"), and a comparison within its
-threshold says "about the same" rather than pick a side. Each function returns sentences, or
-none when the data do not support the statement (a diverged run, a missing controller): the
-report then says less rather than something untrue. ``docs/paper-notes.md`` keeps the long
-form.
+:data:`~pdrbf_pin.roundoff.SPREAD_THRESHOLD` for "sensitive to round-off"), and a comparison
+within its threshold says "about the same" rather than pick a side. Each function returns
+sentences, or none when the data do not support the statement (a diverged run, a missing
+controller): the report then says less rather than something untrue.
+``docs/paper-notes.md`` keeps the long form.
 """
 
 from __future__ import annotations
@@ -260,7 +260,7 @@ def sinusoid_reason(result: Reproduction) -> list[str]:
         f"(amplitudes {_vector(amplitude)} rad) — physics of Table 2's gains"
     )
     ensemble = result.ensembles.get("sinusoid", {}).get("pdg")
-    if ensemble is not None and not ensemble.chaotic and not ensemble.diverged:
+    if ensemble is not None and not ensemble.sensitive and not ensemble.diverged:
         text += ", not a numerical effect (its round-off ensemble agrees)"
     return [text + "."]
 
