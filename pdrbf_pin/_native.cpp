@@ -314,6 +314,14 @@ inline const Vector & aba(
     pinocchio::Convention::LOCAL);
 }
 
+/// A generated ABA (pdrbf_pin.kernels: the kernel library's `pdrbf_aba_one`): out (n,) =
+/// ABA(q, v, tau - b∘v) with the arm's parameter vector p (count,), whose last n entries are
+/// the damping b; nonzero on failure.
+using GeneratedAba = int (*)(
+  const double * q, const double * v, const double * tau, const double * p, double * out);
+/// The same library's `pdrbf_kernel_sizes`: its n and count.
+using GeneratedSizes = int (*)(long long * n, long long * count);
+
 /// Per-thread scratch vectors of one plant step.
 struct Scratch
 {
@@ -331,6 +339,7 @@ struct Scratch
   , law_tau(n)
   , spring_q(n)
   , jacobian(6, n)
+  , generated(n)
   {
   }
   Vector u, tau_eff, q_stage, v2, v3, v4, a1, a2, a3, applied, law_tau;
@@ -338,6 +347,8 @@ struct Scratch
   // instantiation of computeFrameJacobian.
   Vector spring_q;
   Data::Matrix6x jacobian;
+  // The generated kernel's output (Pinocchio's numeric ABA writes into its Data instead).
+  Vector generated;
 };
 
 /// A continuous-time law at one integrator stage (a numba cfunc of
@@ -406,7 +417,9 @@ public:
     const py::object & spring_anchor,
     const py::object & spring_stiffness,
     const py::object & spring_damping,
-    const py::object & spring_steps)
+    const py::object & spring_steps,
+    const py::object & kernel,
+    const py::object & kernel_parameters)
   : threads_(checked_threads(threads))
   , step_rows_(min_rows > 0 ? std::size_t(min_rows) : kStepRowsPerThread)
   , evaluation_rows_(min_rows > 0 ? std::size_t(min_rows) : kEvaluationRowsPerThread)
@@ -469,6 +482,7 @@ public:
     }
     friction_velocity_ = friction_velocity;
     read_springs(spring_frames, spring_anchor, spring_stiffness, spring_damping, spring_steps);
+    read_kernel(kernel, kernel_parameters);
     // Scratch per row, not per thread: a row may be stepped from any thread (the compiled
     // loop's threads own rows for the whole horizon), never from two at once.
     for (std::size_t b = 0; b < batch; ++b)
@@ -488,6 +502,11 @@ public:
   int threads() const
   {
     return static_cast<int>(threads_);
+  }
+  /// Whether the generated ABA (read_kernel) is in use.
+  bool generated() const
+  {
+    return kernel_ != nullptr;
   }
 
   /// Returns the number of alive rows whose speed exceeds max_speed (non-finite: +inf).
@@ -629,8 +648,8 @@ public:
           {
             add_springs(b, *models_[b], *datas_[b], q_row, v_row, step, tau_eff, scratch_[b]);
           }
-          const Vector & a = aba(*models_[b], *datas_[b], q_row, v_row, tau_eff);
-          std::copy(a.data(), a.data() + n_, out_data + offset);
+          const double * a = acceleration(b, *models_[b], *datas_[b], q_row, v_row, tau_eff, scratch_[b]);
+          std::copy(a, a + n_, out_data + offset);
         }
       });
   }
@@ -709,6 +728,76 @@ public:
   }
 
 private:
+  /// The generated ABA (none when `kernel` is None, the default: Pinocchio's numeric one):
+  /// kernel = (address of `pdrbf_aba_one`, address of `pdrbf_kernel_sizes`) of a kernel
+  /// library that pdrbf_pin.kernels loaded and keeps loaded; parameters (B, count) float64,
+  /// each row's parameter vector with zero damping (the damping is in te already, as for
+  /// the numeric ABA; te - 0·v = te).
+  void read_kernel(const py::object & kernel, const py::object & parameters)
+  {
+    if (kernel.is_none())
+    {
+      if (!parameters.is_none())
+      {
+        throw py::value_error("kernel_parameters: given without a kernel");
+      }
+      return;
+    }
+    const py::tuple addresses = py::cast<py::tuple>(kernel);
+    const std::uintptr_t aba_address = addresses.size() == 2 ? addresses[0].cast<std::uintptr_t>() : 0;
+    const std::uintptr_t sizes_address = addresses.size() == 2 ? addresses[1].cast<std::uintptr_t>() : 0;
+    if (aba_address == 0 || sizes_address == 0)
+    {
+      throw py::value_error("kernel: expected the addresses of pdrbf_aba_one and pdrbf_kernel_sizes");
+    }
+    auto sizes = reinterpret_cast<GeneratedSizes>(sizes_address);
+    long long n = 0, count = 0;
+    if (sizes(&n, &count) != 0 || n != n_ || count < n_)
+    {
+      throw py::value_error(
+        "kernel: the kernel is for " + std::to_string(n) + " joints, the models have "
+        + std::to_string(n_));
+    }
+    const View view = checked_f64(
+      ndarray(parameters, "kernel_parameters"), "kernel_parameters",
+      {batch_, static_cast<py::ssize_t>(count)});
+    const auto * values = reinterpret_cast<const double *>(view.data);
+    const std::size_t size = static_cast<std::size_t>(batch_) * static_cast<std::size_t>(count);
+    for (std::size_t i = 0; i < size; ++i)
+    {
+      if (!std::isfinite(values[i]))
+      {
+        throw py::value_error("kernel_parameters: expected finite values");
+      }
+    }
+    kernel_parameters_.assign(values, values + size);
+    kernel_count_ = static_cast<std::size_t>(count);
+    kernel_ = reinterpret_cast<GeneratedAba>(aba_address);
+  }
+
+  /// q̈ (n,) = ABA(q, v, te) of row b: the generated kernel's (into the row's scratch) or
+  /// Pinocchio's numeric one (into its Data); valid until the row's next evaluation.
+  const double * acceleration(
+    std::size_t b,
+    const Model & model,
+    Data & data,
+    const double * q,
+    const double * v,
+    const double * te,
+    Scratch & s) const
+  {
+    if (kernel_ == nullptr)
+    {
+      return aba(model, data, q, v, te).data();
+    }
+    double * out = s.generated.data();
+    if (kernel_(q, v, te, kernel_parameters_.data() + b * kernel_count_, out) != 0)
+    {
+      throw std::runtime_error("the generated ABA kernel failed");
+    }
+    return out;
+  }
+
   /// The spring-dampers on plant frames (none when every argument is None): frames (B, S)
   /// int64, a frame id of each row's model per spring; anchor, stiffness, damping (B, S, 3)
   /// float64: the world point p₀ [m], K [N/m] and D [N·s/m] per world axis; steps (S, 2)
@@ -972,7 +1061,7 @@ private:
       input(0, q, v, z, k1);
       if (!rk4)
       {
-        const Vector & a = aba(model, data, q, v, te);
+        const double * a = acceleration(b, model, data, q, v, te, s);
         for (Eigen::Index i = 0; i < n; ++i)
         {
           v[i] += h * a[i];
@@ -985,8 +1074,8 @@ private:
         continue;
       }
       {
-        const Vector & a = aba(model, data, q, v, te);
-        std::copy(a.data(), a.data() + n, a1);
+        const double * a = acceleration(b, model, data, q, v, te, s);
+        std::copy(a, a + n, a1);
       }
       // Stage of RK4: qs = q + c·dq, vs = v + c·dv, zs = z + c·dz, the input there, then
       // out = ABA(qs, vs, te) and the law's slope z_rate.
@@ -1003,12 +1092,12 @@ private:
           zs[j] = z[j] + c * dz[j];
         }
         input(node, qs, vs, zs, z_rate);
-        const Vector & a = aba(model, data, qs, vs, te);
+        const double * a = acceleration(b, model, data, qs, vs, te, s);
         if (out)
         {
-          std::copy(a.data(), a.data() + n, out);
+          std::copy(a, a + n, out);
         }
-        return a.data();
+        return a;
       };
       stage(half, 1, v, a1, k1, v2, a2, k2);
       stage(half, 1, v2, a2, k2, v3, a3, k3);
@@ -1045,6 +1134,11 @@ private:
   std::vector<double> spring_stiffness_;  // K [N/m] per world axis
   std::vector<double> spring_damping_;  // D [N·s/m] per world axis
   std::vector<std::int64_t> spring_steps_;  // [first, stop) plant sub-steps
+  // The generated ABA (read_kernel; nullptr: Pinocchio's numeric one) and its parameter
+  // rows, (B, count) row-major.
+  GeneratedAba kernel_ = nullptr;
+  std::vector<double> kernel_parameters_;
+  std::size_t kernel_count_ = 0;
   std::vector<Scratch> scratch_;
   std::mutex mutex_;
 };
@@ -1383,13 +1477,15 @@ PYBIND11_MODULE(_native, m)
       py::init<
         const py::sequence &, const py::object &, int, int, const py::object &,
         const py::object &, double, const py::object &, const py::object &, const py::object &,
-        const py::object &, const py::object &>(),
+        const py::object &, const py::object &, const py::object &, const py::object &>(),
       py::arg("models"), py::arg("damping"), py::arg("threads") = 1, py::arg("min_rows") = 0,
       py::arg("friction") = py::none(), py::arg("effort_limit") = py::none(),
       py::arg("friction_velocity") = 1e-2, py::arg("spring_frames") = py::none(),
       py::arg("spring_anchor") = py::none(), py::arg("spring_stiffness") = py::none(),
-      py::arg("spring_damping") = py::none(), py::arg("spring_steps") = py::none())
+      py::arg("spring_damping") = py::none(), py::arg("spring_steps") = py::none(),
+      py::arg("kernel") = py::none(), py::arg("kernel_parameters") = py::none())
     .def_property_readonly("batch", &PlantBatch::batch)
+    .def_property_readonly("generated", &PlantBatch::generated)
     .def_property_readonly("n", &PlantBatch::n)
     .def_property_readonly("threads", &PlantBatch::threads)
     .def_property_readonly("address", &PlantBatch::address)

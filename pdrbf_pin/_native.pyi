@@ -30,9 +30,13 @@ class PlantBatch:
         spring_stiffness: np.ndarray | None = None,
         spring_damping: np.ndarray | None = None,
         spring_steps: np.ndarray | None = None,
+        kernel: tuple[int, int] | None = None,
+        kernel_parameters: np.ndarray | None = None,
     ) -> None: ...
     @property
     def batch(self) -> int: ...
+    @property
+    def generated(self) -> bool: ...
     @property
     def n(self) -> int: ...
     @property

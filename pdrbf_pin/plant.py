@@ -17,6 +17,13 @@ Plant step (per row, per sub-step s, torque held): u = τ + τ_dist[s] and
 ``PDRBF_NATIVE=0`` in the environment forces the numpy fallback. :func:`native_status` says
 which path is in use, and why.
 
+The ABA of the compiled path is Pinocchio's numeric one or, when asked for (``kernels=
+"generated"`` or ``PDRBF_KERNELS=generated``; off by default), the arm's generated kernel
+(:mod:`pdrbf_pin.kernels`), called at every stage with the same τ_eff (its own damping input
+zero: the damping is in τ_eff already). It agrees with numeric Pinocchio to round-off, not
+bit for bit. :attr:`PlantBatch.kernels` and :attr:`PlantBatch.kernels_reason` say which, and
+why. The numpy fallback is always numeric.
+
 Arguments of the per-step methods must be numpy arrays of exactly the documented shape,
 dtype float64 (``alive``: bool) and C-contiguous; outputs must be writable and share no
 memory with another argument. Anything else raises :class:`SimulationError` (nothing is
@@ -38,6 +45,10 @@ import pinocchio as pin
 from .errors import SimulationError
 from .integrators import Slopes, State, rk4, semi_implicit_euler
 from .integrators import integrator as integrator_named
+from .kernels import Kernels, same_tree
+from .kernels import load as load_kernels
+from .kernels import mode as kernel_mode
+from .kernels import parameters as parameters_of
 
 __all__ = [
     "NATIVE",
@@ -45,6 +56,7 @@ __all__ = [
     "PlantBatch",
     "SpringRows",
     "native_status",
+    "plant_kernels",
     "rk4",
     "semi_implicit_euler",
 ]
@@ -386,10 +398,15 @@ class PlantBatch:
             numpy fallback; ``True``: require the extension (SimulationError if absent).
         springs: Spring-dampers on plant frames (:class:`SpringRows`, B rows), part of the
             dynamics at every stage; ``None``: none.
+        kernels: The ABA of the compiled path: ``"generated"`` (the arm's generated kernel;
+            SimulationError when it cannot be had), ``"numeric"`` (Pinocchio's), or ``None``:
+            generated only under ``PDRBF_KERNELS=generated`` (:func:`plant_kernels`).
 
     Attributes:
         batch: B. n: joints (``nv``). native: whether the compiled path is used.
         threads: As given. springs: As given.
+        kernels: ``"generated"`` or ``"numeric"``: the ABA in use. kernels_reason: Why the
+            numeric one (``""`` on the generated one).
     """
 
     def __init__(
@@ -404,6 +421,7 @@ class PlantBatch:
         effort_limit: np.ndarray | None = None,
         friction_velocity: float = DEFAULT_FRICTION_VELOCITY,
         springs: SpringRows | None = None,
+        kernels: str | None = None,
     ):
         models = [_check_model(model, f"model {i}", "models") for i, model in enumerate(models)]
         if not models:
@@ -473,9 +491,21 @@ class PlantBatch:
                         field="springs.frames",
                     )
         self.springs: SpringRows | None = springs
+        self.kernels, self.kernels_reason = "numeric", "the numpy fallback calls pin.aba"
+        kernel: tuple[int, int] | None = None
+        kernel_parameters: np.ndarray | None = None
         if self.native:
             from . import _native
 
+            generated, self.kernels_reason = plant_kernels(models, kernels)
+            if generated is not None:
+                self.kernels = "generated"
+                kernel = generated.aba_entry
+                # The damping is in τ_eff, as for the numeric ABA: the kernel's own is zero.
+                zero = np.zeros(n)
+                kernel_parameters = np.array(
+                    [parameters_of(model, zero) for model in models], dtype=np.float64
+                )
             try:
                 self._compiled: _native.PlantBatch | None = _native.PlantBatch(
                     models,
@@ -485,17 +515,13 @@ class PlantBatch:
                     self._friction,
                     self._limit,
                     self.friction_velocity,
-                    *(
-                        (None,) * 5
-                        if springs is None
-                        else (
-                            springs.frames,
-                            springs.anchor,
-                            springs.stiffness,
-                            springs.damping,
-                            springs.steps,
-                        )
-                    ),
+                    spring_frames=None if springs is None else springs.frames,
+                    spring_anchor=None if springs is None else springs.anchor,
+                    spring_stiffness=None if springs is None else springs.stiffness,
+                    spring_damping=None if springs is None else springs.damping,
+                    spring_steps=None if springs is None else springs.steps,
+                    kernel=kernel,
+                    kernel_parameters=kernel_parameters,
                 )
             except (TypeError, ValueError) as exc:
                 raise SimulationError(str(exc), field="models") from None
@@ -702,7 +728,48 @@ class PlantBatch:
 
     def __repr__(self) -> str:
         path = "native" if self.native else "numpy"
-        return f"PlantBatch(batch={self.batch}, n={self.n}, threads={self.threads}, {path})"
+        return (
+            f"PlantBatch(batch={self.batch}, n={self.n}, threads={self.threads}, {path}, "
+            f"{self.kernels} ABA)"
+        )
+
+
+def plant_kernels(
+    models: Sequence[pin.Model], asked: str | None = None
+) -> tuple[Kernels | None, str]:
+    """The generated kernel that serves every row of ``models`` and ``""``, or ``None`` and
+    why the numeric ABA. ``asked``: ``"generated"`` (a failure is a SimulationError),
+    ``"numeric"``, or ``None``: ``PDRBF_KERNELS`` (``generated``, or else numeric: the
+    generated plant step is off by default)."""
+    if asked is None:
+        wanted = kernel_mode()
+        if wanted == "numeric":
+            return None, "PDRBF_KERNELS=numeric"
+        if wanted != "generated":
+            return None, "the generated plant step is off by default (PDRBF_KERNELS=generated)"
+    elif asked == "numeric":
+        return None, "kernels='numeric' asked for"
+    elif asked != "generated":
+        raise SimulationError(
+            f"expected 'generated', 'numeric' or None, got {asked!r}", field="kernels"
+        )
+    first = models[0]
+    seen = {id(first)}
+    for i, model in enumerate(models):
+        if id(model) not in seen:
+            seen.add(id(model))
+            if not same_tree(first, model):
+                raise SimulationError(
+                    f"model {i}'s kinematic tree differs from model 0's: one generated kernel "
+                    "cannot serve them",
+                    field="kernels",
+                )
+    found = load_kernels(first)
+    if found.path != "generated":
+        raise SimulationError(
+            f"generated kernels asked for but unavailable: {found.reason}", field="kernels"
+        )
+    return found, ""
 
 
 class ModelBatch:

@@ -314,6 +314,8 @@ def simulate(
         threads=threads,
         tau_applied=None if logs is None else logs.applied,
         effort_limit=limits,
+        kernels=dynamics.kernels,
+        kernels_reason=dynamics.kernels_reason,
     )
 
 

@@ -188,6 +188,8 @@ class SimulationResult:
         controller: Controller name; ``plants``: each run's plant description.
         streamed_metrics: Per run, the indices accumulated during the run (``log="metrics"``).
         native: Whether the compiled plant step ran; ``threads``: its thread count.
+        kernels: Its ABA, ``"generated"`` or ``"numeric"`` (:attr:`PlantBatch.kernels`);
+            kernels_reason: why the numeric one (``""`` on the generated one).
     """
 
     t: np.ndarray
@@ -210,6 +212,8 @@ class SimulationResult:
     threads: int = 1
     tau_applied: np.ndarray | None = None
     effort_limit: np.ndarray | None = None
+    kernels: str = "numeric"
+    kernels_reason: str = ""
 
     def __len__(self) -> int:
         return int(self.last.shape[0])

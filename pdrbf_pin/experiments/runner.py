@@ -45,6 +45,10 @@ class ControllerRun:
     metrics: Metrics
     limits: LimitReport | None = None
     plant_step: str = ""
+    #: The plant step's ABA, ``"generated"`` or ``"numeric"``, and why the numeric one
+    #: (:attr:`~pdrbf_pin.simulation.SimulationResult.kernels`).
+    kernels: str = "numeric"
+    kernels_reason: str = ""
 
     @property
     def diverged(self) -> bool:
@@ -121,6 +125,9 @@ class ExperimentRun:
             if run.limits is not None:
                 entry["limits"] = run.limits.to_dict()
             entry["plant_step"] = run.plant_step
+            entry["kernels"] = run.kernels
+            if run.kernels_reason:
+                entry["kernels_reason"] = run.kernels_reason
             controllers[name] = entry
         out = {
             "experiment": self.experiment.name,
@@ -169,7 +176,7 @@ def run_controller(
     plant, reference, settings = setup.plant, setup.reference, setup.settings
     q0, v0 = setup.q0, setup.v0
     controller = setup.controller(name)
-    result = simulate(
+    batch = simulate(
         plant,
         controller,
         reference,
@@ -182,12 +189,21 @@ def run_controller(
         sensing=setup.sensing,
         events=setup.events,
         progress=progress,
-    )[0]
+    )
+    result = batch[0]
     add_parameter_error(result, plant)  # θ̂ − θ of the true plant, after the run
     metrics = compute_metrics(
         result, aggregation=setup.config.aggregation, step_instants=setup.step_instants
     )
-    return ControllerRun(name, result, metrics, limit_report(result, plant), setup.step_note)
+    return ControllerRun(
+        name,
+        result,
+        metrics,
+        limit_report(result, plant),
+        setup.step_note,
+        batch.kernels,
+        batch.kernels_reason,
+    )
 
 
 def run_on_plants(

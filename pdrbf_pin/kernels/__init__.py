@@ -33,7 +33,15 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import ConfigError, SimulationError
-from .build import BuildFailure, Progress, build_kernel, kernel_path, tree_digest, versions
+from .build import (
+    BuildFailure,
+    Progress,
+    build_kernel,
+    canonical_tree,
+    kernel_path,
+    tree_digest,
+    versions,
+)
 
 FloatArray = np.ndarray
 
@@ -58,6 +66,11 @@ def parameters(model: pin.Model, damping: FloatArray) -> FloatArray:
         for j in range(1, model.njoints)
     ]
     return np.concatenate([*rows, np.asarray(damping, dtype=float).reshape(-1)])
+
+
+def same_tree(first: pin.Model, second: pin.Model) -> bool:
+    """Whether one kernel serves both models: the same canonical tree (what it bakes in)."""
+    return bool(canonical_tree(first).saveToString() == canonical_tree(second).saveToString())
 
 
 def mode() -> str:
@@ -112,6 +125,18 @@ class Kernels:
         raise SimulationError(
             f"expected shape ({self.count},) or ({rows}, {self.count}), got {np.shape(p)}",
             field="p",
+        )
+
+    @property
+    def aba_entry(self) -> tuple[int, int]:
+        """The addresses of the library's ``pdrbf_aba_one`` and ``pdrbf_kernel_sizes``, for
+        the extension's plant step (``pdrbf_pin._native.PlantBatch(kernel=...)``); valid while
+        this process lives (a loaded kernel is never unloaded). Generated path only."""
+        if self._library is None:
+            raise SimulationError("the numeric path has no generated kernel", field="kernels")
+        return tuple(  # type: ignore[return-value]
+            int(ctypes.cast(getattr(self._library, name), ctypes.c_void_p).value or 0)
+            for name in ("pdrbf_aba_one", "pdrbf_kernel_sizes")
         )
 
     # -- the three functions ----------------------------------------------------------------
@@ -247,4 +272,4 @@ def load(model: pin.Model, *, progress: Progress | None = None) -> Kernels:
         return kernels
 
 
-__all__ = ["MODES", "PER_BODY", "Kernels", "load", "mode", "parameters"]
+__all__ = ["MODES", "PER_BODY", "Kernels", "load", "mode", "parameters", "same_tree"]
