@@ -37,6 +37,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/single_run.py
 	$(BIN)/python benchmarks/batch.py
 	$(BIN)/python benchmarks/kernels.py
+	$(BIN)/python benchmarks/generated_plant.py
 
 # API documentation and guides into build/docs (mkdocs.yml), strict: a warning is an error
 # (not --quiet: it hides the warnings from the strict count).
