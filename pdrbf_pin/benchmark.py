@@ -45,7 +45,17 @@ from .experiments import PlantDraws, Setup, plant_draws
 from .experiments.portable import portable_setup
 from .run_warnings import TUNING_GENERATIONS
 from .sweeps import MonteCarloTask, _digits
-from .tuning import INDICES, TUNABLE, budget_for, plan, search_centre, tune
+from .tuning import (
+    BOXES,
+    INDICES,
+    TUNABLE,
+    ClosedLoopBox,
+    budget_for,
+    plan,
+    search_centre,
+    search_space,
+    tune,
+)
 
 #: Confidence level of every interval.
 CONFIDENCE = 0.95
@@ -64,6 +74,12 @@ EDGE = 0.02
 #: Fewest evaluation plants: the smallest two-sided Wilcoxon p-value of n pairs is 2 / 2ⁿ,
 #: which falls below 0.05 from n = 6 on (with fewer, no difference could be significant).
 MIN_PLANTS = 6
+#: The default tuning objective: ITAE [rad·s²] plus the excess over the URDF's limits, each
+#: weighted so that an excess held for the whole run costs about as much as a poor ITAE:
+#: torque 1e-3 per N²·m²·s (a 30 N·m excess for 1 s: 0.9), speed 1 per rad²/s (1 rad/s over
+#: for 1 s: 1), range 10 per rad²·s (0.3 rad past a joint stop for 1 s: 0.9; a joint stop is
+#: the hardest limit). ITAE of the paper's 5 s step is of order 0.1 to 1.
+OBJECTIVE = "itae,torque_excess:1e-3,speed_excess:1,range_excess:10"
 #: What a benchmark results directory holds.
 BENCHMARK_FILES = ("benchmark.json", "table.md", "README.md", "samples.csv", "intervals.png")
 
@@ -200,8 +216,14 @@ class Protocol:
         tuning_seeds: Independent searches per controller; the best is kept.
         tuning_plants: Plants of the robust objective (its mean over them), drawn apart
             from the evaluation plants.
-        spread: Search box: each tuned entry within ×/÷ ``spread`` of the file's value.
-        objective: Tuning objective (``tune``'s syntax), penalties included.
+        boxes: ``"closed-loop"`` (default): every controller searched in the same
+            :class:`~pdrbf_pin.tuning.ClosedLoopBox` (bandwidth, damping, integral rate
+            per joint), so that all can reach the same closed loops; ``"relative"``: each
+            tuned entry within ×/÷ ``spread`` of the file's value.
+        spread: The relative box's factor (and, in the closed-loop box, that of the entries
+            without a closed-loop meaning).
+        objective: Tuning objective (``tune``'s syntax), penalties included: by default the
+            excess over the URDF's torque, speed and position limits (:data:`OBJECTIVE`).
         params: Parameters tuned (None: every one each controller can tune,
             :func:`tuned_params`).
         index: The index compared.
@@ -214,8 +236,9 @@ class Protocol:
     generations: int = TUNING_GENERATIONS
     tuning_seeds: int = MIN_TUNING_SEEDS
     tuning_plants: int = 5
+    boxes: str = "closed-loop"
     spread: float = 5.0
-    objective: str = "itae,torque_excess:1e-3"
+    objective: str = OBJECTIVE
     params: tuple[str, ...] | None = None
     index: str = "itae"
     perturb_only: tuple[str, ...] | None = None
@@ -237,6 +260,12 @@ class Protocol:
             )
         if not self.tune:
             return
+        if self.boxes not in BOXES:
+            raise ConfigError(
+                f"unknown boxes {self.boxes!r}; expected {', '.join(BOXES)}",
+                field="boxes",
+                value=self.boxes,
+            )
         if self.generations < TUNING_GENERATIONS:
             raise ConfigError(
                 f"the protocol tunes for at least {TUNING_GENERATIONS} generations of "
@@ -292,6 +321,10 @@ class Tuned:
     diverged: int
     #: The best gains as ``--set`` assignments (``controllers.NAME.kp=[...]``).
     settings: tuple[str, ...] = ()
+    #: The best point in the box's coordinates (``best`` when the box is relative).
+    point: dict[str, list[float]] | None = None
+    #: The tuned parameters searched relatively inside a closed-loop box.
+    relative: tuple[str, ...] = ()
 
     @property
     def spread(self) -> float:
@@ -308,18 +341,26 @@ class Tuned:
     @property
     def at_edge(self) -> list[str]:
         """The tuned entries (``kp[1]``) whose best value lies within :data:`EDGE` (in log
-        space, as the search runs) of its box's bound: the box, not the search, chose it."""
+        space, as the search runs; linearly for a box from 0, as ρ's) of its box's bound: the
+        box, not the search, chose it."""
         found = []
-        for name, values in self.best.items():
+        for name, values in (self.best if self.point is None else self.point).items():
             for i, (value, (low, high)) in enumerate(zip(values, self.box[name], strict=True)):
-                width = math.log(high / low)
-                if min(math.log(value / low), math.log(high / value)) <= EDGE * width:
+                if low <= 0.0:
+                    near = min(value - low, high - value) <= EDGE * (high - low)
+                else:
+                    near = min(math.log(value / low), math.log(high / value)) <= EDGE * math.log(
+                        high / low
+                    )
+                if near:
                     found.append(f"{name}[{i + 1}]" if len(values) > 1 else name)
         return found
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "box": self.box,
+            "relative": list(self.relative),
+            "best_point": self.point,
             "budget": self.budget,
             "population": self.population,
             "generations": self.generations,
@@ -367,8 +408,8 @@ def tune_controller(
     """Tune ``controller`` of ``setup`` under ``protocol``: ``tuning_seeds`` searches of
     ``generations`` generations over the same tuning plants; the best search's gains."""
     params = tuned_params(setup, controller, protocol.params)
-    centre = search_centre(setup, controller, params)
-    dims = sum(len(values) for values in centre.values())
+    space = search_space(setup, controller, params, boxes=protocol.boxes, spread=protocol.spread)
+    dims = space.dims
     budget = budget_for(protocol.generations, dims)
     population, generations = plan(budget, dims)
     plants_seed, _, searches, _ = protocol.seeds()
@@ -389,18 +430,15 @@ def tune_controller(
             progress=progress,
             perturb_only=protocol.perturb_only,
             vary=protocol.vary,
+            boxes=protocol.boxes,
         )
         for seed in seeds
     ]
     best = min(results, key=lambda result: result.best_score)
-    box = {
-        name: [[v / protocol.spread, v * protocol.spread] for v in values]
-        for name, values in centre.items()
-    }
     return Tuned(
         test=setup.name,
         controller=controller,
-        box=box,
+        box=space.box(),
         budget=budget,
         population=population,
         generations=generations,
@@ -410,6 +448,8 @@ def tune_controller(
         best=best.best,
         diverged=sum(result.diverged for result in results),
         settings=tuple(best.overrides()),
+        point=best.best_point,
+        relative=tuple(space.relative()),
     )
 
 
@@ -421,7 +461,10 @@ def planned_runs(setups: Sequence[Setup], protocol: Protocol) -> int:
         for setup in setups:
             for name in setup.controller_names:
                 params = tuned_params(setup, name, protocol.params)
-                dims = sum(len(v) for v in search_centre(setup, name, params).values())
+                space = search_space(
+                    setup, name, params, boxes=protocol.boxes, spread=protocol.spread
+                )
+                dims = space.dims
                 runs += protocol.tuning_seeds * budget_for(protocol.generations, dims)
     return runs
 
@@ -807,7 +850,7 @@ def benchmark_markdown(result: Benchmark) -> str:
             lines += [
                 "",
                 f"At the search box's edge: {', '.join(item.at_edge)} of {item.controller} on "
-                f"{item.test} (a wider --spread may find better).",
+                f"{item.test} (a wider box may find better).",
             ]
         if not item.converged:
             spread = "inf" if math.isinf(item.spread) else f"{100 * item.spread:.1f} %"
@@ -817,6 +860,21 @@ def benchmark_markdown(result: Benchmark) -> str:
                 f"seeds' best scores spread {spread} > {100 * CONVERGENCE_SPREAD:g} %).",
             ]
     return "\n".join(lines) + "\n"
+
+
+def _box_text(protocol: Protocol) -> str:
+    """The protocol's search box, in words."""
+    if protocol.boxes == "relative":
+        return f"- Search box: each entry within ×/÷ {protocol.spread:g} of the file's value:"
+    box = ClosedLoopBox()
+    return (
+        f"- Search box (closed-loop, the same for every controller): per joint a bandwidth "
+        f"ω in [{box.omega[0]:g}, {box.omega[1]:g}] rad/s and a damping ratio ζ in "
+        f"[{box.zeta[0]:g}, {box.zeta[1]:g}] (K_p = ω²·D_jj(q0), K_d = 2ζω·D_jj(q0); "
+        f"Λ = ω / 2ζ), an integral rate ρ in [{box.rho[0]:g}, {box.rho[1]:g}] /s (PID: "
+        "K_i = ρ·K_p; the RBFNN: α‖φ(0)‖²/T_c = ρ); entries without a closed-loop meaning "
+        f"(marked relative) within ×/÷ {protocol.spread:g} of the file's value:"
+    )
 
 
 def _protocol_text(result: Benchmark) -> list[str]:
@@ -843,11 +901,13 @@ def _protocol_text(result: Benchmark) -> list[str]:
             f"- Objective: {protocol.objective}, the mean over {protocol.tuning_plants} tuning "
             "plants drawn from seed child 0 (disjoint from the evaluation plants), with the "
             "experiment's own limits, noise and delay; a diverged candidate scores worst.",
-            f"- Search box: each entry within ×/÷ {protocol.spread:g} of the file's value:",
+            _box_text(protocol),
         ]
         for item in result.tuning:
             boxes = "; ".join(
-                f"{name} " + ", ".join(f"[{low:.4g}, {high:.4g}]" for low, high in ranges)
+                f"{name} "
+                + ", ".join(f"[{low:.4g}, {high:.4g}]" for low, high in ranges)
+                + (" (relative)" if name in item.relative else "")
                 for name, ranges in item.box.items()
             )
             lines.append(

@@ -624,6 +624,14 @@ def sweep_montecarlo(
 )
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--spread", type=float, default=5.0, show_default=True, help="Search ×/÷ this.")
+@click.option(
+    "--boxes",
+    type=click.Choice(["relative", "closed-loop"]),
+    default="relative",
+    show_default=True,
+    help="relative: ×/÷ --spread of the file's values; closed-loop: bandwidth, damping, "
+    "integral rate per joint (the same box for every controller).",
+)
 @click.option("--robust", type=int, default=0, show_default=True, help="Mean over N plants.")
 @click.option("--perturb", type=float, default=0.2, show_default=True, help="±P with --robust.")
 @click.option("--jobs", type=int, default=None, help="Local processes [default: all cores].")
@@ -643,6 +651,7 @@ def tune_command(
     budget: int,
     seed: int,
     spread: float,
+    boxes: str,
     robust: int,
     perturb: float,
     jobs: int | None,
@@ -674,7 +683,7 @@ def tune_command(
         save_run,
     )
     from .run_warnings import run_warnings, tuning_warnings
-    from .tuning import plan, search_centre, tune
+    from .tuning import plan, search_centre, search_space, tune
 
     setup = _selected(Experiment.load(file, overrides), controllers).build()
     name = controller or setup.controller_names[-1]
@@ -682,8 +691,17 @@ def tune_command(
     target = _check_out(out or Path("results") / f"{setup.name}_tuned", force)
     if name in setup.config.controllers and spread > 1.0:  # else tune says what is wrong
         centre = search_centre(setup, name, names)
-        population, generations = plan(budget, sum(len(v) for v in centre.values()))
-        budget_warnings = tuning_warnings(name, budget, centre, spread, population, generations)
+        space = search_space(setup, name, names, boxes=boxes, spread=spread)
+        population, generations = plan(budget, space.dims)
+        budget_warnings = tuning_warnings(
+            name,
+            budget,
+            centre,
+            spread,
+            population,
+            generations,
+            searched=(space.dims, space.lines()),
+        )
         _warn(_setup_checks(setup) + budget_warnings, strict, ran=False)
     bar = _progress(max(budget, 1), "runs")
     _note_engine()
@@ -696,6 +714,7 @@ def tune_command(
             budget=budget,
             seed=seed,
             spread=spread,
+            boxes=boxes,
             robust=robust,
             perturb=perturb,
             executor=executor,
@@ -715,6 +734,8 @@ def tune_command(
     scores = f"{shown(result.initial_score)} -> {shown(result.best_score)}"
     diverged = f", {result.diverged} diverged" if result.diverged else ""
     click.echo(f"{name}: objective {objective} {scores} ({result.evaluations} runs{diverged})")
+    box = search_space(setup, name, names, boxes=boxes, spread=spread)
+    click.echo(f"  search box ({boxes}): " + "; ".join(box.lines()))
     if result.all_diverged:
         click.echo("  every candidate diverged: the gains are left as they were")
     for key in result.best:
@@ -760,10 +781,20 @@ def tune_command(
 @click.option(
     "--tuning-plants", type=int, default=5, show_default=True, help="Plants of the objective."
 )
-@click.option("--spread", type=float, default=5.0, show_default=True, help="Search ×/÷ this.")
+@click.option(
+    "--boxes",
+    type=click.Choice(["closed-loop", "relative"]),
+    default="closed-loop",
+    show_default=True,
+    help="closed-loop: one box of bandwidth, damping, integral rate for every controller; "
+    "relative: ×/÷ --spread of each file's values.",
+)
+@click.option(
+    "--spread", type=float, default=5.0, show_default=True, help="Relative entries ×/÷ this."
+)
 @click.option(
     "--objective",
-    default="itae,torque_excess:1e-3",
+    default="itae,torque_excess:1e-3,speed_excess:1,range_excess:10",
     show_default=True,
     help="The tuning objective (tune's syntax).",
 )
@@ -790,6 +821,7 @@ def benchmark_command(
     generations: int,
     tuning_seeds: int,
     tuning_plants: int,
+    boxes: str,
     spread: float,
     objective: str,
     params: str | None,
@@ -832,6 +864,7 @@ def benchmark_command(
         generations=generations,
         tuning_seeds=tuning_seeds,
         tuning_plants=tuning_plants,
+        boxes=boxes,
         spread=spread,
         objective=objective,
         params=None if chosen is None else tuple(chosen),

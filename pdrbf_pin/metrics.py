@@ -66,6 +66,8 @@ class AggregateMetrics:
     aggregation: str
     effort: float | None = None  # ∫ Σ_j τ_j² dt [N²·m²·s], the controller's torque
     torque_excess: float | None = None  # ∫ Σ_j max(0, |τ_j| - τmax_j)² dt [N²·m²·s]
+    speed_excess: float | None = None  # ∫ Σ_j max(0, |q̇_j| - q̇max_j)² dt [rad²/s]
+    range_excess: float | None = None  # ∫ Σ_j (q_j outside [lower_j, upper_j])² dt [rad²·s]
 
 
 def divergence_note(diverged_at: float | None, reason: str | None) -> str:
@@ -256,6 +258,11 @@ def compute_metrics(
     if result.tau is not None:
         effort, excess = torque_indices(t, result.tau, result.effort_limit)
         aggregate = replace(aggregate, effort=effort, torque_excess=excess)
+    if result.speed_limit is not None and result.position_range is not None:
+        speed, outside = limit_indices(
+            t, result.q, result.v, result.speed_limit, result.position_range
+        )
+        aggregate = replace(aggregate, speed_excess=speed, range_excess=outside)
     return Metrics(
         joints,
         aggregate,
@@ -277,6 +284,23 @@ def torque_indices(
     return (
         float(_trapezoid(np.sum(tau * tau, axis=1), t)),
         float(_trapezoid(np.sum(over * over, axis=1), t)),
+    )
+
+
+def limit_indices(
+    t: np.ndarray, q: np.ndarray, v: np.ndarray, speeds: np.ndarray, position_range: np.ndarray
+) -> tuple[float, float]:
+    """(∫ Σ max(0, |q̇_j| - q̇max_j)² dt [rad²/s], ∫ Σ d_j² dt [rad²·s]) of positions ``q`` and
+    velocities ``v`` ``(K, n)`` sampled at ``t``, with d_j how far q_j lies outside
+    [lower_j, upper_j]: the excess over the URDF's speed limits ``speeds`` [rad/s] ``(n,)``
+    and position ranges ``position_range`` [rad] ``(2, n)`` (+inf, ±inf: none; see
+    :attr:`~pdrbf_pin.model.ArmModel.speed_limits`), as tuning's objectives weigh them."""
+    lower, upper = np.asarray(position_range, float)
+    over = np.maximum(np.abs(v) - np.asarray(speeds, float), 0.0)
+    outside = np.maximum(q - upper, 0.0) + np.maximum(lower - q, 0.0)
+    return (
+        float(_trapezoid(np.sum(over * over, axis=1), t)),
+        float(_trapezoid(np.sum(outside * outside, axis=1), t)),
     )
 
 
@@ -370,6 +394,7 @@ def stream_sample(
     t_k: float,
     dt: float,
     q: np.ndarray,
+    v: np.ndarray,
     q_d: np.ndarray,
     tau: np.ndarray,
     limits: np.ndarray,
@@ -395,25 +420,33 @@ def stream_sample(
         last_outside,
         last_is_outside,
         peak,
-        torque_previous,
-        torque_totals,
-        torque_compensations,
+        penalty_previous,
+        penalty_totals,
+        penalty_compensations,
+        speed_limits,
+        lower,
+        upper,
     ) = state
     n = q.shape[1]
     for r in range(rows.shape[0]):
         b = rows[r]
-        effort, excess = 0.0, 0.0
+        effort, excess, speeding, outside = 0.0, 0.0, 0.0, 0.0
         for j in range(n):
             effort += tau[b, j] * tau[b, j]
             over = abs(tau[b, j]) - limits[b, j]
             if over > 0.0:
                 excess += over * over
-        torque_values = (effort, excess)
-        for i in range(2):
+            over = abs(v[b, j]) - speed_limits[b, j]
+            if over > 0.0:
+                speeding += over * over
+            beyond = max(q[b, j] - upper[b, j], 0.0) + max(lower[b, j] - q[b, j], 0.0)
+            outside += beyond * beyond
+        penalty_values = (effort, excess, speeding, outside)
+        for i in range(4):
             if k > 0:
-                term = dt * (torque_values[i] + torque_previous[b, i]) / 2.0
-                _add(torque_totals, torque_compensations, (b, i), term)
-            torque_previous[b, i] = torque_values[i]
+                term = dt * (penalty_values[i] + penalty_previous[b, i]) / 2.0
+                _add(penalty_totals, penalty_compensations, (b, i), term)
+            penalty_previous[b, i] = penalty_values[i]
         squared = 0.0
         for j in range(n):
             error = q_d[j] - q[b, j]
@@ -461,6 +494,10 @@ class MetricsStream:
             :meth:`~pdrbf_pin.references.Reference.step_instants`.
         aggregation: As :func:`aggregate_indices`.
         limits: Each run's effort limits [N·m] ``(B, n)`` for the torque excess (+inf: none).
+        speed_limits: Each run's speed limits [rad/s] ``(B, n)`` for the speed excess (+inf:
+            none).
+        position_range: Each run's joint ranges [rad] ``(B, 2, n)`` (lower, upper) for the
+            range excess (±inf: none).
     """
 
     def __init__(
@@ -472,6 +509,8 @@ class MetricsStream:
         step_instants: np.ndarray | None,
         aggregation: str = "sum",
         limits: np.ndarray | None = None,
+        speed_limits: np.ndarray | None = None,
+        position_range: np.ndarray | None = None,
     ):
         check_aggregation(aggregation)
         self.t, self.aggregation, self.batch = t, aggregation, batch
@@ -525,21 +564,40 @@ class MetricsStream:
         self._limits = (
             np.full((batch, n), np.inf) if limits is None else np.ascontiguousarray(limits, float)
         )
-        self._torque_previous = np.zeros((batch, 2))
-        self._torque_totals, self._torque_compensations = (
-            np.zeros((batch, 2)),
-            np.zeros((batch, 2)),
+        self._speed_limits = (
+            np.full((batch, n), np.inf)
+            if speed_limits is None
+            else np.ascontiguousarray(speed_limits, float)
+        )
+        ranges = np.array([[-np.inf], [np.inf]]) if position_range is None else position_range
+        ranges = np.broadcast_to(np.asarray(ranges, float), (batch, 2, n))
+        self._lower = np.ascontiguousarray(ranges[:, 0])
+        self._upper = np.ascontiguousarray(ranges[:, 1])
+        # Effort, torque excess, speed excess, range excess (the order of AggregateMetrics).
+        self._penalty_previous = np.zeros((batch, 4))
+        self._penalty_totals, self._penalty_compensations = (
+            np.zeros((batch, 4)),
+            np.zeros((batch, 4)),
         )
 
-    def add(self, k: int, q: np.ndarray, tau: np.ndarray, rows: np.ndarray | None = None) -> None:
-        """Sample ``k`` of the runs ``rows`` (default all): positions ``q`` [rad] and the
-        controller's torque ``tau`` [N·m] held from it, each ``(B, n)``."""
+    def add(
+        self,
+        k: int,
+        q: np.ndarray,
+        v: np.ndarray,
+        tau: np.ndarray,
+        rows: np.ndarray | None = None,
+    ) -> None:
+        """Sample ``k`` of the runs ``rows`` (default all): positions ``q`` [rad], velocities
+        ``v`` [rad/s] and the controller's torque ``tau`` [N·m] held from it, each
+        ``(B, n)``."""
         dt = float(self.t[k] - self.t[k - 1]) if k > 0 else 0.0
         stream_sample(
             k,
             float(self.t[k]),
             dt,
             q,
+            v,
             self._q_d[k],
             tau,
             self._limits,
@@ -567,9 +625,12 @@ class MetricsStream:
             self._last_outside,
             self._last_is_outside,
             self._peak,
-            self._torque_previous,
-            self._torque_totals,
-            self._torque_compensations,
+            self._penalty_previous,
+            self._penalty_totals,
+            self._penalty_compensations,
+            self._speed_limits,
+            self._lower,
+            self._upper,
         )
 
     def finish(
@@ -585,7 +646,7 @@ class MetricsStream:
         durations = self.t[np.asarray(last)] - self.t[0]
         joint_rmse = np.sqrt(totals[:, :, 1] / durations[:, None])
         aggregates = _aggregate_rows(totals, norms, durations, self.aggregation).tolist()
-        torque = (self._torque_totals + self._torque_compensations).tolist()
+        penalties = (self._penalty_totals + self._penalty_compensations).tolist()
         joint_values = np.concatenate([totals, joint_rmse[:, :, None]], axis=-1).tolist()
         settling, overshoot = self._step_indices()
         out = []
@@ -597,9 +658,17 @@ class MetricsStream:
                 )
             )
             itae, ise, iae, rmse = aggregates[b]
-            effort, excess = torque[b]
+            effort, excess, speeding, outside = penalties[b]
             aggregate = AggregateMetrics(
-                itae, ise, iae, rmse, self.aggregation, effort=effort, torque_excess=excess
+                itae,
+                ise,
+                iae,
+                rmse,
+                self.aggregation,
+                effort=effort,
+                torque_excess=excess,
+                speed_excess=speeding,
+                range_excess=outside,
             )
             out.append(Metrics(joints, aggregate, duration))
         return out if reasons is None else mark_divergence(out, self.t, last, reasons)

@@ -1000,6 +1000,21 @@ class ArmModel:
         return np.array(self.model.upperPositionLimit, dtype=float)
 
     @property
+    def speed_limits(self) -> FloatArray:
+        """The URDF's speed limits [rad/s], ``(n,)``; +inf where a joint gives none (0 or not
+        finite)."""
+        urdf = np.array(self.model.velocityLimit, dtype=float)
+        return np.where(np.isfinite(urdf) & (urdf > 0.0), urdf, np.inf)
+
+    @property
+    def position_range(self) -> FloatArray:
+        """The URDF's joint ranges [rad], ``(2, n)``: lower, upper; ±inf where a joint gives
+        none (not finite, or lower >= upper)."""
+        lower, upper = self.lower_limits, self.upper_limits
+        usable = np.isfinite(lower) & np.isfinite(upper) & (upper > lower)
+        return np.array([np.where(usable, lower, -np.inf), np.where(usable, upper, np.inf)])
+
+    @property
     def effort_limits(self) -> FloatArray:
         """The URDF's effort limits [N·m], ``(n,)``; +inf where a joint gives none (0 or not
         finite)."""

@@ -225,20 +225,25 @@ def tuning_warnings(
     spread: float,
     population: int,
     generations: int,
+    searched: tuple[int, Sequence[str]] | None = None,
 ) -> list[RunWarning]:
     """``tuning-budget`` when ``budget`` gives fewer than :data:`TUNING_GENERATIONS`
     generations of differential evolution (``population`` and ``generations``: what
-    :func:`pdrbf_pin.tuning.plan` made of it); the bounds searched (each entry of ``base``
-    ×/÷ ``spread``) are named."""
+    :func:`pdrbf_pin.tuning.plan` made of it); the bounds searched are named (``searched``:
+    the search's dimensions and its box's lines, :meth:`~pdrbf_pin.tuning.SearchSpace.lines`;
+    default each entry of ``base`` ×/÷ ``spread``)."""
     from .tuning import budget_for
 
     if generations >= TUNING_GENERATIONS:
         return []
-    dims = sum(len(values) for values in base.values())
-    searched = "; ".join(
-        f"{key} in " + ", ".join(f"[{v / spread:.3g}, {v * spread:.3g}]" for v in values)
-        for key, values in base.items()
-    )
+    if searched is None:
+        dims = sum(len(values) for values in base.values())
+        box = "; ".join(
+            f"{key} in " + ", ".join(f"[{v / spread:.3g}, {v * spread:.3g}]" for v in values)
+            for key, values in base.items()
+        )
+    else:
+        dims, box = searched[0], "; ".join(searched[1])
     plural = "" if generations == 1 else "s"
     return [
         RunWarning(
@@ -246,7 +251,7 @@ def tuning_warnings(
             f"--budget {budget} allows {generations} generation{plural} of a population of "
             f"{population} for {dims} parameters (fewer than {TUNING_GENERATIONS}; "
             f"--budget {budget_for(TUNING_GENERATIONS, dims)} gives {TUNING_GENERATIONS}); "
-            f"searched: {searched}",
+            f"searched: {box}",
             controller,
         )
     ]

@@ -233,6 +233,8 @@ def simulate(
         torque_disturbance = np.zeros((plant_times.shape[0], n))
 
     limits = np.array([actuators.limits(arm) for arm in plants])  # (B, n) [N·m]
+    speed_limits = np.array([arm.speed_limits for arm in plants])  # (B, n) [rad/s]
+    ranges = np.array([arm.position_range for arm in plants])  # (B, 2, n) [rad]
     saturation = actuators.saturation and bool(np.isfinite(limits).any())
     # The springs' anchors are taken on the plants at the start: one set for every phase.
     spring_data = spring_rows(springs, plants, start_q, plant_times)
@@ -257,7 +259,9 @@ def simulate(
     stream = None
     if not full:
         instants = reference.step_instants() if step_instants is None else step_instants
-        stream = MetricsStream(times, q_d, start_q, batch, instants, aggregation, limits)
+        stream = MetricsStream(
+            times, q_d, start_q, batch, instants, aggregation, limits, speed_limits, ranges
+        )
     run = Run(
         settings=settings,
         controller=controller,
@@ -314,6 +318,8 @@ def simulate(
         threads=threads,
         tau_applied=None if logs is None else logs.applied,
         effort_limit=limits,
+        speed_limit=speed_limits,
+        position_range=ranges,
     )
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -27,7 +28,7 @@ from pdrbf_pin.benchmark import (
 from pdrbf_pin.cli import main
 from pdrbf_pin.errors import ConfigError
 from pdrbf_pin.experiments import Experiment
-from pdrbf_pin.tuning import budget_for
+from pdrbf_pin.tuning import budget_for, search_space
 
 STEP = str(REPO / "experiments" / "paper" / "step.toml")
 #: Short runs: the statistics, not the step response, are under test.
@@ -210,7 +211,11 @@ def test_a_tuned_benchmark_follows_the_protocol(tmp_path) -> None:
         assert (item.budget, item.population, item.generations) == (budget_for(10, 2), 12, 10)
         assert len(item.scores) == 3 == len(set(item.seeds))
         assert max(item.scores) <= item.initial_score
-        assert item.box["kp"][0] == pytest.approx([49.8072 / 5, 49.8072 * 5])
+        # The closed-loop box (the default): kp searched as each joint's bandwidth.
+        assert item.box["omega"][0] == pytest.approx([2.0, 50.0])
+        assert item.point is not None
+        omega = np.array(item.point["omega"])
+        assert item.best["kp"] == pytest.approx(omega**2 * [2.54, 0.27])  # ω²·D_jj(q0)
     save_benchmark(result, tmp_path / "bench")
     record = json.loads((tmp_path / "bench" / "benchmark.json").read_text())
     assert record["protocol"]["generations"] == 10
@@ -220,7 +225,13 @@ def test_a_tuned_benchmark_follows_the_protocol(tmp_path) -> None:
     assert result.cell("step", "pdg").median != untuned.cell("step", "pdg").median
     readme = (tmp_path / "bench" / "README.md").read_text()
     assert "10 generations for every controller" in readme
-    assert "kp [9.961, 249]" in readme
+    assert "omega [2, 50], [2, 50] rad/s" in readme
+    assert "ζ in [0.2, 2]" in readme
+    assert "speed_excess:1,range_excess:10" in readme
+    relative = replace(protocol, boxes="relative")
+    assert search_space(setup, "pdg", ["kp"], boxes=relative.boxes).box()["kp"][
+        0
+    ] == pytest.approx([49.8072 / 5, 49.8072 * 5])
 
 
 def test_cli_writes_the_results_directory(tmp_path) -> None:

@@ -393,3 +393,28 @@ def test_stale_kernels_are_flushed_when_a_source_changes(monkeypatch):
                 stamp.unlink(missing_ok=True)
             else:
                 stamp.write_text(text)
+
+
+def test_speed_and_range_excess_streamed_as_the_full_log_computes_them():
+    """A run past a narrowed URDF speed limit and joint range: both loops stream the same
+    bits, equal to the full log's computation (to round-off: compensated sums here, numpy's
+    pairwise ones there)."""
+    from pdrbf_pin.metrics import compute_metrics, limit_indices
+
+    tight = ArmModel.from_urdf(PAPER_URDF)
+    # The 0.5 rad step of joint 1 crosses its range's top; both joints move faster than 0.5.
+    tight.model.upperPositionLimit[0] = 0.3
+    tight.model.velocityLimit[:] = 0.5
+    law = LAWS["pdg_rbfnn"]
+    compiled, python = both([tight], law, log="metrics")
+    assert compiled.metrics() == python.metrics()
+    streamed = compiled.metrics()[0].aggregate
+    full = simulate(tight, law(tight), REFERENCE, SETTINGS).run(0)
+    assert full.speed_limit.tolist() == [0.5, 0.5]
+    speed, outside = limit_indices(full.t, full.q, full.v, full.speed_limit, full.position_range)
+    assert speed > 0.01  # the run violates both
+    assert outside > 0.01
+    assert streamed.speed_excess == pytest.approx(speed, rel=1e-12)
+    assert streamed.range_excess == pytest.approx(outside, rel=1e-12)
+    aggregate = compute_metrics(full).aggregate
+    assert (aggregate.speed_excess, aggregate.range_excess) == (speed, outside)

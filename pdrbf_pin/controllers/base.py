@@ -48,7 +48,21 @@ def default_joint_gains(
     natural frequency ω [rad/s] and damping ratio ζ (defaults 10 rad/s, 1). Returns
     (K_p [N·m/rad], K_d [N·m·s/rad]), each ``(n,)``.
     """
-    inertia = np.diag(nominal.mass_matrix(q0))  # type: ignore[attr-defined]
+    return joint_gains(joint_inertias(nominal, q0), omega, zeta)
+
+
+def joint_inertias(nominal: object, q0: np.ndarray) -> np.ndarray:
+    """D_ii(q0) [kg·m²], ``(n,)``: each joint's inertia with the others held, the scale of
+    :func:`joint_gains`."""
+    return np.diag(nominal.mass_matrix(q0))  # type: ignore[attr-defined]
+
+
+def joint_gains(
+    inertia: np.ndarray, omega: float | np.ndarray, zeta: float | np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """K_p = ω²·D_ii, K_d = 2ζω·D_ii per joint: the rule of :func:`default_joint_gains`, for
+    inertias D_ii [kg·m²] ``(n,)`` and a bandwidth ω [rad/s] and damping ratio ζ, each one
+    number or one per joint (the closed-loop search boxes of :mod:`pdrbf_pin.tuning`)."""
     return omega**2 * inertia, 2.0 * zeta * omega * inertia
 
 

@@ -240,6 +240,16 @@ class RBFNNController(PDGravityController):
         )
         return phi
 
+    def integral_rate_per_alpha(self, control_period: float) -> float:
+        """K_I / α [1/s]: near e = 0 the update W ← W + α·PD·φ(0) integrates the PD torque at
+        the rate K_I = α‖φ(0)‖² / T_c (``control_period`` T_c [s]), so that the network acts
+        as a PID with K_p' = K_p + K_I·K_d, K_i' = K_I·K_p. ‖φ(0)‖² is the mean over the
+        joints' networks (per_joint) or the one network's (stacked)."""
+        zero = np.zeros(self.n)
+        phi = self.basis(zero, zero)
+        squared = np.sum(phi * phi, axis=-1)  # (n,) per joint, () stacked
+        return float(np.mean(squared)) / control_period
+
     def describe(self) -> dict[str, object]:
         return {
             **super().describe(),

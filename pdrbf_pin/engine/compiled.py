@@ -205,7 +205,7 @@ def _run_row(
         if full:
             _log_controls(b, k, tau_b, applied_b, memory_b, signal_width, saturating, logs)
         if streaming:
-            _stream(b, k, times, q, q_d, tau, limits, stream)
+            _stream(b, k, times, q, v, q_d, tau, limits, stream)
         law_update(kind, ints, reals, memory_b, period)
         if k == samples:
             break
@@ -252,7 +252,7 @@ def _run_row(
                 _log_state(b, k + 1, q_b, v_b, logs)
                 _log_controls(b, k + 1, tau_b, applied_b, memory_b, signal_width, saturating, logs)
             if streaming:
-                _stream(b, k + 1, times, q, q_d, tau, limits, stream)
+                _stream(b, k + 1, times, q, v, q_d, tau, limits, stream)
             return
 
 
@@ -367,6 +367,7 @@ def _stream(
     k: int,
     times: np.ndarray,
     q: np.ndarray,
+    v: np.ndarray,
     q_d: np.ndarray,
     tau: np.ndarray,
     limits: np.ndarray,
@@ -375,7 +376,7 @@ def _stream(
     """Sample k of run b into the streamed metrics (the torque held from it)."""
     _, rows, state = stream
     dt = times[k] - times[k - 1] if k > 0 else 0.0
-    stream_sample(k, times[k], dt, q, q_d[k], tau, limits, rows[b], state)
+    stream_sample(k, times[k], dt, q, v, q_d[k], tau, limits, rows[b], state)
 
 
 @njit(cache=True, inline="always")

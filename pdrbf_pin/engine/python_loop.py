@@ -176,7 +176,7 @@ def run_python(run: Run) -> None:
         if logs is not None:
             log_signals(k, (tau, *sources), series)
         else:
-            stream.add(k, q, tau, alive_rows)  # type: ignore[union-attr]
+            stream.add(k, q, v, tau, alive_rows)  # type: ignore[union-attr]
         commit()
         if k == samples:
             break
@@ -214,7 +214,7 @@ def run_python(run: Run) -> None:
                     *(np.array(value[b]) for _, value in signal_items),
                 )
                 if stream is not None:
-                    stream.add(k + 1, q, tau, np.array([b], dtype=np.int64))
+                    stream.add(k + 1, q, v, tau, np.array([b], dtype=np.int64))
                 # No more dynamics for a diverged run: held at rest so its law stays finite.
                 q[b], v[b], speed[b] = 0.0, 0.0, 0.0
             alive_rows = np.flatnonzero(alive).astype(np.int64)

@@ -28,6 +28,9 @@ class RunResult:
         tau_applied: The torque the plant received, clipped to ``effort_limit`` [N·m],
             ``(K, n)``; ``None`` without saturation (it is then ``tau``).
         effort_limit: The plant's effort limits [N·m] ``(n,)`` (+inf: none), when known.
+        speed_limit: The plant's speed limits [rad/s] ``(n,)`` (+inf: none), when known.
+        position_range: The plant's joint ranges [rad] ``(2, n)``: lower, upper (±inf: none),
+            when known.
         signals: Controller internals (``tau_pd``, ``tau_g``, ``tau_nn``, ``weights``), each
             ``(K, ...)``.
         controller: Controller name; ``plant``: plant description.
@@ -46,6 +49,8 @@ class RunResult:
     signals: dict[str, np.ndarray] = field(default_factory=dict)
     tau_applied: np.ndarray | None = None
     effort_limit: np.ndarray | None = None
+    speed_limit: np.ndarray | None = None
+    position_range: np.ndarray | None = None
     controller: str = ""
     plant: str = ""
     duration: float = 0.0
@@ -75,7 +80,7 @@ class RunResult:
 
         arrays = {name: getattr(self, name) for name in self._SERIES}
         arrays.update({f"signal_{name}": value for name, value in self.signals.items()})
-        for name in ("tau_applied", "effort_limit"):
+        for name in ("tau_applied", "effort_limit", "speed_limit", "position_range"):
             value = getattr(self, name)
             if value is not None:
                 arrays[name] = value
@@ -122,6 +127,8 @@ class RunResult:
             signals=signals,
             tau_applied=arrays.get("tau_applied"),
             effort_limit=arrays.get("effort_limit"),
+            speed_limit=arrays.get("speed_limit"),
+            position_range=arrays.get("position_range"),
             **meta,
         )
 
@@ -210,6 +217,9 @@ class SimulationResult:
     threads: int = 1
     tau_applied: np.ndarray | None = None
     effort_limit: np.ndarray | None = None
+    #: Each run's speed limits [rad/s] ``(B, n)`` and joint ranges [rad] ``(B, 2, n)``.
+    speed_limit: np.ndarray | None = None
+    position_range: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.last.shape[0])
@@ -249,6 +259,8 @@ class SimulationResult:
             signals={name: log[index, :count] for name, log in self.signals.items()},
             tau_applied=None if self.tau_applied is None else self.tau_applied[index, :count],
             effort_limit=None if self.effort_limit is None else self.effort_limit[index],
+            speed_limit=None if self.speed_limit is None else self.speed_limit[index],
+            position_range=None if self.position_range is None else self.position_range[index],
             controller=self.controller,
             plant=self.plants[index],
             duration=self.duration,
