@@ -47,6 +47,7 @@ from .run_warnings import TUNING_GENERATIONS
 from .sweeps import MonteCarloTask, _digits
 from .tuning import (
     BOXES,
+    CLOSED_LOOP_UNITS,
     INDICES,
     TUNABLE,
     ClosedLoopBox,
@@ -907,6 +908,7 @@ def _protocol_text(result: Benchmark) -> list[str]:
             boxes = "; ".join(
                 f"{name} "
                 + ", ".join(f"[{low:.4g}, {high:.4g}]" for low, high in ranges)
+                + (f" {CLOSED_LOOP_UNITS[name]}" if CLOSED_LOOP_UNITS.get(name) else "")
                 + (" (relative)" if name in item.relative else "")
                 for name, ranges in item.box.items()
             )
