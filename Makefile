@@ -5,6 +5,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+KERNELS := $(CURDIR)/$(VENV)/kernels
 
 .PHONY: reproduce test lint typecheck unit bench docs docs-schema clean
 
@@ -12,6 +13,10 @@ $(STAMP): pyproject.toml setup.py pdrbf_pin/_native.cpp
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@# The generated kernels' tracer and the tests' arms, built once here (minutes) rather
+	@# than in the suite; where they cannot be built the numeric path serves (not an error).
+	-PDRBF_KERNEL_CACHE=$(KERNELS) $(BIN)/python -m pdrbf_pin.kernels \
+		urdf/arm2dof.urdf urdf/arm2dof_table7.urdf ur5 panda
 	@touch $(STAMP)
 
 reproduce: $(STAMP)
@@ -26,7 +31,7 @@ typecheck: $(STAMP)
 	$(BIN)/mypy
 
 unit: $(STAMP)
-	$(BIN)/python -m pytest -q
+	PDRBF_KERNEL_CACHE=$(KERNELS) $(BIN)/python -m pytest -q
 
 test: lint typecheck unit
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import subprocess
 import sys
@@ -24,6 +25,25 @@ def paper_arm() -> ArmModel:
 @pytest.fixture(scope="session")
 def table7_arm() -> ArmModel:
     return ArmModel.from_urdf(TABLE7_URDF)
+
+
+@pytest.fixture(scope="session")
+def kernel_cache(request: pytest.FixtureRequest) -> Path:
+    """Where the tests' generated kernels live: ``PDRBF_KERNEL_CACHE`` when set (``make``
+    builds the tracer and the tests' arms there at install: ``python -m pdrbf_pin.kernels``),
+    else pytest's cache folder (built on first use, kept between sessions). Skipped where
+    kernels cannot be built, failed instead under ``PDRBF_REQUIRE_NATIVE=1``."""
+    from pdrbf_pin.kernels import build
+
+    given = os.environ.get("PDRBF_KERNEL_CACHE")
+    folder = Path(given) if given else Path(request.config.cache.mkdir("pdrbf-kernels"))
+    try:
+        build.find_toolchain()
+    except build.BuildFailure as failure:
+        if os.environ.get("PDRBF_REQUIRE_NATIVE") == "1":
+            pytest.fail(f"generated kernels required (PDRBF_REQUIRE_NATIVE=1): {failure}")
+        pytest.skip(f"generated kernels unavailable: {failure}")
+    return folder
 
 
 def pdrbf(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:

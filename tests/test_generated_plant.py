@@ -12,7 +12,6 @@ compiler the generated tests are skipped (failed under ``PDRBF_REQUIRE_NATIVE=1`
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -26,7 +25,6 @@ from test_engine import sample_plants
 from pdrbf_pin import _native, kernels, plant
 from pdrbf_pin.errors import SimulationError
 from pdrbf_pin.experiments import Experiment, run_experiment
-from pdrbf_pin.kernels import build
 from pdrbf_pin.model import ArmModel
 from pdrbf_pin.plant import PlantBatch, SpringRows
 from pdrbf_pin.roundoff import roundoff_ensemble
@@ -50,18 +48,6 @@ def fresh_table(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
     yield
     kernels._loaded.clear()
     kernels._loaded.update(saved)
-
-
-@pytest.fixture(scope="session")
-def kernel_cache(request: pytest.FixtureRequest) -> Path:
-    folder = Path(request.config.cache.mkdir("pdrbf-kernels"))
-    try:
-        build.find_toolchain()
-    except build.BuildFailure as failure:
-        if os.environ.get("PDRBF_REQUIRE_NATIVE") == "1":
-            pytest.fail(f"generated kernels required (PDRBF_REQUIRE_NATIVE=1): {failure}")
-        pytest.skip(f"generated kernels unavailable: {failure}")
-    return folder
 
 
 @pytest.fixture

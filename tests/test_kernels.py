@@ -2,15 +2,14 @@
 casadi::SX and compiled per tree agree with numeric Pinocchio; the cache rebuilds corrupt or
 stale entries; the numeric path stands in when a build is impossible or asked for.
 
-The kernels are built into pytest's cache folder (``.pytest_cache/d/pdrbf-kernels``), so the
-tracer (minutes, once per Pinocchio and CasADi release) and each arm's kernel (seconds) are
-built once per checkout, not once per session. Without CasADi the generated tests are skipped,
+The kernels live in the ``kernel_cache`` fixture's folder (conftest.py): ``make`` builds the
+tracer (minutes, once per Pinocchio and CasADi release) and the tests' arms there at install;
+outside ``make``, pytest's cache folder, built on first use. Without CasADi the generated tests are skipped,
 unless ``PDRBF_REQUIRE_NATIVE=1`` (CI), where they fail.
 """
 
 from __future__ import annotations
 
-import os
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -44,18 +43,6 @@ def fresh_table(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
     yield
     kernels._loaded.clear()
     kernels._loaded.update(saved)
-
-
-@pytest.fixture(scope="session")
-def kernel_cache(request: pytest.FixtureRequest) -> Path:
-    folder = Path(request.config.cache.mkdir("pdrbf-kernels"))
-    try:
-        build.find_toolchain()
-    except build.BuildFailure as failure:
-        if os.environ.get("PDRBF_REQUIRE_NATIVE") == "1":
-            pytest.fail(f"generated kernels required (PDRBF_REQUIRE_NATIVE=1): {failure}")
-        pytest.skip(f"generated kernels unavailable: {failure}")
-    return folder
 
 
 @pytest.fixture
