@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml setup.py pdrbf_pin/_native.cpp
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	@# The generated kernels' tracer and the tests' arms, built once here (minutes) rather
 	@# than in the suite; where they cannot be built the numeric path serves (not an error).
-	-PDRBF_KERNEL_CACHE=$(KERNELS) $(BIN)/python -m pdrbf_pin.kernels \
+	-PDRBF_KERNEL_CACHE=$(KERNELS) $(BIN)/pdrbf kernels \
 		urdf/arm2dof.urdf urdf/arm2dof_table7.urdf ur5 panda
 	@touch $(STAMP)
 

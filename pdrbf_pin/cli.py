@@ -283,6 +283,38 @@ def robots_command(as_json: bool) -> None:
         click.echo(f"{'':<28} {row['urdf']}")
 
 
+@main.command("kernels")
+@click.argument("arms", nargs=-1)
+@handle_errors
+def kernels_command(arms: tuple[str, ...]) -> None:
+    """Build the generated dynamics kernels ahead of their first use: the tracer (once per
+    Pinocchio, CasADi and compiler release, minutes) and the kernels of each of ARMS (an
+    example-robot-data name of `pdrbf robots` or a URDF path), into the cache
+    (PDRBF_KERNEL_CACHE, else the user's cache folder).
+
+    Exit 1 when kernels cannot be built here (no compiler, no CasADi): the numeric path
+    serves. `make` runs it at install for the arms the test suite uses.
+    """
+    from .kernels import build, load
+    from .model import ArmModel
+
+    def say(line: str) -> None:
+        click.echo(f"pdrbf: {line}", err=True)
+
+    try:
+        build.tracer(build.find_toolchain(), build.versions(), say)
+    except build.BuildFailure as failure:
+        say(f"no generated kernels here, the numeric path serves: {failure}")
+        sys.exit(1)
+    for name in arms:
+        arm = ArmModel.from_urdf(name) if name.endswith(".urdf") else ArmModel.from_robot(name)
+        kernels = load(arm.model, progress=say)
+        if kernels.path != "generated":
+            say(f"{name}: the numeric path serves: {kernels.reason}")
+            sys.exit(1)
+        click.echo(f"{name}: generated kernels in {build.cache_root()}")
+
+
 # ---------------------------------------------------------------------------- verify
 
 

@@ -30,7 +30,7 @@ def table7_arm() -> ArmModel:
 @pytest.fixture(scope="session")
 def kernel_cache(request: pytest.FixtureRequest) -> Path:
     """Where the tests' generated kernels live: ``PDRBF_KERNEL_CACHE`` when set (``make``
-    builds the tracer and the tests' arms there at install: ``python -m pdrbf_pin.kernels``),
+    builds the tracer and the tests' arms there at install: ``pdrbf kernels``),
     else pytest's cache folder (built on first use, kept between sessions). Skipped where
     kernels cannot be built, failed instead under ``PDRBF_REQUIRE_NATIVE=1``."""
     from pdrbf_pin.kernels import build

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import PAPER_URDF, TABLE7_URDF
+from conftest import PAPER_URDF, TABLE7_URDF, pdrbf
 
 from pdrbf_pin import kernels
 from pdrbf_pin.errors import ConfigError, SimulationError
@@ -185,3 +185,13 @@ def test_digest_names_the_tree_not_its_masses_or_lengths() -> None:
     assert build.tree_digest(perturbed.model, found) == digest
     assert build.tree_digest(ArmModel.from_robot("ur5").model, found) != digest
     assert build.tree_digest(arm.model, {**found, "casadi": "0.0"}) != digest
+
+
+def test_the_cli_builds_kernels_ahead_and_names_a_bad_arm(cached: Path) -> None:
+    built = pdrbf("kernels", str(PAPER_URDF))
+    assert built.returncode == 0, built.stderr
+    assert f"generated kernels in {cached}" in built.stdout
+    wrong = pdrbf("kernels", "ur55")
+    assert wrong.returncode == 2
+    assert len(wrong.stderr.strip().splitlines()) == 1
+    assert "unknown robot 'ur55' (did you mean 'ur5'?)" in wrong.stderr
