@@ -956,6 +956,7 @@ def intervals_figure(result: Benchmark) -> Any:
     (log scale)."""
     from matplotlib.figure import Figure
 
+    from .names import label
     from .plots import COLOURS, set_titles
 
     figure = Figure(
@@ -976,7 +977,9 @@ def intervals_figure(result: Benchmark) -> Any:
                 color=COLOURS[row % len(COLOURS)],
                 capsize=4,
             )
-        axis.set_yticks(range(len(result.controllers)), result.controllers)
+        axis.set_yticks(
+            range(len(result.controllers)), [label(name) for name in result.controllers]
+        )
         axis.set_ylim(-0.5, len(result.controllers) - 0.5)
         axis.invert_yaxis()
         axis.set_xscale("log")
