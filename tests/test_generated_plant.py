@@ -12,7 +12,6 @@ compiler the generated tests are skipped (failed under ``PDRBF_REQUIRE_NATIVE=1`
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +20,7 @@ import pytest
 from conftest import PAPER_URDF, REPO
 from test_compiled_loop import CASES, LAWS, REFERENCE, assert_identical, both
 from test_engine import sample_plants
+from test_kernels import fresh_table  # noqa: F401  (autouse: each test loads kernels afresh)
 
 from pdrbf_pin import _native, kernels, plant
 from pdrbf_pin.errors import SimulationError
@@ -38,16 +38,6 @@ STEP_RELATIVE = 1e-11
 #: The issue's bound on the experiments' aggregate indices.
 INDEX_RELATIVE = 1e-10
 PAPER = REPO / "experiments" / "paper"
-
-
-@pytest.fixture(autouse=True)
-def fresh_table(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
-    monkeypatch.delenv("PDRBF_KERNELS", raising=False)
-    saved = dict(kernels._loaded)
-    kernels._loaded.clear()
-    yield
-    kernels._loaded.clear()
-    kernels._loaded.update(saved)
 
 
 @pytest.fixture
