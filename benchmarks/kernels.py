@@ -8,8 +8,8 @@ whose tree an earlier one has finds its kernel cached), its size, and the larges
 disagreement (‖·‖∞ per row over ‖numeric‖∞) in ddq, τ and G at 100 seeded states. Then, same
 run, paper arm and UR5, B = 1024 rows, one thread: µs per row of the generated ABA (one call
 over the rows, one parameter vector a row) over the compiled extension's numeric ABA
-(``PlantBatch.accelerations``: one ``pinocchio::aba`` a row). That is the ABA alone, not the
-plant step (the plant step on the generated kernel is not built yet).
+(``PlantBatch.accelerations`` with ``kernels="numeric"``: one ``pinocchio::aba`` a row). That
+is the ABA alone; ``benchmarks/generated_plant.py`` measures the plant step and the engine.
 JSON lines on stdout.
 
     python benchmarks/kernels.py [--arms arm2dof,ur5] [--repeat 5]
@@ -81,7 +81,9 @@ def aba_ratio(arm: ArmModel, found: kernels.Kernels, repeat: int) -> dict[str, f
     rng = np.random.default_rng(1)
     q, v, u = (rng.uniform(-1.0, 1.0, (BATCH, arm.n)) for _ in range(3))
     p = np.tile(kernels.parameters(arm.model, arm.damping), (BATCH, 1))
-    plants = PlantBatch([arm.model] * BATCH, np.tile(arm.damping, (BATCH, 1)), threads=1)
+    plants = PlantBatch(
+        [arm.model] * BATCH, np.tile(arm.damping, (BATCH, 1)), threads=1, kernels="numeric"
+    )
     alive, out = np.ones(BATCH, dtype=bool), np.empty((BATCH, arm.n))
     calls = 20
 

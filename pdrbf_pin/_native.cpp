@@ -321,6 +321,43 @@ using GeneratedAba = int (*)(
   const double * q, const double * v, const double * tau, const double * p, double * out);
 /// The same library's `pdrbf_kernel_sizes`: its n and count.
 using GeneratedSizes = int (*)(long long * n, long long * count);
+/// The same library's `pdrbf_rnea_one`: out (n,) = RNEA(q, v, a) + b∘v.
+using GeneratedRnea = GeneratedAba;
+/// The same library's `pdrbf_gravity_one`: out (n,) = G(q).
+using GeneratedGravity = int (*)(const double * q, const double * p, double * out);
+
+/// The (n, count) of the kernel library whose `pdrbf_kernel_sizes` is at `address`, checked
+/// against the models' n.
+std::size_t generated_count(std::uintptr_t address, py::ssize_t models_n)
+{
+  long long n = 0, count = 0;
+  if (reinterpret_cast<GeneratedSizes>(address)(&n, &count) != 0 || n != models_n || count < n)
+  {
+    throw py::value_error(
+      "kernel: the kernel is for " + std::to_string(n) + " joints, the models have "
+      + std::to_string(models_n));
+  }
+  return static_cast<std::size_t>(count);
+}
+
+/// `rows` × `count` finite float64 values of `parameters` (checked: shape, dtype, finite).
+std::vector<double> kernel_parameter_rows(
+  const py::object & parameters, py::ssize_t rows, std::size_t count)
+{
+  const View view = checked_f64(
+    ndarray(parameters, "kernel_parameters"), "kernel_parameters",
+    {rows, static_cast<py::ssize_t>(count)});
+  const auto * values = reinterpret_cast<const double *>(view.data);
+  const std::size_t size = static_cast<std::size_t>(rows) * count;
+  for (std::size_t i = 0; i < size; ++i)
+  {
+    if (!std::isfinite(values[i]))
+    {
+      throw py::value_error("kernel_parameters: expected finite values");
+    }
+  }
+  return std::vector<double>(values, values + size);
+}
 
 /// Per-thread scratch vectors of one plant step.
 struct Scratch
@@ -750,28 +787,8 @@ private:
     {
       throw py::value_error("kernel: expected the addresses of pdrbf_aba_one and pdrbf_kernel_sizes");
     }
-    auto sizes = reinterpret_cast<GeneratedSizes>(sizes_address);
-    long long n = 0, count = 0;
-    if (sizes(&n, &count) != 0 || n != n_ || count < n_)
-    {
-      throw py::value_error(
-        "kernel: the kernel is for " + std::to_string(n) + " joints, the models have "
-        + std::to_string(n_));
-    }
-    const View view = checked_f64(
-      ndarray(parameters, "kernel_parameters"), "kernel_parameters",
-      {batch_, static_cast<py::ssize_t>(count)});
-    const auto * values = reinterpret_cast<const double *>(view.data);
-    const std::size_t size = static_cast<std::size_t>(batch_) * static_cast<std::size_t>(count);
-    for (std::size_t i = 0; i < size; ++i)
-    {
-      if (!std::isfinite(values[i]))
-      {
-        throw py::value_error("kernel_parameters: expected finite values");
-      }
-    }
-    kernel_parameters_.assign(values, values + size);
-    kernel_count_ = static_cast<std::size_t>(count);
+    kernel_count_ = generated_count(sizes_address, n_);
+    kernel_parameters_ = kernel_parameter_rows(parameters, batch_, kernel_count_);
     kernel_ = reinterpret_cast<GeneratedAba>(aba_address);
   }
 
@@ -1148,7 +1165,17 @@ private:
 class ModelBatch
 {
 public:
-  ModelBatch(const py::handle & model, py::ssize_t batch, int threads, int min_rows = 0)
+  /// `kernel`: None (Pinocchio's numeric RNEA and generalized gravity) or the addresses of
+  /// a kernel library's (`pdrbf_gravity_one`, `pdrbf_rnea_one`, `pdrbf_kernel_sizes`), which
+  /// pdrbf_pin.kernels loaded and keeps loaded; `kernel_parameters` then (1, count) float64:
+  /// the model's parameter vector with zero damping (this batch's RNEA has none).
+  ModelBatch(
+    const py::handle & model,
+    py::ssize_t batch,
+    int threads,
+    int min_rows,
+    const py::object & kernel,
+    const py::object & kernel_parameters)
   : threads_(checked_threads(threads))
   , evaluation_rows_(min_rows > 0 ? std::size_t(min_rows) : kEvaluationRowsPerThread)
   , model_(std::make_unique<Model>(extract_model(model)))
@@ -1158,10 +1185,17 @@ public:
       throw py::value_error("batch: expected a whole number >= 1, got " + std::to_string(batch));
     }
     batch_ = batch;
+    read_kernel(kernel, kernel_parameters);
     for (py::ssize_t b = 0; b < batch; ++b)
     {
       datas_.push_back(std::make_unique<Data>(*model_));
     }
+  }
+
+  /// Whether the generated RNEA and gravity (the constructor's `kernel`) are in use.
+  bool generated() const
+  {
+    return gravity_kernel_ != nullptr;
   }
 
   py::ssize_t batch() const
@@ -1197,10 +1231,7 @@ public:
       [&](std::size_t, std::size_t begin, std::size_t end) {
         for (std::size_t b = begin; b < end; ++b)
         {
-          const ConstMap q_row(q_data + b * nq_, model_->nq);
-          const Vector & g =
-            pinocchio::computeGeneralizedGravity(*model_, *datas_[b], ConstRef(q_row));
-          std::copy(g.data(), g.data() + nv, out_data + b * nv);
+          gravity_one(b, q_data + b * nq_, out_data + b * nv);
         }
       });
   }
@@ -1214,6 +1245,14 @@ public:
   /// Row b: out (nv,) = G(q) (nq,). Row b's Data: never two calls on one row at once.
   void gravity_one(std::size_t b, const double * q, double * out)
   {
+    if (gravity_kernel_ != nullptr)
+    {
+      if (gravity_kernel_(q, kernel_parameters_.data(), out) != 0)
+      {
+        throw std::runtime_error("the generated gravity kernel failed");
+      }
+      return;
+    }
     const ConstMap q_row(q, model_->nq);
     const Vector & g = pinocchio::computeGeneralizedGravity(*model_, *datas_[b], ConstRef(q_row));
     std::copy(g.data(), g.data() + model_->nv, out);
@@ -1223,6 +1262,14 @@ public:
   void inverse_dynamics_one(
     std::size_t b, const double * q, const double * v, const double * a, double * out)
   {
+    if (rnea_kernel_ != nullptr)
+    {
+      if (rnea_kernel_(q, v, a, kernel_parameters_.data(), out) != 0)
+      {
+        throw std::runtime_error("the generated RNEA kernel failed");
+      }
+      return;
+    }
     const ConstMap q_row(q, model_->nq), v_row(v, model_->nv), a_row(a, model_->nv);
     const Vector & tau =
       pinocchio::rnea(*model_, *datas_[b], ConstRef(q_row), ConstRef(v_row), ConstRef(a_row));
@@ -1297,6 +1344,37 @@ private:
       });
   }
 
+  void read_kernel(const py::object & kernel, const py::object & parameters)
+  {
+    if (kernel.is_none())
+    {
+      if (!parameters.is_none())
+      {
+        throw py::value_error("kernel_parameters: given without a kernel");
+      }
+      return;
+    }
+    if (model_->nq != model_->nv)
+    {
+      throw py::value_error("kernel: a generated kernel needs nq == nv");
+    }
+    const py::tuple addresses = py::cast<py::tuple>(kernel);
+    std::uintptr_t found[3] = {0, 0, 0};
+    for (std::size_t i = 0; i < 3 && addresses.size() == 3; ++i)
+    {
+      found[i] = addresses[i].cast<std::uintptr_t>();
+    }
+    if (found[0] == 0 || found[1] == 0 || found[2] == 0)
+    {
+      throw py::value_error(
+        "kernel: expected the addresses of pdrbf_gravity_one, pdrbf_rnea_one and "
+        "pdrbf_kernel_sizes");
+    }
+    kernel_parameters_ = kernel_parameter_rows(parameters, 1, generated_count(found[2], model_->nv));
+    gravity_kernel_ = reinterpret_cast<GeneratedGravity>(found[0]);
+    rnea_kernel_ = reinterpret_cast<GeneratedRnea>(found[1]);
+  }
+
   std::size_t threads_;
   std::size_t step_rows_ = kStepRowsPerThread;
   std::size_t evaluation_rows_ = kEvaluationRowsPerThread;
@@ -1304,6 +1382,11 @@ private:
   py::ssize_t batch_ = 0;
   std::vector<std::unique_ptr<Data>> datas_;
   std::mutex mutex_;
+  // The generated gravity and RNEA (read_kernel; nullptr: Pinocchio's numeric ones) and the
+  // model's parameter vector, shared by every row.
+  GeneratedGravity gravity_kernel_ = nullptr;
+  GeneratedRnea rnea_kernel_ = nullptr;
+  std::vector<double> kernel_parameters_;
 };
 
 // ---------------------------------------------------------------- the compiled loop's entry
@@ -1502,9 +1585,12 @@ PYBIND11_MODULE(_native, m)
 
   py::class_<ModelBatch>(m, "ModelBatch")
     .def(
-      py::init<const py::handle &, py::ssize_t, int, int>(), py::arg("model"), py::arg("batch"),
-      py::arg("threads") = 1, py::arg("min_rows") = 0)
+      py::init<
+        const py::handle &, py::ssize_t, int, int, const py::object &, const py::object &>(),
+      py::arg("model"), py::arg("batch"), py::arg("threads") = 1, py::arg("min_rows") = 0,
+      py::arg("kernel") = py::none(), py::arg("kernel_parameters") = py::none())
     .def_property_readonly("batch", &ModelBatch::batch)
+    .def_property_readonly("generated", &ModelBatch::generated)
     .def_property_readonly("n", &ModelBatch::n)
     .def_property_readonly("nq", &ModelBatch::nq)
     .def_property_readonly("threads", &ModelBatch::threads)

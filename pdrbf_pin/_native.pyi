@@ -71,10 +71,18 @@ class PlantBatch:
 
 class ModelBatch:
     def __init__(
-        self, model: pin.Model, batch: int, threads: int = 1, min_rows: int = 0
+        self,
+        model: pin.Model,
+        batch: int,
+        threads: int = 1,
+        min_rows: int = 0,
+        kernel: tuple[int, int, int] | None = None,
+        kernel_parameters: np.ndarray | None = None,
     ) -> None: ...
     @property
     def batch(self) -> int: ...
+    @property
+    def generated(self) -> bool: ...
     @property
     def n(self) -> int: ...
     @property

@@ -12,7 +12,7 @@ import functools
 import json
 import math
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -106,21 +106,48 @@ def _report_divergence(diverged: dict[str, str]) -> None:
 
 
 @functools.cache
-def _note_engine() -> None:
-    """Say once, on stderr, when simulations run without the compiled plant step."""
+def _note_native() -> bool:
+    """Say once, on stderr, when simulations run without the compiled plant step; whether
+    they do run with it."""
     from .plant import NATIVE, native_status
 
     if not NATIVE:
         click.echo(f"pdrbf: note: plant step: {native_status()} (slower)", err=True)
+    return NATIVE
 
 
-def _executor(jobs: int | None, dask: str | None, default_jobs: int) -> Any:
+def _note_engine(arms: Sequence[Any] = ()) -> None:
+    """Say once, on stderr, when simulations run without the compiled plant step, and which
+    dynamics the ``arms`` (ArmModels: the plants about to run) get: their generated kernels
+    are loaded here, built on first use with a progress line, so that workers find them in
+    the cache; the numeric Pinocchio path is said with its reason."""
+    from .kernels import load
+
+    if not _note_native():
+        return
+    reasons: dict[str, list[str]] = {}
+    for arm in arms:
+        found = load(arm.model, progress=lambda line: click.echo(f"pdrbf: {line}", err=True))
+        if found.path == "numeric":
+            names = reasons.setdefault(found.reason, [])
+            if arm.name not in names:
+                names.append(arm.name)
+    for reason, names in reasons.items():
+        click.echo(
+            f"pdrbf: note: dynamics of {', '.join(names)}: numeric Pinocchio ({reason})",
+            err=True,
+        )
+
+
+def _executor(
+    jobs: int | None, dask: str | None, default_jobs: int, arms: Sequence[Any] = ()
+) -> Any:
     """The executor of ``--jobs`` / ``--dask``: local processes (``default_jobs`` unless
     ``--jobs`` says; 1 runs in this process) or a Dask scheduler (``--jobs``: the workers of
-    a ``local`` cluster, default all cores)."""
+    a ``local`` cluster, default all cores). ``arms``: as :func:`_note_engine`."""
     from .executors import make_executor
 
-    _note_engine()
+    _note_engine(arms)
     if dask is None:
         return make_executor(default_jobs if jobs is None else jobs)
     return make_executor(jobs, dask)
@@ -301,8 +328,10 @@ def kernels_command(arms: tuple[str, ...]) -> None:
     def say(line: str) -> None:
         click.echo(f"pdrbf: {line}", err=True)
 
+    found = build.versions()
+    build.failure_marker(found).unlink(missing_ok=True)  # an earlier failure: try again
     try:
-        build.tracer(build.find_toolchain(), build.versions(), say)
+        build.tracer(build.find_toolchain(), found, say)
     except build.BuildFailure as failure:
         say(f"no generated kernels here, the numeric path serves: {failure}")
         sys.exit(1)
@@ -488,7 +517,7 @@ def sweep_delay(
     target = _check_out(out or Path("results") / f"{setup.name}_delay", force)
     warnings = _setup_checks(setup)
     _warn(warnings, strict, ran=False)
-    with _executor(jobs, dask, default_jobs=2) as executor:
+    with _executor(jobs, dask, default_jobs=2, arms=[setup.plant]) as executor:
         sweep = delay_sweep(
             setup, max_ms=max_ms, step_ms=step_ms, threshold=threshold, executor=executor
         )
@@ -607,7 +636,7 @@ def sweep_montecarlo(
             vary=ranges,
         )
     _warn(_setup_checks(setup), strict, ran=False)
-    _note_engine()
+    _note_engine([setup.plant])
     with make_executor(jobs, dask) as executor:
         click.echo(
             f"{count} plants × {len(setup.controller_names)} controllers on "
@@ -736,7 +765,7 @@ def tune_command(
         )
         _warn(_setup_checks(setup) + budget_warnings, strict, ran=False)
     bar = _progress(max(budget, 1), "runs")
-    _note_engine()
+    _note_engine([setup.plant])
     with make_executor(jobs, dask) as executor, bar:
         result = tune(
             setup,
@@ -908,7 +937,7 @@ def benchmark_command(
     if tune:
         parse_objective(objective)
     _warn([w for setup in setups for w in _setup_checks(setup)], strict, ran=False)
-    _note_engine()
+    _note_engine([setup.plant for setup in setups])
     with make_executor(jobs, dask) as executor:
         click.echo(f"benchmark on {executor.description}", err=True)
         with _progress(planned_runs(setups, protocol), "runs") as bar:
@@ -1218,7 +1247,7 @@ def run_command(
     # only on a terminal.
     runs = len(setup.controller_names) + roundoff * len(tasks)
     bar = _progress(sample_count(setup, runs), "simulating")
-    with _executor(jobs, dask, default_jobs=1) as executor, bar:
+    with _executor(jobs, dask, default_jobs=1, arms=[setup.plant]) as executor, bar:
         run = run_experiment(setup, executor=executor, samples=bar.update)
         ensembles = {}
         for position, ensemble in executor.map_unordered(run_ensemble_task, tasks):
@@ -1310,7 +1339,7 @@ def reproduce_command(
     # Built beside OUT and put in place when complete: an interrupted run leaves OUT as it was.
     with results_directory(target, "reproduce", force=force) as staging:
         try:
-            with _executor(jobs, dask, default_jobs=2) as executor:
+            with _executor(jobs, dask, default_jobs=2, arms=[_load_arm(None, None)]) as executor:
                 result = reproduce(
                     staging.resolve(),
                     experiments_dir=experiments_dir,

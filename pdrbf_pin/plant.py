@@ -17,12 +17,13 @@ Plant step (per row, per sub-step s, torque held): u = τ + τ_dist[s] and
 ``PDRBF_NATIVE=0`` in the environment forces the numpy fallback. :func:`native_status` says
 which path is in use, and why.
 
-The ABA of the compiled path is Pinocchio's numeric one or, when asked for (``kernels=
-"generated"`` or ``PDRBF_KERNELS=generated``; off by default), the arm's generated kernel
-(:mod:`pdrbf_pin.kernels`), called at every stage with the same τ_eff (its own damping input
-zero: the damping is in τ_eff already). It agrees with numeric Pinocchio to round-off, not
-bit for bit. :attr:`PlantBatch.kernels` and :attr:`PlantBatch.kernels_reason` say which, and
-why. The numpy fallback is always numeric.
+The ABA of the compiled path is, by default, the arm's generated kernel
+(:mod:`pdrbf_pin.kernels`, built on first use), called at every stage with the same τ_eff (its
+own damping input zero: the damping is in τ_eff already); Pinocchio's numeric one where the
+kernel cannot be had or is not wanted (``kernels="numeric"`` or ``PDRBF_KERNELS=numeric``).
+The two agree to round-off, not bit for bit. :attr:`PlantBatch.kernels` and
+:attr:`PlantBatch.kernels_reason` say which, and why; :class:`ModelBatch` chooses its G and
+RNEA by the same rule. The numpy fallback is always numeric.
 
 Arguments of the per-step methods must be numpy arrays of exactly the documented shape,
 dtype float64 (``alive``: bool) and C-contiguous; outputs must be writable and share no
@@ -400,7 +401,7 @@ class PlantBatch:
             dynamics at every stage; ``None``: none.
         kernels: The ABA of the compiled path: ``"generated"`` (the arm's generated kernel;
             SimulationError when it cannot be had), ``"numeric"`` (Pinocchio's), or ``None``:
-            generated only under ``PDRBF_KERNELS=generated`` (:func:`plant_kernels`).
+            ``PDRBF_KERNELS``: generated where it can be had (:func:`plant_kernels`).
 
     Attributes:
         batch: B. n: joints (``nv``). native: whether the compiled path is used.
@@ -491,7 +492,7 @@ class PlantBatch:
                         field="springs.frames",
                     )
         self.springs: SpringRows | None = springs
-        self.kernels, self.kernels_reason = "numeric", "the numpy fallback calls pin.aba"
+        self.kernels, self.kernels_reason = "numeric", "the numpy fallback calls Pinocchio"
         kernel: tuple[int, int] | None = None
         kernel_parameters: np.ndarray | None = None
         if self.native:
@@ -738,15 +739,16 @@ def plant_kernels(
     models: Sequence[pin.Model], asked: str | None = None
 ) -> tuple[Kernels | None, str]:
     """The generated kernel that serves every row of ``models`` and ``""``, or ``None`` and
-    why the numeric ABA. ``asked``: ``"generated"`` (a failure is a SimulationError),
-    ``"numeric"``, or ``None``: ``PDRBF_KERNELS`` (``generated``, or else numeric: the
-    generated plant step is off by default)."""
+    why the numeric path. ``asked``: ``"generated"`` (a failure is a SimulationError),
+    ``"numeric"``, or ``None``: ``PDRBF_KERNELS`` (``auto``, the default: the generated
+    kernel where it can be had, built on first use, else numeric with the reason;
+    ``generated``: a failure is a SimulationError; ``numeric``)."""
+    required = asked == "generated"
     if asked is None:
         wanted = kernel_mode()
         if wanted == "numeric":
             return None, "PDRBF_KERNELS=numeric"
-        if wanted != "generated":
-            return None, "the generated plant step is off by default (PDRBF_KERNELS=generated)"
+        required = wanted == "generated"
     elif asked == "numeric":
         return None, "kernels='numeric' asked for"
     elif asked != "generated":
@@ -764,11 +766,19 @@ def plant_kernels(
                     "cannot serve them",
                     field="kernels",
                 )
+    if any(model.nq != model.nv for model in models):
+        if required:
+            raise SimulationError(
+                "generated kernels asked for but the model has nq != nv", field="kernels"
+            )
+        return None, "the model has nq != nv (the generated kernels need nq == nv)"
     found = load_kernels(first)
     if found.path != "generated":
-        raise SimulationError(
-            f"generated kernels asked for but unavailable: {found.reason}", field="kernels"
-        )
+        if required:
+            raise SimulationError(
+                f"generated kernels asked for but unavailable: {found.reason}", field="kernels"
+            )
+        return None, found.reason
     return found, ""
 
 
@@ -779,9 +789,12 @@ class ModelBatch:
         model: The ``pinocchio.Model`` (copied).
         batch: B, the number of rows of every call.
         threads, native: As for :class:`PlantBatch`.
+        kernels: G and RNEA of the compiled path: as :class:`PlantBatch`'s ``kernels``
+            (the joint-torque regressor is always Pinocchio's numeric one).
 
     Attributes:
         batch: B. n: ``nv``. nq: ``nq`` (q is ``(B, nq)``). native, threads: as given.
+        kernels, kernels_reason: As :class:`PlantBatch`'s, for G and RNEA.
     """
 
     def __init__(
@@ -792,6 +805,7 @@ class ModelBatch:
         threads: int = 1,
         native: bool | None = None,
         min_rows_per_thread: int | None = None,
+        kernels: str | None = None,
     ):
         model = _check_model(model, "the model", "model")
         if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
@@ -801,12 +815,26 @@ class ModelBatch:
         self.nq: int = int(model.nq)
         self.threads: int = _check_threads(threads)
         self.native: bool = _use_native(native)
+        self.kernels, self.kernels_reason = "numeric", "the numpy fallback calls Pinocchio"
         if self.native:
             from . import _native
 
+            generated, self.kernels_reason = plant_kernels([model], kernels)
+            kernel: tuple[int, int, int] | None = None
+            kernel_parameters: np.ndarray | None = None
+            if generated is not None:
+                self.kernels = "generated"
+                kernel = generated.model_entry
+                # This batch's RNEA has no damping: the kernel's is zero.
+                kernel_parameters = parameters_of(model, np.zeros(self.n)).reshape(1, -1)
             try:
                 self._compiled: _native.ModelBatch | None = _native.ModelBatch(
-                    model, batch, self.threads, min_rows_per_thread or 0
+                    model,
+                    batch,
+                    self.threads,
+                    min_rows_per_thread or 0,
+                    kernel=kernel,
+                    kernel_parameters=kernel_parameters,
                 )
             except (TypeError, ValueError) as exc:
                 raise SimulationError(str(exc), field="model") from None
@@ -885,4 +913,7 @@ class ModelBatch:
 
     def __repr__(self) -> str:
         path = "native" if self.native else "numpy"
-        return f"ModelBatch(batch={self.batch}, n={self.n}, threads={self.threads}, {path})"
+        return (
+            f"ModelBatch(batch={self.batch}, n={self.n}, threads={self.threads}, {path}, "
+            f"{self.kernels} G and RNEA)"
+        )

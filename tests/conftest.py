@@ -46,6 +46,24 @@ def kernel_cache(request: pytest.FixtureRequest) -> Path:
     return folder
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _tests_kernel_cache(request: pytest.FixtureRequest) -> None:
+    """The generated kernels are the default dynamics: every test (and the ``pdrbf``
+    subprocesses it starts) finds or builds them in the tests' folder, never in the user's
+    cache: ``PDRBF_KERNEL_CACHE`` when set (``make``), else pytest's cache folder."""
+    if not os.environ.get("PDRBF_KERNEL_CACHE"):
+        os.environ["PDRBF_KERNEL_CACHE"] = str(request.config.cache.mkdir("pdrbf-kernels"))
+
+
+@pytest.fixture
+def numeric_kernels(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``PDRBF_KERNELS=numeric`` for a test that compares the extension with the numpy
+    fallback or with Pinocchio called from Python bit for bit: those are numeric
+    Pinocchio, so the extension must be too. The generated path is compared with them to
+    round-off instead (tests/test_generated_plant.py, tests/test_kernels.py)."""
+    monkeypatch.setenv("PDRBF_KERNELS", "numeric")
+
+
 def pdrbf(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:
     """The real ``pdrbf`` entry point in a subprocess: status and streams as a user sees them."""
     return subprocess.run(

@@ -969,15 +969,23 @@ def plants(paper: ArmModel) -> list[ArmModel]:
     return [paper.perturbed(sampler.sample(original, rng)) for _ in range(64)]
 
 
+@pytest.mark.parametrize("kernels", ["generated", "numeric"])
 @pytest.mark.parametrize("log", ["full", "metrics"])
 @pytest.mark.parametrize("law", ["rbfnn", "pdg", "filtered"])
 def test_compiled_loop_equals_python_loop(
-    plants: list[ArmModel], paper: ArmModel, law: str, log: str
+    plants: list[ArmModel],
+    paper: ArmModel,
+    law: str,
+    log: str,
+    kernels: str,
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """The compiled loop calls pdrbf_plant_step_row (or, for the continuous-time law,
     pdrbf_plant_step_law_row, which calls the law's cfunc back at every stage) and
     pdrbf_gravity_row through ENTRY_POINTS with PlantBatch.address and ModelBatch.address,
-    on 2 threads."""
+    on 2 threads; on the generated kernels (the default: the plant's ABA and the nominal
+    model's G) and on numeric Pinocchio."""
+    monkeypatch.setenv("PDRBF_KERNELS", kernels)
 
     def controller():
         if law == "rbfnn":
@@ -994,6 +1002,7 @@ def test_compiled_loop_equals_python_loop(
     assert compiled.native
     assert python.native
     assert compiled.threads == 2
+    assert (compiled.kernels, python.kernels) == (kernels, kernels)
     np.testing.assert_array_equal(compiled.last, python.last)
     np.testing.assert_array_equal(compiled.adaptation_steps, python.adaptation_steps)
     assert compiled.reasons == python.reasons
@@ -1008,3 +1017,82 @@ def test_compiled_loop_equals_python_loop(
     else:
         assert compiled.q is None
     assert compiled.metrics() == python.metrics()
+
+
+# ------------------------------------------------------------------- the generated kernels
+
+
+@pytest.fixture(scope="module")
+def generated_paper(paper: ArmModel):
+    """The paper arm's generated kernels (``PDRBF_KERNEL_CACHE``: .ci/sanitize points it at
+    the cache make builds)."""
+    from pdrbf_pin import kernels
+
+    found = kernels.load(paper.model)
+    if found.path != "generated":
+        pytest.fail(f"the generated kernels are needed here: {found.reason}")
+    return found
+
+
+def test_generated_kernel_arguments_are_checked(native, paper: ArmModel, generated_paper) -> None:
+    from pdrbf_pin import kernels
+
+    good = kernels.parameters(paper.model, np.zeros(2))
+    damping = np.tile(paper.damping, (3, 1))
+    for entry, rows, message in (
+        ((1, 2, 3), good[None, :], r"expected the addresses of pdrbf_aba_one"),
+        (generated_paper.aba_entry, np.tile(good, (2, 1)), r"shape \(3, 28\)"),
+        (generated_paper.aba_entry, np.tile(good, (3, 1))[:, ::2], r"kernel_parameters"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            native.PlantBatch([paper.model] * 3, damping, 1, kernel=entry, kernel_parameters=rows)
+    for entry, rows, message in (
+        ((1, 2), good[None, :], r"expected the addresses of pdrbf_gravity_one"),
+        (generated_paper.model_entry, good[None, :-2], r"shape \(1, 28\)"),
+        (generated_paper.model_entry, np.tile(good, (2, 1)), r"shape \(1, 28\)"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            native.ModelBatch(paper.model, 3, 1, kernel=entry, kernel_parameters=rows)
+
+
+def test_generated_rows_on_two_threads_equal_one_thread_and_the_library(
+    native, paper: ArmModel, generated_paper
+) -> None:
+    """1100 rows of the generated G and RNEA (ModelBatch) and of the plant step's
+    accelerations on the generated ABA (PlantBatch), split over 2 threads, against one
+    thread and against the kernel library called directly."""
+    from pdrbf_pin import kernels
+
+    rows = 1100
+    args = model_arguments(paper, rows, seed=31)
+    p = kernels.parameters(paper.model, np.zeros(2))
+    models = perturbed_models(paper, rows, seed=32)
+    p_rows = np.array([kernels.parameters(m, np.zeros(2)) for m in models])
+    damping = np.tile(paper.damping, (rows, 1))
+    alive = np.ones(rows, dtype=bool)
+    results = []
+    for threads in (1, 2):
+        model = native.ModelBatch(
+            paper.model, rows, threads, 64, generated_paper.model_entry, p[None, :]
+        )
+        g, tau = np.full((rows, 2), np.nan), np.full((rows, 2), np.nan)
+        model.gravity(args["q"], g)
+        model.inverse_dynamics(args["q"], args["v"], args["a"], tau)
+        step = native.PlantBatch(
+            models,
+            damping,
+            threads,
+            64,
+            kernel=generated_paper.aba_entry,
+            kernel_parameters=p_rows,
+        )
+        ddq = np.full((rows, 2), np.nan)
+        step.accelerations(args["q"], args["v"], args["a"], alive, ddq)
+        results.append((g, tau, ddq))
+    for one, two in zip(*results, strict=True):
+        np.testing.assert_array_equal(one, two)
+    g, tau, ddq = results[0]
+    np.testing.assert_array_equal(g, generated_paper.gravity(args["q"], p))
+    np.testing.assert_array_equal(tau, generated_paper.rnea(args["q"], args["v"], args["a"], p))
+    effort = args["a"] - damping * args["v"]  # the plant's τ_eff: no friction, no springs
+    np.testing.assert_array_equal(ddq, generated_paper.aba(args["q"], args["v"], effort, p_rows))

@@ -197,6 +197,7 @@ def test_compiled_loop_equals_python_loop(plants, law, case):
         assert np.nanmax(np.abs(compiled.tau[:, :, 1])) > 2.0  # the limit was reached
 
 
+@pytest.mark.usefixtures("numeric_kernels")
 @pytest.mark.parametrize("case", ["plain", "saturation_friction"])
 @pytest.mark.parametrize("law", sorted(LAWS))
 def test_compiled_loop_equals_the_numpy_fallback(plants, law, case):

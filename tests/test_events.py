@@ -130,6 +130,7 @@ def events_per_run():
     ]
 
 
+@pytest.mark.usefixtures("numeric_kernels")
 @native_only
 @pytest.mark.parametrize("law", sorted(LAWS))
 def test_the_compiled_loop_the_python_loop_and_the_fallback_agree_bit_for_bit(paper_arm, law):

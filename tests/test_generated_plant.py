@@ -2,8 +2,9 @@
 the same plant as numeric Pinocchio to round-off (every stage: damping, Coulomb friction,
 springs, effort limits, both integrators), the compiled loop = the Python loop bit for bit on
 it, and the paper's four experiments with the same indices (the chaotic sinusoid's adaptive
-run: overlapping round-off ensembles). Off by default; ``PDRBF_KERNELS=generated`` turns it on,
-and every result says which ABA ran.
+run: overlapping round-off ensembles). On by default where the kernels can be built;
+``PDRBF_KERNELS=numeric`` turns it off, and every result says which ABA ran. The nominal
+model's G and RNEA (``ModelBatch``, what the laws ask of it) run on the generated kernels too.
 
 Kernels are built into pytest's cache folder, as in tests/test_kernels.py; without CasADi or a
 compiler the generated tests are skipped (failed under ``PDRBF_REQUIRE_NATIVE=1``).
@@ -26,7 +27,7 @@ from pdrbf_pin import _native, kernels, plant
 from pdrbf_pin.errors import SimulationError
 from pdrbf_pin.experiments import Experiment, run_experiment
 from pdrbf_pin.model import ArmModel
-from pdrbf_pin.plant import PlantBatch, SpringRows
+from pdrbf_pin.plant import ModelBatch, PlantBatch, SpringRows
 from pdrbf_pin.roundoff import roundoff_ensemble
 from pdrbf_pin.simulation import SimulationSettings, simulate
 
@@ -141,15 +142,18 @@ def test_accelerations_on_the_generated_kernel(generated: Path) -> None:
     assert relative(out[0], out[1]) <= 1e-12
 
 
-def test_numeric_by_default_and_on_request(kernel_cache: Path, monkeypatch) -> None:
+def test_generated_by_default_numeric_on_request(kernel_cache: Path, monkeypatch) -> None:
     monkeypatch.setenv("PDRBF_KERNEL_CACHE", str(kernel_cache))
+    monkeypatch.delenv("PDRBF_KERNELS", raising=False)
     arm = ArmModel.from_urdf(PAPER_URDF)
     rows = ([arm.model], arm.damping[None, :])
-    assert (PlantBatch(*rows).kernels, PlantBatch(*rows).kernels_reason) == (
-        "numeric",
-        "the generated plant step is off by default (PDRBF_KERNELS=generated)",
+    assert (PlantBatch(*rows).kernels, PlantBatch(*rows).kernels_reason) == ("generated", "")
+    assert (ModelBatch(arm.model, 2).kernels, ModelBatch(arm.model, 2).kernels_reason) == (
+        "generated",
+        "",
     )
     assert PlantBatch(*rows, native=False, kernels="generated").kernels == "numeric"
+    assert PlantBatch(*rows, kernels="numeric").kernels_reason == "kernels='numeric' asked for"
     monkeypatch.setenv("PDRBF_KERNELS", "numeric")
     assert PlantBatch(*rows).kernels_reason == "PDRBF_KERNELS=numeric"
     monkeypatch.setenv("PDRBF_KERNELS", "generated")
@@ -189,6 +193,46 @@ def test_the_extension_checks_the_kernel_and_its_parameters(generated: Path) -> 
     assert _native.PlantBatch(*args, None, entry, good).generated
 
 
+@pytest.mark.parametrize("name", ["arm2dof", "ur5", "panda"])
+def test_the_model_batch_on_the_generated_kernels(generated: Path, name: str) -> None:
+    """G and RNEA of a nominal model, generated against numeric, at 100 seeded states; the
+    regressor stays numeric Pinocchio's (bit for bit)."""
+    arm = ArmModel.from_urdf(PAPER_URDF) if name == "arm2dof" else ArmModel.from_robot(name)
+    rows = 100
+    rng = np.random.default_rng(11)
+    q = np.array([arm.sample_configuration(rng) for _ in range(rows)])
+    v, a = rng.uniform(-2.0, 2.0, q.shape), rng.uniform(-10.0, 10.0, q.shape)
+    ours, theirs = (ModelBatch(arm.model, rows, kernels=k) for k in ("generated", "numeric"))
+    assert (ours.kernels, theirs.kernels) == ("generated", "numeric")
+    for method, inputs in (("gravity", (q,)), ("inverse_dynamics", (q, v, a))):
+        out = [np.zeros((rows, arm.n)) for _ in range(2)]
+        for batch, result in zip((ours, theirs), out, strict=True):
+            getattr(batch, method)(*inputs, result)
+        assert relative(out[0], out[1]) <= 1e-12, method
+    wide = [np.zeros((rows, arm.n, 10 * arm.n)) for _ in range(2)]
+    for batch, result in zip((ours, theirs), wide, strict=True):
+        batch.regressor(q, v, a, result)
+    np.testing.assert_array_equal(wide[0], wide[1])
+
+
+def test_the_extension_checks_the_model_batch_kernel(generated: Path) -> None:
+    arm = ArmModel.from_urdf(PAPER_URDF)
+    found = kernels.load(arm.model)
+    good = kernels.parameters(arm.model, np.zeros(2))[None, :]
+    with pytest.raises(ValueError, match=r"kernel: expected the addresses of pdrbf_gravity_one"):
+        _native.ModelBatch(arm.model, 2, 1, 0, found.aba_entry, good)
+    with pytest.raises(ValueError, match=r"kernel_parameters: expected .*shape \(1, 28\)"):
+        _native.ModelBatch(arm.model, 2, 1, 0, found.model_entry, good[:, :-1])
+    with pytest.raises(ValueError, match=r"kernel_parameters: expected finite values"):
+        _native.ModelBatch(arm.model, 2, 1, 0, found.model_entry, np.full_like(good, math.nan))
+    with pytest.raises(ValueError, match=r"kernel_parameters: given without a kernel"):
+        _native.ModelBatch(arm.model, 2, 1, 0, None, good)
+    ur5 = kernels.load(ArmModel.from_robot("ur5").model)
+    with pytest.raises(ValueError, match=r"kernel: the kernel is for 6 joints, the models have 2"):
+        _native.ModelBatch(arm.model, 2, 1, 0, ur5.model_entry, good)
+    assert _native.ModelBatch(arm.model, 2, 1, 0, found.model_entry, good).generated
+
+
 @pytest.mark.parametrize("case", ["plain", "disturbance", "saturation_friction", "semi_implicit"])
 @pytest.mark.parametrize("law", ["pdg_rbfnn", "pidg", "ctc", "slotine_li", "filtered"])
 def test_compiled_loop_equals_python_loop_on_the_generated_plant(
@@ -212,7 +256,7 @@ def test_a_result_says_which_aba_ran(generated: Path, monkeypatch) -> None:
     ran = simulate(arm, law, REFERENCE, settings)
     assert (ran.kernels, ran.kernels_reason) == ("numeric", "PDRBF_KERNELS=numeric")
     ran = simulate(arm, law, REFERENCE, settings, native=False)
-    assert (ran.kernels, ran.kernels_reason) == ("numeric", "the numpy fallback calls pin.aba")
+    assert (ran.kernels, ran.kernels_reason) == ("numeric", "the numpy fallback calls Pinocchio")
 
 
 def paper_indices(name: str) -> dict[str, tuple[str, dict[str, float]]]:

@@ -21,7 +21,7 @@ from conftest import PAPER_URDF, TABLE7_URDF, pdrbf
 from pdrbf_pin import kernels
 from pdrbf_pin.errors import ConfigError, SimulationError
 from pdrbf_pin.kernels import build
-from pdrbf_pin.model import ArmModel
+from pdrbf_pin.model import ROBOTS, ArmModel
 
 #: The issue's bound on the generated kernels' disagreement with numeric Pinocchio.
 RELATIVE = 1e-12
@@ -78,7 +78,7 @@ def check_agreement(arm: ArmModel, found: kernels.Kernels, seed: int) -> None:
     assert relative_error(found.gravity(q, p), g) <= RELATIVE
 
 
-@pytest.mark.parametrize("name", ["arm2dof", "arm2dof_table7", "ur5", "panda"])
+@pytest.mark.parametrize("name", ["arm2dof", "arm2dof_table7", *ROBOTS])
 def test_generated_kernels_agree_with_numeric_pinocchio(cached: Path, name: str) -> None:
     arm = arm_named(name)
     found = kernels.load(arm.model)

@@ -4,7 +4,9 @@ bit; argument checks; the switch between the two paths.
 Why exact equality (np.array_equal, tolerance 0): both paths run the same Pinocchio
 algorithms (ABA in the LOCAL convention, RNEA, generalized gravity) on the same inputs and do
 the same IEEE-754 element-wise operations in the same order (no FMA contraction, no
-reassociation), so nothing can round differently.
+reassociation), so nothing can round differently. Hence the numeric Pinocchio path here
+(``numeric_kernels``): the generated kernels, the default, are other arithmetic, compared to
+round-off in tests/test_generated_plant.py.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ INTEGRATORS = tuple(REGISTRY)
 INTEGRATOR_CODES = {name: entry.code for name, entry in REGISTRY.items()}
 
 needs_native = pytest.mark.skipif(not plant.NATIVE, reason=plant.native_status())
+pytestmark = pytest.mark.usefixtures("numeric_kernels")
 
 
 @pytest.fixture(scope="module", params=["paper", "ur5", "panda"])

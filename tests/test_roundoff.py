@@ -150,7 +150,7 @@ def test_the_1hz_sinusoid_is_sensitive_for_the_proposed_controller():
     assert proposed.lyapunov.start < proposed.lyapunov.end <= 12.0
     assert re.fullmatch(
         r"sensitive to round-off: \w+ [\d.]+ \(5–95 %: [\d.]+–[\d.]+; median in [\d.]+–[\d.]+\), "
-        r"a 5–95 % spread of \d+ %; finite-time Lyapunov exponent ≈ [\d.]+ /s \(over .+ s\)",
+        r"a 5–95 % spread of [\d.]+ %; finite-time Lyapunov exponent ≈ [\d.]+ /s \(over .+ s\)",
         verdict(proposed),
     )
     assert not pdg.sensitive

@@ -113,6 +113,7 @@ def test_the_spring_acts_only_inside_its_window(arm, native):
     assert np.abs(inside - none).max() > 1e-3
 
 
+@pytest.mark.usefixtures("numeric_kernels")
 @needs_native
 @pytest.mark.parametrize("integrator", ["rk4", "semi_implicit_euler"])
 def test_native_step_equals_the_numpy_fallback(arm, integrator):
@@ -188,6 +189,7 @@ def test_with_damping_the_energy_decreases_to_the_spring_equilibrium(arm):
 # --------------------------------------------------------------------------- the two loops
 
 
+@pytest.mark.usefixtures("numeric_kernels")
 @needs_native
 @pytest.mark.parametrize("law", ["pd", "pdg_rbfnn", "slotine_li", "filtered"])
 def test_compiled_loop_equals_python_loop_with_a_spring_and_a_step(arm, law):

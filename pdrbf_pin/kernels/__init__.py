@@ -132,11 +132,23 @@ class Kernels:
         """The addresses of the library's ``pdrbf_aba_one`` and ``pdrbf_kernel_sizes``, for
         the extension's plant step (``pdrbf_pin._native.PlantBatch(kernel=...)``); valid while
         this process lives (a loaded kernel is never unloaded). Generated path only."""
+        return self._addresses("pdrbf_aba_one", "pdrbf_kernel_sizes")  # type: ignore[return-value]
+
+    @property
+    def model_entry(self) -> tuple[int, int, int]:
+        """The addresses of ``pdrbf_gravity_one``, ``pdrbf_rnea_one`` and
+        ``pdrbf_kernel_sizes``, for the extension's model batch
+        (``pdrbf_pin._native.ModelBatch(kernel=...)``); as :attr:`aba_entry`."""
+        return self._addresses(  # type: ignore[return-value]
+            "pdrbf_gravity_one", "pdrbf_rnea_one", "pdrbf_kernel_sizes"
+        )
+
+    def _addresses(self, *names: str) -> tuple[int, ...]:
         if self._library is None:
             raise SimulationError("the numeric path has no generated kernel", field="kernels")
-        return tuple(  # type: ignore[return-value]
+        return tuple(
             int(ctypes.cast(getattr(self._library, name), ctypes.c_void_p).value or 0)
-            for name in ("pdrbf_aba_one", "pdrbf_kernel_sizes")
+            for name in names
         )
 
     # -- the three functions ----------------------------------------------------------------

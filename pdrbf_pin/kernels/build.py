@@ -258,13 +258,26 @@ def _publish(scratch: Path, entry: Path) -> None:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
+def failure_marker(found: dict[str, str]) -> Path:
+    """The file that records why this toolchain's tracer could not be built: with the
+    generated kernels on by default, every process would otherwise spend minutes failing
+    again. ``pdrbf kernels`` removes it and tries again."""
+    return cache_root() / f"tracer-{tracer_key(found)}.failed"
+
+
 def tracer(toolchain: Toolchain, found: dict[str, str], progress: Progress | None) -> Path:
-    """The tracer's executable, built into the cache when missing."""
+    """The tracer's executable, built into the cache when missing (a failure is recorded:
+    :func:`failure_marker`)."""
     root = cache_root()
     entry = root / f"tracer-{tracer_key(found)}"
     executable = entry / "tracer"
     if executable.is_file() and os.access(executable, os.X_OK):
         return executable
+    marker = failure_marker(found)
+    if marker.is_file():
+        raise BuildFailure(
+            f"{marker.read_text().strip()} (an earlier try; `pdrbf kernels` tries again)"
+        )
     shutil.rmtree(entry, ignore_errors=True)
     root.mkdir(parents=True, exist_ok=True)
     if progress is not None:
@@ -274,6 +287,17 @@ def tracer(toolchain: Toolchain, found: dict[str, str], progress: Progress | Non
         )
     scratch = Path(tempfile.mkdtemp(prefix="tracer-", dir=root))
     lib = toolchain.pinocchio / "lib"
+    try:
+        _compile_tracer(toolchain, scratch, lib)
+    except BuildFailure as failure:
+        shutil.rmtree(scratch, ignore_errors=True)
+        marker.write_text(f"{failure}\n")
+        raise
+    _publish(scratch, entry)
+    return executable
+
+
+def _compile_tracer(toolchain: Toolchain, scratch: Path, lib: Path) -> None:
     _run(
         [
             toolchain.cxx,
@@ -297,8 +321,6 @@ def tracer(toolchain: Toolchain, found: dict[str, str], progress: Progress | Non
         ],
         "compiling the kernel tracer",
     )
-    _publish(scratch, entry)
-    return executable
 
 
 def kernel_path(digest: str) -> Path:
