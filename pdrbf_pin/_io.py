@@ -605,6 +605,40 @@ def results_directory(path: str | Path, command: str, *, force: bool = False) ->
             shutil.rmtree(staging, ignore_errors=True)
 
 
+@contextlib.contextmanager
+def growing_directory(
+    path: str | Path, command: str, files: Sequence[str], *, in_place: bool, force: bool = False
+) -> Iterator[Path]:
+    """A results directory whose files grow while its command runs, so that an interrupted
+    run can be resumed (``sweep montecarlo``'s table, ``benchmark``'s checkpoints).
+
+    ``in_place`` (a new or empty folder, or one being resumed: the caller decides, after
+    :func:`check_unchanged` and its own checks): the folder itself, its marker listing
+    ``files`` from the start; else a new folder built beside by :func:`results_directory`
+    and put in place when complete (a replacement: interrupted, it leaves nothing to resume
+    and the previous results as they were).
+
+    Yields:
+        The folder to fill.
+    """
+    path = Path(path)
+    if not in_place:
+        with results_directory(path, command, force=force) as staging:
+            write_marker(staging, command, files, digests=False)
+            yield staging
+        return
+    with writing(path):
+        path.mkdir(parents=True, exist_ok=True)
+    # No digests while the command runs: its files grow entry by entry (a resume adds to
+    # them), so a digest would not hold past the first, and an interrupted run would look
+    # edited by its user. Without digests the listed entries count as the toolkit's, which
+    # is what lets the run be resumed or replaced; the digests are recorded once the files
+    # are final.
+    write_marker(path, command, files, digests=False)
+    yield path
+    write_marker(path, command, files)
+
+
 def _merge(staging: Path, target: Target) -> None:
     """Move the entries of ``staging`` into the existing folder ``target.path``, entry by
     entry, replacing same-named entries and those the previous marker listed; nothing else in

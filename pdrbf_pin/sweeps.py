@@ -25,9 +25,8 @@ from ._io import (
     atomic_write_text,
     check_output,
     check_unchanged,
-    results_directory,
+    growing_directory,
     toolkit_version,
-    write_marker,
     writing,
 )
 from .analysis import analyse
@@ -511,18 +510,27 @@ def _digest(data: Any) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode("utf-8")).hexdigest()
 
 
+def setup_digests(setup: Setup) -> dict[str, str]:
+    """What a run of ``setup`` is made of, by content: ``experiment_sha256`` (the resolved
+    experiment, overrides and controllers included) and ``plant_sha256`` (the plant's and
+    the nominal model's parameters: an edited URDF changes it)."""
+    plants = {"plant": setup.plant.parameters(), "nominal": setup.nominal.parameters()}
+    return {
+        "experiment_sha256": _digest(setup.experiment.to_dict()),
+        "plant_sha256": _digest(plants),
+    }
+
+
 def _sweep_record(
     setup: Setup, *, count: int, fraction: float, seed: int, draws: PlantDraws
 ) -> dict[str, Any]:
     """What a Monte Carlo table is made of (``sweep.json``)."""
     experiment = setup.experiment.to_dict()
-    plants = {"plant": setup.plant.parameters(), "nominal": setup.nominal.parameters()}
     return {
         "command": "sweep montecarlo",
         "version": toolkit_version(),
         "experiment": setup.name,
-        "experiment_sha256": _digest(experiment),
-        "plant_sha256": _digest(plants),
+        **setup_digests(setup),
         "perturbation": fraction,
         **draws.to_dict(),
         "seed": seed,
@@ -532,35 +540,19 @@ def _sweep_record(
     }
 
 
-def _start_sweep(directory: Path, record: dict[str, Any]) -> None:
-    with writing(directory):
-        directory.mkdir(parents=True, exist_ok=True)
-    # No digests while the sweep runs: samples.csv grows batch by batch (a resume appends to
-    # it), so a digest of it would not hold past the first batch, and an interrupted sweep
-    # would look edited by its user. Without digests the listed entries count as the
-    # toolkit's, which is what lets it be resumed or replaced; the marker records the
-    # digests once the files are final (_sweep_directory, results_directory).
-    write_marker(directory, "sweep montecarlo", MONTECARLO_FILES, digests=False)
-    atomic_write_text(directory / "sweep.json", json.dumps(record, indent=2) + "\n")
-
-
 @contextlib.contextmanager
 def _sweep_directory(
     out_dir: Path, record: dict[str, Any], *, resume: bool, force: bool
 ) -> Iterator[Path]:
     """The folder a sweep writes: ``out_dir`` itself (new, empty, or resumed), else a new
-    folder beside it that replaces it when the sweep is complete."""
+    folder beside it that replaces it when the sweep is complete; ``sweep.json`` is written
+    when the sweep starts."""
     where = _sweep_target(out_dir, record, resume=resume, force=force)
-    if where == "in place":
-        _start_sweep(out_dir, record)
-        yield out_dir
-        # Complete: the files are final, their digests hold (an interrupted sweep keeps the
-        # marker without them, see _start_sweep).
-        write_marker(out_dir, "sweep montecarlo", MONTECARLO_FILES)
-        return
-    with results_directory(out_dir, "sweep montecarlo", force=force) as staging:
-        _start_sweep(staging, record)
-        yield staging
+    with growing_directory(
+        out_dir, "sweep montecarlo", MONTECARLO_FILES, in_place=where == "in place", force=force
+    ) as directory:
+        atomic_write_text(directory / "sweep.json", json.dumps(record, indent=2) + "\n")
+        yield directory
 
 
 def _sweep_target(out_dir: Path, record: dict[str, Any], *, resume: bool, force: bool) -> str:

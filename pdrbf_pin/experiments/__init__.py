@@ -28,6 +28,7 @@ from .config import (
     as_setup,
     parse_value,
     perturbed_arm,
+    read_toml,
     step_amplitudes,
 )
 from .portable import PortableExperiment
@@ -93,6 +94,7 @@ __all__ = [
     "parse_value",
     "perturbed_arm",
     "plant_draws",
+    "read_toml",
     "run_controller",
     "run_experiment",
     "run_experiments",

@@ -506,26 +506,32 @@ class SetEventConfig(_Strict):
         return SetEvent.from_tables(self.time, self.set, self.scale)
 
 
+#: What a drawn plant varies besides the perturbation fraction: the keys of
+#: ``[montecarlo]`` and of a benchmark study's ``[benchmark]`` (:mod:`pdrbf_pin.study`).
+PerturbOnly = Annotated[
+    list[str] | None,
+    about(
+        "perturb only the parameters matching one of these globs (`*.mass`, `link2.*`, "
+        "`joint2.damping`; default: all)"
+    ),
+]
+VaryRanges = Annotated[
+    dict[str, list[float]] | None,
+    about(
+        "event parameters drawn uniformly per plant, KEY = [LOW, HIGH]: events.I.mass, "
+        "events.I.set.ELEMENT.PARAM, events.I.scale.ELEMENT.PARAM",
+        unit="the parameter's own (kg, N·m·s/rad, a factor)",
+    ),
+]
+
+
 class MonteCarloConfig(_Strict):
     """What ``sweep montecarlo`` and ``tune --robust`` draw for each plant, besides the
     ``--perturb`` fraction: ``--perturb-only`` replaces ``perturb_only``, ``--vary`` adds to
     ``vary`` (the same key: replaced)."""
 
-    perturb_only: Annotated[
-        list[str] | None,
-        about(
-            "perturb only the parameters matching one of these globs (`*.mass`, `link2.*`, "
-            "`joint2.damping`; default: all)"
-        ),
-    ] = None
-    vary: Annotated[
-        dict[str, list[float]] | None,
-        about(
-            "event parameters drawn uniformly per plant, KEY = [LOW, HIGH]: events.I.mass, "
-            "events.I.set.ELEMENT.PARAM, events.I.scale.ELEMENT.PARAM",
-            unit="the parameter's own (kg, N·m·s/rad, a factor)",
-        ),
-    ] = None
+    perturb_only: PerturbOnly = None
+    vary: VaryRanges = None
 
     def ranges(self) -> tuple[EventRange, ...]:
         out = []
@@ -641,6 +647,24 @@ def _format_validation_error(
     """One pydantic error as one plain line naming the key, what was expected, and the
     closest valid key or choice for a typo (see :mod:`._messages`)."""
     return explain(exc, ExperimentConfig, raw, source)
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """The table of the TOML file at ``path`` (an experiment or a benchmark study).
+
+    Raises:
+        MissingFileError: no such file.
+        ConfigError: a folder, or malformed TOML (naming the file).
+    """
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise MissingFileError("file not found", source=path) from exc
+    except IsADirectoryError as exc:
+        raise ConfigError("is a directory, expected a TOML file", source=path) from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"malformed TOML ({exc})", source=path) from exc
 
 
 def parse_value(text: str) -> Any:
@@ -783,14 +807,7 @@ class Experiment:
     def load(cls, path: str | Path, overrides: Sequence[str] = ()) -> Experiment:
         """Read, resolve paths, apply ``overrides`` and validate an experiment file."""
         path = Path(path)
-        try:
-            raw = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError as exc:
-            raise MissingFileError("file not found", source=path) from exc
-        except IsADirectoryError as exc:
-            raise ConfigError("is a directory, expected a TOML file", source=path) from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"malformed TOML ({exc})", source=path) from exc
+        raw = read_toml(path)
         return cls.from_dict(raw, source=path, overrides=overrides, base=path.parent)
 
     def with_overrides(self, overrides: Sequence[str]) -> Experiment:
