@@ -97,6 +97,7 @@ WRITTEN_NAMES: tuple[str, ...] = (
     "benchmark.json",
     "table.md",
     "intervals.png",
+    "checkpoints",
     # perturb --random
     "manifest.json",
     "manifest.csv",

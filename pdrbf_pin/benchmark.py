@@ -4,7 +4,9 @@ Two parts. The statistics (:func:`median_interval`, :func:`paired_ratio`, :func:
 :func:`wilcoxon_p`, :func:`holm`) are functions of per-plant indices paired by plant, built
 on scipy.stats. The orchestration (:func:`benchmark`) tunes every controller under one
 :class:`Protocol`, then runs every tuned controller on the same held-out plants (as a Monte
-Carlo sweep draws them) and writes a results directory.
+Carlo sweep draws them) and writes a results directory; :func:`run_benchmark` writes it as it
+runs (every finished tuning search and evaluation batch, :class:`Checkpoints`), so that an
+interrupted benchmark can be resumed with the same results as an uninterrupted one.
 
 Statistics (all at :data:`CONFIDENCE`):
 
@@ -30,27 +32,40 @@ import csv
 import io
 import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 import numpy as np
 
-from ._io import results_directory, toolkit_version
-from .errors import ConfigError
+from ._io import (
+    OutputError,
+    OutputExistsError,
+    atomic_write_text,
+    check_output,
+    check_unchanged,
+    growing_directory,
+    read_marker,
+    results_directory,
+    toolkit_version,
+    writing,
+)
+from .errors import ConfigError, listing
 from .events import EventRange
-from .executors import Executor, SerialExecutor
+from .executors import Executor, ExecutorError, SerialExecutor
 from .experiments import PlantDraws, Setup, plant_draws
 from .experiments.portable import portable_setup
 from .run_warnings import TUNING_GENERATIONS
-from .sweeps import MonteCarloTask, _digits
+from .sweeps import MonteCarloTask, _differing_keys, _digest, _digits, setup_digests
 from .tuning import (
     BOXES,
     CLOSED_LOOP_UNITS,
     INDICES,
     TUNABLE,
     ClosedLoopBox,
+    TuneResult,
     budget_for,
     plan,
     search_centre,
@@ -81,8 +96,20 @@ MIN_PLANTS = 6
 #: for 1 s: 1), range 10 per rad²·s (0.3 rad past a joint stop for 1 s: 0.9; a joint stop is
 #: the hardest limit). ITAE of the paper's 5 s step is of order 0.1 to 1.
 OBJECTIVE = "itae,torque_excess:1e-3,speed_excess:1,range_excess:10"
-#: What a benchmark results directory holds.
-BENCHMARK_FILES = ("benchmark.json", "table.md", "README.md", "samples.csv", "intervals.png")
+#: The folder of a results directory that holds the benchmark's finished work as it runs
+#: (:class:`Checkpoints`), and the record in it of what that work is made of.
+CHECKPOINTS = "checkpoints"
+CHECKPOINT_RECORD = "protocol.json"
+#: What a benchmark results directory holds (:func:`save_benchmark` writes all but
+#: :data:`CHECKPOINTS`, :func:`run_benchmark` all).
+BENCHMARK_FILES = (
+    "benchmark.json",
+    "table.md",
+    "README.md",
+    "samples.csv",
+    "intervals.png",
+    CHECKPOINTS,
+)
 
 
 # ---------------------------------------------------------------------------- statistics
@@ -405,9 +432,11 @@ def tune_controller(
     *,
     executor: Executor | None = None,
     progress: Callable[[int], None] | None = None,
+    checkpoints: Checkpoints | None = None,
 ) -> Tuned:
     """Tune ``controller`` of ``setup`` under ``protocol``: ``tuning_seeds`` searches of
-    ``generations`` generations over the same tuning plants; the best search's gains."""
+    ``generations`` generations over the same tuning plants; the best search's gains. A
+    search that ``checkpoints`` holds is not run again; one that finishes is added to it."""
     params = tuned_params(setup, controller, protocol.params)
     space = search_space(setup, controller, params, boxes=protocol.boxes, spread=protocol.spread)
     dims = space.dims
@@ -415,8 +444,15 @@ def tune_controller(
     population, generations = plan(budget, dims)
     plants_seed, _, searches, _ = protocol.seeds()
     seeds = tuple(_int_seed(s) for s in searches.spawn(protocol.tuning_seeds))
-    results = [
-        tune(
+    results = []
+    for number, seed in enumerate(seeds):
+        found = None if checkpoints is None else checkpoints.search(setup.name, controller, number)
+        if found is not None:
+            if progress is not None:
+                progress(found.evaluations)
+            results.append(found)
+            continue
+        result = tune(
             setup,
             controller=controller,
             params=params,
@@ -433,8 +469,9 @@ def tune_controller(
             vary=protocol.vary,
             boxes=protocol.boxes,
         )
-        for seed in seeds
-    ]
+        if checkpoints is not None:
+            checkpoints.save_search(setup.name, controller, number, seed, result)
+        results.append(result)
     best = min(results, key=lambda result: result.best_score)
     return Tuned(
         test=setup.name,
@@ -504,8 +541,14 @@ def _draws(setup: Setup, protocol: Protocol) -> PlantDraws:
 
 
 def _evaluation_tasks(
-    setups: Sequence[Setup], protocol: Protocol, batch_size: int
+    setups: Sequence[Setup],
+    protocol: Protocol,
+    batch_size: int,
+    done: Collection[tuple[str, int]] = (),
 ) -> tuple[list[MonteCarloTask], PlantDraws]:
+    """The batches of the evaluation plants of every test but those of ``done`` ((test,
+    plant) pairs already evaluated), and the draws of the last test. Each plant draws from
+    its own seed: its row depends neither on the batching nor on what is left out."""
     _, evaluation, _, _ = protocol.seeds()
     seeds = evaluation.spawn(protocol.plants)
     tasks, draws = [], None
@@ -514,8 +557,9 @@ def _evaluation_tasks(
         original = setup.plant.parameters()
         drawn = [draws.draw(original, s) for s in seeds]
         portable = portable_setup(setup, "a benchmark")
-        for start in range(0, protocol.plants, batch_size):
-            ids = tuple(range(start, min(start + batch_size, protocol.plants)))
+        todo = [i for i in range(protocol.plants) if (setup.name, i) not in done]
+        for start in range(0, len(todo), batch_size):
+            ids = tuple(todo[start : start + batch_size])
             tasks.append(
                 MonteCarloTask(
                     portable,
@@ -638,6 +682,10 @@ class Benchmark:
     rows: list[dict[str, Any]]
     cells: list[Cell]
     draws: dict[str, Any] = field(default_factory=dict)
+    #: Where the comparison's settings came from (the command sets it): ``study`` (the
+    #: study file's path and SHA-256, or None) and ``settings`` (each setting's
+    #: ``"study"``, ``"command line"`` or ``"default"``).
+    origin: dict[str, Any] | None = None
 
     def cell(self, test: str, controller: str) -> Cell:
         return next(c for c in self.cells if c.test == test and c.controller == controller)
@@ -649,6 +697,7 @@ class Benchmark:
             "tests": self.tests,
             "controllers": self.controllers,
             "reference": self.reference,
+            **({} if self.origin is None else {"origin": self.origin}),
             "protocol": {
                 **self.protocol.to_dict(),
                 **self.draws,
@@ -722,10 +771,12 @@ def benchmark(
     executor: Executor | None = None,
     batch_size: int = 64,
     progress: Callable[[int], None] | None = None,
+    checkpoints: Checkpoints | None = None,
 ) -> Benchmark:
     """Tune (per ``protocol``) and evaluate every controller of ``setups`` (the tests; each
     has the same controllers) on the same held-out plants; the table against ``reference``
-    (default: the first controller).
+    (default: the first controller). The tuning searches and evaluation batches that
+    ``checkpoints`` holds are reused, and each one that finishes is added to it.
 
     Raises:
         ConfigError: what :func:`check_benchmark` refuses.
@@ -738,7 +789,14 @@ def benchmark(
         tuned_setups = []
         for setup in setups:
             items = [
-                tune_controller(setup, name, protocol, executor=executor, progress=progress)
+                tune_controller(
+                    setup,
+                    name,
+                    protocol,
+                    executor=executor,
+                    progress=progress,
+                    checkpoints=checkpoints,
+                )
                 for name in controllers
             ]
             tuning += items
@@ -746,9 +804,13 @@ def benchmark(
                 setup.with_overrides([line for item in items for line in item.settings])
             )
         setups = tuned_setups
-    tasks, draws = _evaluation_tasks(setups, protocol, batch_size)
-    found: dict[tuple[str, int], dict[str, Any]] = {}
+    found = {} if checkpoints is None else checkpoints.rows(tests, protocol.plants)
+    if progress is not None and found:
+        progress(len(found))
+    tasks, draws = _evaluation_tasks(setups, protocol, batch_size, set(found))
     for _, batch in executor.map_unordered(_evaluate_batch, tasks):
+        if checkpoints is not None:
+            checkpoints.save_rows(batch)
         found.update({(row["test"], row["plant"]): row for row in batch})
         if progress is not None:
             progress(len(batch))
@@ -774,22 +836,306 @@ def benchmark(
 
 
 def save_benchmark(result: Benchmark, out_dir: str | Path, *, force: bool = False) -> Path:
-    """The results directory of ``result`` (:data:`BENCHMARK_FILES`), written atomically
-    into a new or empty folder, or over an earlier output of the toolkit (``force``: see
-    :func:`pdrbf_pin._io.check_output`). Returns the folder."""
-    from ._io import atomic_write_text
-    from .plots import save_figure
-
+    """The results directory of ``result`` (:data:`BENCHMARK_FILES` but the checkpoints),
+    written atomically into a new or empty folder, or over an earlier output of the toolkit
+    (``force``: see :func:`pdrbf_pin._io.check_output`). Returns the folder."""
     out_dir = Path(out_dir)
     with results_directory(out_dir, "benchmark", force=force) as staging:
-        record = result.to_dict()
-        atomic_write_text(staging / "benchmark.json", json.dumps(record, indent=2) + "\n")
-        table = benchmark_markdown(result)
-        atomic_write_text(staging / "table.md", table)
-        atomic_write_text(staging / "README.md", _readme(result, table))
-        atomic_write_text(staging / "samples.csv", _csv(result.rows))
-        save_figure(intervals_figure(result), staging / "intervals.png")
+        _write_benchmark(result, staging)
     return out_dir
+
+
+def _write_benchmark(result: Benchmark, directory: Path, checkpoints: bool = False) -> None:
+    """The files of ``result`` into ``directory``, each written atomically (``checkpoints``:
+    the directory keeps them too, as the README says)."""
+    from .plots import save_figure
+
+    record = result.to_dict()
+    atomic_write_text(directory / "benchmark.json", json.dumps(record, indent=2) + "\n")
+    table = benchmark_markdown(result)
+    atomic_write_text(directory / "table.md", table)
+    atomic_write_text(directory / "README.md", _readme(result, table, checkpoints))
+    atomic_write_text(directory / "samples.csv", _csv(result.rows))
+    save_figure(intervals_figure(result), directory / "intervals.png")
+
+
+# ---------------------------------------------------------------------------- checkpoints
+
+
+def benchmark_record(setups: Sequence[Setup], protocol: Protocol) -> dict[str, Any]:
+    """What a benchmark's tuning searches and evaluations are made of (``checkpoints/
+    protocol.json``): the protocol, each test's resolved experiment and plant by content
+    hash (:func:`~pdrbf_pin.sweeps.setup_digests`: ``--set`` and ``--controllers``
+    included), the controllers; ``sha256``: the digest of these, which every checkpoint
+    carries. The reference is left out: it changes the table, not what is tuned or run."""
+    content = {
+        "protocol": protocol.to_dict(),
+        "tests": [{"name": setup.name, **setup_digests(setup)} for setup in setups],
+        "controllers": list(setups[0].controller_names) if setups else [],
+    }
+    return {
+        "command": "benchmark",
+        "version": toolkit_version(),
+        **content,
+        "sha256": _digest(content),
+        "resolved_experiments": {setup.name: setup.experiment.to_dict() for setup in setups},
+    }
+
+
+def _file_part(name: str) -> str:
+    """``name`` as part of a file name (any character but letters, digits and ``_.-~``
+    %-escaped, so that two names never share a file)."""
+    return quote(name, safe="")
+
+
+class Checkpoints:
+    """A benchmark's finished work, kept as it completes in ``DIRECTORY/checkpoints``: one
+    JSON file per tuning search (test × controller × tuning seed: ``tuning/TEST.CONTROLLER.
+    K.json``, its :class:`~pdrbf_pin.tuning.TuneResult`) and per evaluation batch
+    (``evaluation/TEST.FIRST-LAST.json``, its rows), each written atomically (beside, then
+    renamed) and carrying the digest of ``record`` (:func:`benchmark_record`). Only entries
+    of that digest are reused; floats travel through JSON exactly (``repr``), so a resumed
+    benchmark computes what an uninterrupted one does."""
+
+    def __init__(self, directory: str | Path, record: dict[str, Any]):
+        self.root = Path(directory) / CHECKPOINTS
+        self.record = record
+        self.digest = str(record["sha256"])
+
+    def start(self) -> None:
+        """Record what the entries are made of (:data:`CHECKPOINT_RECORD`)."""
+        text = json.dumps(self.record, indent=2) + "\n"
+        atomic_write_text(self.root / CHECKPOINT_RECORD, text)
+
+    def _read(self, path: Path) -> dict[str, Any] | None:
+        """The entry at ``path`` when it is one of this benchmark's (else None: it is run
+        again; an unreadable entry is not an error, and is never deleted)."""
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+        if not isinstance(data, dict) or data.get("protocol_sha256") != self.digest:
+            return None
+        return data
+
+    def _write(self, path: Path, entry: dict[str, Any]) -> None:
+        atomic_write_text(path, json.dumps({"protocol_sha256": self.digest, **entry}) + "\n")
+
+    def _search_path(self, test: str, controller: str, number: int) -> Path:
+        name = f"{_file_part(test)}.{_file_part(controller)}.{number}.json"
+        return self.root / "tuning" / name
+
+    def search(self, test: str, controller: str, number: int) -> TuneResult | None:
+        """The finished search ``number`` (from 0) of ``controller`` on ``test``, if kept."""
+        data = self._read(self._search_path(test, controller, number))
+        if data is None or (data.get("test"), data.get("controller"), data.get("search")) != (
+            test,
+            controller,
+            number,
+        ):
+            return None
+        try:
+            return TuneResult(**data["result"])
+        except (KeyError, TypeError):
+            return None
+
+    def save_search(
+        self, test: str, controller: str, number: int, seed: int, result: TuneResult
+    ) -> None:
+        entry = {
+            "test": test,
+            "controller": controller,
+            "search": number,
+            "seed": seed,
+            "result": asdict(result),
+        }
+        self._write(self._search_path(test, controller, number), entry)
+
+    def rows(self, tests: Sequence[str], plants: int) -> dict[tuple[str, int], dict[str, Any]]:
+        """The evaluated rows kept, by (test, plant), of ``tests`` and plants below
+        ``plants``."""
+        folder = self.root / "evaluation"
+        found: dict[tuple[str, int], dict[str, Any]] = {}
+        with writing(folder):  # a folder that cannot be listed
+            paths = sorted(folder.glob("*.json")) if folder.is_dir() else []
+        for path in paths:
+            data = self._read(path)
+            batch = None if data is None else data.get("rows")
+            for row in batch if isinstance(batch, list) else []:
+                if not isinstance(row, dict):
+                    continue
+                test, plant = row.get("test"), row.get("plant")
+                known = isinstance(test, str) and test in tests
+                if known and isinstance(plant, int) and 0 <= plant < plants:
+                    found[(str(test), plant)] = row
+        return found
+
+    def save_rows(self, rows: Sequence[dict[str, Any]]) -> None:
+        """One finished evaluation batch (rows of one test)."""
+        plants = [int(row["plant"]) for row in rows]
+        name = f"{_file_part(str(rows[0]['test']))}.{min(plants)}-{max(plants)}.json"
+        self._write(self.root / "evaluation" / name, {"rows": list(rows)})
+
+
+def _resumable(out_dir: Path) -> bool:
+    """Whether ``out_dir`` holds checkpoints that the toolkit's benchmark wrote."""
+    marker = read_marker(out_dir)
+    return (
+        marker is not None
+        and marker.get("command") == "benchmark"
+        and CHECKPOINTS in marker["files"]
+        and (out_dir / CHECKPOINTS / CHECKPOINT_RECORD).is_file()
+    )
+
+
+def check_benchmark_target(
+    out_dir: str | Path, record: dict[str, Any], *, resume: bool = False, force: bool = False
+) -> str:
+    """Where :func:`run_benchmark` writes, before anything runs: ``"in place"`` (a new or
+    empty folder, or a benchmark resumed) or ``"aside"`` (a replacement, built beside and
+    put in place when complete).
+
+    Raises:
+        OutputConflictError: files changed since the toolkit wrote them, or a user's entry
+            the results would replace (with ``resume`` and ``force`` too).
+        OutputExistsError: checkpoints without ``resume`` or ``force``; data the toolkit
+            did not write without ``force``.
+        OutputError: ``resume`` where the checkpoints are of another protocol
+            (:func:`benchmark_record`), naming what differs.
+    """
+    out_dir = Path(out_dir)
+    # Neither a resume nor a new benchmark replaces a file changed since a complete
+    # benchmark recorded its digests; said first, since neither flag would help.
+    check_unchanged(out_dir)
+    kept = _resumable(out_dir)
+    if resume and kept:
+        _check_resume(out_dir, record)
+        return "in place"
+    if kept and not force:
+        # Hours of tuning are not thrown away by a command repeated without --resume.
+        raise OutputExistsError(
+            f"already holds a benchmark's {CHECKPOINTS}; pass --resume to reuse them (or "
+            "--force to start over), or choose another --out",
+            source=out_dir,
+        )
+    if check_output(out_dir, force=force).state in ("absent", "empty"):
+        return "in place"
+    return "aside"
+
+
+def _check_resume(out_dir: Path, record: dict[str, Any]) -> None:
+    """Refuse to resume checkpoints of another protocol than ``record``'s, naming what
+    differs."""
+    path = out_dir / CHECKPOINTS / CHECKPOINT_RECORD
+    try:
+        previous = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise OutputError(
+            f"cannot resume: unreadable {CHECKPOINTS}/{CHECKPOINT_RECORD} ({exc})", source=out_dir
+        ) from exc
+    if not isinstance(previous, dict):
+        raise OutputError(
+            f"cannot resume: unreadable {CHECKPOINTS}/{CHECKPOINT_RECORD}", source=out_dir
+        )
+    if previous.get("sha256") == record["sha256"]:
+        return
+    differences = []
+    before, now = previous.get("protocol") or {}, record["protocol"]
+    for key in now:
+        if before.get(key) != now[key]:
+            old, new = json.dumps(before.get(key)), json.dumps(now[key])
+            differences.append(f"{key} {old} there, {new} now")
+    old_tests, new_tests = previous.get("tests") or [], record["tests"]
+    old_names = [str(test.get("name")) for test in old_tests if isinstance(test, dict)]
+    new_names = [test["name"] for test in new_tests]
+    if old_names != new_names:
+        differences.append(f"tests {', '.join(old_names)} there, {', '.join(new_names)} now")
+    else:
+        resolved = previous.get("resolved_experiments") or {}
+        for was, test in zip(old_tests, new_tests, strict=True):
+            name = test["name"]
+            if was.get("experiment_sha256") != test["experiment_sha256"]:
+                now_resolved = record["resolved_experiments"][name]
+                keys = _differing_keys(resolved.get(name, {}), now_resolved)
+                where = f" at {listing(keys)}" if keys else ""
+                differences.append(f"test {name}'s experiment differs{where}")
+            if was.get("plant_sha256") != test["plant_sha256"]:
+                differences.append(f"test {name}'s plant parameters differ (its URDF changed)")
+    old_controllers = [str(name) for name in previous.get("controllers") or []]
+    if old_controllers != record["controllers"]:
+        differences.append(
+            f"controllers {', '.join(old_controllers)} there, {', '.join(record['controllers'])} "
+            "now"
+        )
+    raise OutputError(
+        "cannot resume: its checkpoints are of another protocol ("
+        + ("; ".join(differences) or "its record differs")
+        + "); choose another --out, or pass --force without --resume to start over",
+        source=out_dir,
+    )
+
+
+def run_benchmark(
+    setups: Sequence[Setup],
+    *,
+    protocol: Protocol,
+    out_dir: str | Path,
+    reference: str | None = None,
+    executor: Executor | None = None,
+    batch_size: int = 64,
+    progress: Callable[[int], None] | None = None,
+    resume: bool = False,
+    force: bool = False,
+    origin: dict[str, Any] | None = None,
+) -> Benchmark:
+    """:func:`benchmark` into the results directory ``out_dir``, kept as it runs: each
+    finished tuning search and evaluation batch goes into its ``checkpoints`` folder
+    (:class:`Checkpoints`) as it completes, then the results (:func:`save_benchmark`'s
+    files) when all is done. An interrupted benchmark keeps them: ``resume`` reuses those of
+    the same protocol and runs the rest, and its results are those of an uninterrupted run,
+    bit for bit. ``origin``: :attr:`Benchmark.origin`.
+
+    A new benchmark goes into a new or empty folder; one that replaces an earlier output
+    (``force``, or the toolkit's results without checkpoints) is built aside and put in
+    place when complete, as :func:`save_benchmark` does (interrupted, it leaves nothing to
+    resume).
+
+    Raises:
+        ConfigError: what :func:`check_benchmark` refuses.
+        OutputError: what :func:`check_benchmark_target` refuses.
+        ExecutorError: the executor failed (the finished work is kept, to resume).
+    """
+    check_benchmark(setups, protocol, reference)
+    record = benchmark_record(setups, protocol)
+    final_dir = Path(out_dir)
+    where = check_benchmark_target(final_dir, record, resume=resume, force=force)
+    with growing_directory(
+        final_dir, "benchmark", BENCHMARK_FILES, in_place=where == "in place", force=force
+    ) as directory:
+        checkpoints = Checkpoints(directory, record)
+        checkpoints.start()
+        try:
+            result = benchmark(
+                setups,
+                protocol=protocol,
+                reference=reference,
+                executor=executor,
+                batch_size=batch_size,
+                progress=progress,
+                checkpoints=checkpoints,
+            )
+        except ExecutorError as exc:
+            if directory != final_dir:  # a replacement built aside: nothing to resume
+                raise
+            raise ExecutorError(
+                f"{exc.message}; the finished tuning searches and evaluations are kept in "
+                f"{CHECKPOINTS}: resume the benchmark to complete it",
+                source=final_dir,
+                field=exc.field,
+            ) from exc
+        result.origin = origin
+        _write_benchmark(result, directory, checkpoints=True)
+    return result
 
 
 def _csv(rows: list[dict[str, Any]]) -> str:
@@ -923,7 +1269,30 @@ def _protocol_text(result: Benchmark) -> list[str]:
     return lines
 
 
-def _readme(result: Benchmark, table: str) -> str:
+#: Where :attr:`Benchmark.origin` says a setting came from, and how the README says it.
+FROM_STUDY, FROM_OPTION, FROM_DEFAULT = "study", "command line", "default"
+ORIGINS = {FROM_STUDY: "the study file", FROM_OPTION: "the command line", FROM_DEFAULT: "defaults"}
+
+
+def _origin_text(result: Benchmark) -> list[str]:
+    """Where the settings came from, in words (none when the command did not say)."""
+    if result.origin is None:
+        return []
+    study = result.origin.get("study")
+    lines = []
+    if study:
+        lines.append(f"- Study file: `{study['file']}` (SHA-256 {study['sha256']}).")
+    settings: dict[str, str] = result.origin.get("settings", {})
+    for where, words in ORIGINS.items():
+        # A setting given in both (``set``, ``vary``) is listed under both.
+        names = [name for name, origin in settings.items() if where in origin.split(", ")]
+        if names:
+            lines.append(f"- From {words}: {', '.join(names)}.")
+    return lines
+
+
+def _readme(result: Benchmark, table: str, checkpoints: bool = False) -> str:
+    origin = _origin_text(result)
     return "\n".join(
         [
             f"# Benchmark: {', '.join(result.controllers)} on {', '.join(result.tests)}",
@@ -934,6 +1303,7 @@ def _readme(result: Benchmark, table: str) -> str:
             "",
             *_protocol_text(result),
             "",
+            *(["## Where the settings came from", "", *origin, ""] if origin else []),
             "## Results",
             "",
             table.rstrip("\n"),
@@ -946,6 +1316,15 @@ def _readme(result: Benchmark, table: str) -> str:
             "- `samples.csv`: each plant's drawn parameters and every controller's indices "
             "(empty where it diverged).",
             "- `intervals.png`: each controller's median and its 95 % interval, per test.",
+            *(
+                [
+                    f"- `{CHECKPOINTS}/`: each finished tuning search and evaluation batch as "
+                    f"it completed, with the digest of what it is made of "
+                    f"(`{CHECKPOINT_RECORD}`); `--resume` reuses them."
+                ]
+                if checkpoints
+                else []
+            ),
             "",
         ]
     )

@@ -252,7 +252,7 @@ def main() -> None:
       1    a check failed (verify)
       2    bad input (a file, key, value or option), one line on stderr
       3    a run diverged (run, tune's rerun, reproduce's tests); its metrics are null
-      130  interrupted (Ctrl-C); sweep montecarlo says how to --resume
+      130  interrupted (Ctrl-C); sweep montecarlo and benchmark say how to --resume
     """
 
 
@@ -834,9 +834,19 @@ def tune_command(
     "--params", default=None, help="Tuned parameters [default: all each controller has]."
 )
 @click.option("--index", default="itae", show_default=True, help="The index compared.")
-@click.option("--out", type=str, default=None, help="Folder [default: results/benchmark].")
+@click.option(
+    "--out",
+    type=str,
+    default=None,
+    help="Folder [default: results/benchmark, or results/STUDY for a study file].",
+)
 @click.option("--jobs", type=int, default=None, help="Local processes [default: all cores].")
 @click.option("--dask", type=str, default=None, help="Scheduler address, or 'local'.")
+@click.option(
+    "--resume",
+    is_flag=True,
+    help="Reuse OUT's finished tuning searches and evaluations (same protocol), run the rest.",
+)
 @_force_option
 @click.option("--set", "overrides", multiple=True, help="KEY=VALUE applied to every FILE.")
 @_strict_option
@@ -861,6 +871,7 @@ def benchmark_command(
     out: str | None,
     jobs: int | None,
     dask: str | None,
+    resume: bool,
     force: bool,
     overrides: tuple[str, ...],
     strict: bool,
@@ -871,55 +882,99 @@ def benchmark_command(
     FILEs (the tests) under one protocol, run all on the same held-out --plants, and write
     per test × controller the median index with its 95 % bootstrap interval, the paired
     ratio and win rate against --reference with theirs, and Holm-corrected Wilcoxon
-    p-values (the protocol: the results' README and benchmark.json)."""
+    p-values (the protocol: the results' README and benchmark.json).
+
+    FILE may instead be one study file: a [benchmark] table stating the tests (experiment
+    files relative to it), the controllers, the reference, --set overrides and the protocol
+    (the options' names, docs/experiment-files.md). An option given here replaces the
+    file's value (--set and --vary add to its set and vary); the results say which came
+    from where.
+
+    Each finished tuning search and evaluation batch is kept in OUT/checkpoints as it
+    completes: after an interruption, the same command with --resume runs only the rest,
+    with the same results.
+    """
+    from click.core import ParameterSource
+
     from .benchmark import (
         BENCHMARK_FILES,
-        Protocol,
-        benchmark,
+        CHECKPOINTS,
         benchmark_markdown,
+        benchmark_record,
         check_benchmark,
+        check_benchmark_target,
         planned_runs,
-        save_benchmark,
+        run_benchmark,
     )
     from .executors import make_executor
-    from .experiments import Experiment
+    from .study import comparison
     from .tuning import parse_objective
 
-    setups = [_selected(Experiment.load(file, overrides), controllers).build() for file in files]
-    target = _check_out(out or Path("results") / "benchmark", force)
-    chosen = _chosen(params)
-    protocol = Protocol(
-        plants=plants,
-        perturb=perturb,
-        seed=seed,
-        tune=tune,
-        generations=generations,
-        tuning_seeds=tuning_seeds,
-        tuning_plants=tuning_plants,
-        boxes=boxes,
-        spread=spread,
-        objective=objective,
-        params=None if chosen is None else tuple(chosen),
-        index=index,
-        perturb_only=None if perturb_only is None else tuple(_chosen(perturb_only) or ()),
-        vary=tuple(_ranges(vary)),
-    )
-    check_benchmark(setups, protocol, reference)  # refused before anything runs
-    if tune:
-        parse_objective(objective)
+    context = click.get_current_context()
+    defaults = (ParameterSource.DEFAULT, ParameterSource.DEFAULT_MAP)
+    given = {
+        "set" if name == "overrides" else name
+        for name in context.params
+        if context.get_parameter_source(name) not in defaults
+    }
+    options = {
+        "controllers": _chosen(controllers),
+        "reference": reference,
+        "plants": plants,
+        "perturb": perturb,
+        "seed": seed,
+        "tune": tune,
+        "generations": generations,
+        "tuning_seeds": tuning_seeds,
+        "tuning_plants": tuning_plants,
+        "boxes": boxes,
+        "spread": spread,
+        "objective": objective,
+        "params": _chosen(params),
+        "index": index,
+        "perturb_only": _chosen(perturb_only),
+        "vary": _ranges(vary),
+        "set": list(overrides),
+    }
+    plan = comparison(files, options, given)
+    study = plan.study
+    target = Path(out) if out else Path("results") / (study.source.stem if study else "benchmark")
+    protocol = plan.protocol
+    try:
+        setups = plan.setups()
+        if not (resume and (target / CHECKPOINTS).is_dir()):
+            _check_out(target, force)
+        check_benchmark(setups, protocol, plan.reference)  # refused before anything runs
+        if protocol.tune:
+            parse_objective(protocol.objective)
+    except ConfigError as exc:
+        raise plan.blamed(exc) from exc
+    check_benchmark_target(target, benchmark_record(setups, protocol), resume=resume, force=force)
     _warn([w for setup in setups for w in _setup_checks(setup)], strict, ran=False)
     _note_engine()
     with make_executor(jobs, dask) as executor:
         click.echo(f"benchmark on {executor.description}", err=True)
-        with _progress(planned_runs(setups, protocol), "runs") as bar:
-            result = benchmark(
-                setups,
-                protocol=protocol,
-                reference=reference,
-                executor=executor,
-                progress=bar.update,
-            )
-    save_benchmark(result, target, force=force)
+        try:
+            with _progress(planned_runs(setups, protocol), "runs") as bar:
+                result = run_benchmark(
+                    setups,
+                    protocol=protocol,
+                    out_dir=target,
+                    reference=plan.reference,
+                    executor=executor,
+                    progress=bar.update,
+                    resume=resume,
+                    force=force,
+                    origin=plan.origin,
+                )
+        except KeyboardInterrupt:
+            if not (target / CHECKPOINTS).is_dir():
+                raise
+            raise Interrupted(
+                f"the finished tuning searches and evaluations are kept in "
+                f"{target / CHECKPOINTS}; run the same command with --resume to run only the "
+                "rest"
+            ) from None
     click.echo(benchmark_markdown(result))
     click.echo(f"results: {target} ({', '.join(BENCHMARK_FILES)})")
 
