@@ -1061,6 +1061,11 @@ def _check_resume(out_dir: Path, record: dict[str, Any]) -> None:
                 differences.append(f"test {name}'s experiment differs{where}")
             if was.get("plant_sha256") != test["plant_sha256"]:
                 differences.append(f"test {name}'s plant parameters differ (its URDF changed)")
+            if was.get("kernels") != test["kernels"]:
+                differences.append(
+                    f"test {name}'s dynamics {was.get('kernels')} there, {test['kernels']} now "
+                    "(PDRBF_KERNELS)"
+                )
     old_controllers = [str(name) for name in previous.get("controllers") or []]
     if old_controllers != record["controllers"]:
         differences.append(

@@ -782,6 +782,15 @@ def plant_kernels(
     return found, ""
 
 
+def dynamics_path(model: pin.Model) -> str:
+    """``"generated"`` or ``"numeric"``: the dynamics a simulation of ``model`` runs on in
+    this process (the compiled extension and ``PDRBF_KERNELS`` decide; see
+    :func:`plant_kernels`)."""
+    if not NATIVE:
+        return "numeric"
+    return "numeric" if plant_kernels([model])[0] is None else "generated"
+
+
 class ModelBatch:
     """One model (e.g. a controller's nominal model) evaluated on B rows; one Data per row.
 

@@ -36,6 +36,7 @@ from .events import EventRange
 from .executors import Executor
 from .experiments import Experiment, PlantDraws, Setup, as_setup, plant_draws, run_experiments
 from .experiments.portable import PortableExperiment, portable_setup
+from .plant import dynamics_path
 
 
 @dataclass
@@ -512,12 +513,15 @@ def _digest(data: Any) -> str:
 
 def setup_digests(setup: Setup) -> dict[str, str]:
     """What a run of ``setup`` is made of, by content: ``experiment_sha256`` (the resolved
-    experiment, overrides and controllers included) and ``plant_sha256`` (the plant's and
-    the nominal model's parameters: an edited URDF changes it)."""
+    experiment, overrides and controllers included), ``plant_sha256`` (the plant's and
+    the nominal model's parameters: an edited URDF changes it) and ``kernels``, the
+    dynamics it runs on here (``"generated"`` or ``"numeric"``: they agree to round-off,
+    not bit for bit, so a resumed table must not mix them)."""
     plants = {"plant": setup.plant.parameters(), "nominal": setup.nominal.parameters()}
     return {
         "experiment_sha256": _digest(setup.experiment.to_dict()),
         "plant_sha256": _digest(plants),
+        "kernels": dynamics_path(setup.plant.model),
     }
 
 
@@ -627,6 +631,11 @@ def _check_resume(out_dir: Path, record: dict[str, Any]) -> None:
             )
     if previous.get("plant_sha256") != record["plant_sha256"]:
         differences.append("the plant's parameters differ (its URDF changed)")
+    if previous.get("kernels", record["kernels"]) != record["kernels"]:
+        differences.append(
+            f"dynamics {previous.get('kernels')} in the sweep, {record['kernels']} now "
+            "(PDRBF_KERNELS)"
+        )
     if previous.get("perturbation") != record["perturbation"]:
         differences.append(
             f"perturbation ±{100 * float(previous.get('perturbation', 0)):g} % in the sweep, "

@@ -161,6 +161,17 @@ def test_resume_with_other_settings_is_refused(short_step, tmp_path, change, mes
     assert (tmp_path / "samples.csv").read_text() == kept  # never truncated
 
 
+def test_resume_on_other_dynamics_is_refused(short_step, tmp_path, monkeypatch, kernel_cache):
+    """Generated kernels and numeric Pinocchio agree to round-off, not bit for bit: one table
+    never mixes them."""
+    monkeypatch.setenv("PDRBF_KERNELS", "numeric")
+    kept = interrupted_sweep(short_step, tmp_path)
+    monkeypatch.setenv("PDRBF_KERNELS", "generated")
+    with pytest.raises(OutputError, match=r"dynamics numeric in the sweep, generated now"):
+        montecarlo(short_step, count=6, fraction=0.2, seed=7, out_dir=tmp_path, resume=True)
+    assert (tmp_path / "samples.csv").read_text() == kept
+
+
 def test_resume_after_the_urdf_changed_is_refused(tmp_path):
     urdf = tmp_path / "arm.urdf"
     urdf.write_text((REPO / "urdf/arm2dof.urdf").read_text())
