@@ -13,7 +13,10 @@ control sample), staggered steps:
   plant, monitor, streamed metrics), for a single run (``log="full"``) and for B = 64 and
   B = 1024 (``log="metrics"``, as sweeps run) on 1 thread, and B = 1024 on 2 threads.
 
-Prints one JSON line per arm: ``single_over_floor``, ``batch64_1thread_over_floor``,
+Each figure is measured on each dynamics path (``--kernels``: numeric Pinocchio, the floor
+the figures were first defined against, and the generated kernels, the default), the floor
+and the loop on the same path; one JSON line per path and arm, ``"dynamics"`` naming the
+path: ``single_over_floor``, ``batch64_1thread_over_floor``,
 ``batch1024_1thread_over_floor`` (loop / floor at the same B), the same three over
 ``native_step.py``'s figure (``..._over_native_step``), ``batch1024_2thread_speedup``
 (1-thread time / 2-thread time), and ``batch64_setup_ms``, the fixed cost of one ``simulate``
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -158,17 +162,25 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--seconds", type=float, default=20.0, help="single run [s]")
     parser.add_argument("--batch-seconds", type=float, default=0.5, help="batched runs [s]")
+    parser.add_argument(
+        "--kernels",
+        default="numeric,generated",
+        help="the dynamics paths measured, each with its own floor (PDRBF_KERNELS values)",
+    )
     args = parser.parse_args()
     print(f"plant step: {native_status()}")
     paper = ArmModel.from_urdf(URDF)
     ur5 = ArmModel.from_robot("ur5")
     ur5_gains = default_joint_gains(ur5, np.zeros(ur5.n))
-    for prefix, arm, gains in (
-        ("", paper, (np.array(PAPER_KP), np.array(PAPER_KD))),
-        ("ur5_", ur5, ur5_gains),
-    ):
-        figures = measure(arm, gains, args)
-        print(json.dumps({f"{prefix}{key}": value for key, value in figures.items()}))
+    for path in args.kernels.split(","):
+        os.environ["PDRBF_KERNELS"] = path
+        for prefix, arm, gains in (
+            ("", paper, (np.array(PAPER_KP), np.array(PAPER_KD))),
+            ("ur5_", ur5, ur5_gains),
+        ):
+            figures = measure(arm, gains, args)
+            line = {f"{prefix}{key}": value for key, value in figures.items()}
+            print(json.dumps({"dynamics": path, **line}))
 
 
 if __name__ == "__main__":

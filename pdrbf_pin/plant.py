@@ -46,7 +46,7 @@ import pinocchio as pin
 from .errors import SimulationError
 from .integrators import Slopes, State, rk4, semi_implicit_euler
 from .integrators import integrator as integrator_named
-from .kernels import Kernels, same_tree
+from .kernels import Kernels, tree_text
 from .kernels import load as load_kernels
 from .kernels import mode as kernel_mode
 from .kernels import parameters as parameters_of
@@ -504,8 +504,12 @@ class PlantBatch:
                 kernel = generated.aba_entry
                 # The damping is in τ_eff, as for the numeric ABA: the kernel's own is zero.
                 zero = np.zeros(n)
+                vectors: dict[int, np.ndarray] = {}  # rows often share one model
+                for model in models:
+                    if id(model) not in vectors:
+                        vectors[id(model)] = parameters_of(model, zero)
                 kernel_parameters = np.array(
-                    [parameters_of(model, zero) for model in models], dtype=np.float64
+                    [vectors[id(model)] for model in models], dtype=np.float64
                 )
             try:
                 self._compiled: _native.PlantBatch | None = _native.PlantBatch(
@@ -756,22 +760,22 @@ def plant_kernels(
             f"expected 'generated', 'numeric' or None, got {asked!r}", field="kernels"
         )
     first = models[0]
-    seen = {id(first)}
-    for i, model in enumerate(models):
-        if id(model) not in seen:
-            seen.add(id(model))
-            if not same_tree(first, model):
-                raise SimulationError(
-                    f"model {i}'s kinematic tree differs from model 0's: one generated kernel "
-                    "cannot serve them",
-                    field="kernels",
-                )
     if any(model.nq != model.nv for model in models):
         if required:
             raise SimulationError(
                 "generated kernels asked for but the model has nq != nv", field="kernels"
             )
         return None, "the model has nq != nv (the generated kernels need nq == nv)"
+    text, seen = tree_text(first), {id(first)}
+    for i, model in enumerate(models):
+        if id(model) not in seen:
+            seen.add(id(model))
+            if tree_text(model) != text:
+                raise SimulationError(
+                    f"model {i}'s kinematic tree differs from model 0's: one generated kernel "
+                    "cannot serve them",
+                    field="kernels",
+                )
     found = load_kernels(first)
     if found.path != "generated":
         if required:

@@ -68,9 +68,9 @@ def parameters(model: pin.Model, damping: FloatArray) -> FloatArray:
     return np.concatenate([*rows, np.asarray(damping, dtype=float).reshape(-1)])
 
 
-def same_tree(first: pin.Model, second: pin.Model) -> bool:
-    """Whether one kernel serves both models: the same canonical tree (what it bakes in)."""
-    return bool(canonical_tree(first).saveToString() == canonical_tree(second).saveToString())
+def tree_text(model: pin.Model) -> str:
+    """What one kernel bakes in, as text: two models with the same text share a kernel."""
+    return str(canonical_tree(model).saveToString())
 
 
 def mode() -> str:
@@ -284,4 +284,4 @@ def load(model: pin.Model, *, progress: Progress | None = None) -> Kernels:
         return kernels
 
 
-__all__ = ["MODES", "PER_BODY", "Kernels", "load", "mode", "parameters", "same_tree"]
+__all__ = ["MODES", "PER_BODY", "Kernels", "load", "mode", "parameters", "tree_text"]

@@ -20,6 +20,7 @@ whole one. An entry is used only when it loads and names its own digest
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.metadata
 import importlib.util
@@ -138,7 +139,14 @@ def canonical_tree(model: pin.Model) -> pin.Model:
 
 
 def versions() -> dict[str, str]:
-    """The releases a cache entry depends on: Pinocchio, CasADi (``""`` when absent), gcc."""
+    """The releases a cache entry depends on: Pinocchio, CasADi (``""`` when absent), gcc
+    (a copy of what :func:`_found_versions` found once in this process: asking the compiler
+    is a subprocess, too slow for every plant batch)."""
+    return dict(_found_versions())
+
+
+@functools.cache
+def _found_versions() -> dict[str, str]:
     try:
         casadi = importlib.metadata.version("casadi")
     except importlib.metadata.PackageNotFoundError:
