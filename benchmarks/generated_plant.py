@@ -8,7 +8,8 @@ measures them:
 * ``generated_plant_over_numeric``: the RK4 plant step alone (``PlantBatch.step``, all the
   horizon's sub-steps in one call, torque held), B = 1024, 1 thread;
 * ``generated_engine_over_numeric``: ``simulate`` of PD+G+RBFNN, the whole loop compiled,
-  B = 1024, 1 thread, metrics streamed;
+  B = 1024, 1 thread, metrics streamed (the generated side: the plant's ABA and the law's Ĝ
+  both generated);
 * ``generated_single_over_numeric``: one run of it (``log="full"``), paper arm only;
 
 UR5's keys prefixed ``ur5_``, with the µs per run-step of each side beside the ratios. Prints

@@ -195,3 +195,64 @@ def test_the_cli_builds_kernels_ahead_and_names_a_bad_arm(cached: Path) -> None:
     assert wrong.returncode == 2
     assert len(wrong.stderr.strip().splitlines()) == 1
     assert "unknown robot 'ur55' (did you mean 'ur5'?)" in wrong.stderr
+
+
+def test_a_failed_tracer_build_is_recorded_and_retried_by_the_cli(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A tracer that did not build is not tried again by every process (minutes each): its
+    failure is recorded beside it; ``pdrbf kernels`` removes the record and tries again."""
+    from click.testing import CliRunner
+
+    from pdrbf_pin.cli import main
+
+    monkeypatch.setenv("PDRBF_KERNEL_CACHE", str(tmp_path))
+    found = build.versions()
+
+    def broken(*args: object) -> None:
+        raise build.BuildFailure("compiling the kernel tracer failed: error: broken")
+
+    monkeypatch.setattr(build, "_compile_tracer", broken)
+    arm = ArmModel.from_urdf(PAPER_URDF)
+    first = kernels.load(arm.model)
+    assert (first.path, first.reason) == (
+        "numeric",
+        "compiling the kernel tracer failed: error: broken",
+    )
+    assert build.failure_marker(found).read_text().strip() == first.reason
+    assert not list(tmp_path.glob("tracer-*/"))  # no half-built entry left
+    kernels._loaded.clear()  # as a new process would
+    again = kernels.load(arm.model)
+    assert again.reason == f"{first.reason} (an earlier try; `pdrbf kernels` tries again)"
+    tried: list[bool] = []
+
+    def tracer(*args: object) -> None:
+        tried.append(build.failure_marker(found).exists())
+        raise build.BuildFailure("still broken")
+
+    monkeypatch.setattr(build, "tracer", tracer)
+    result = CliRunner().invoke(main, ["kernels"])
+    assert result.exit_code == 1
+    assert tried == [False]  # the record was removed before the new try
+    assert "the numeric path serves: still broken" in result.output
+
+
+def test_the_cli_says_which_dynamics_once(
+    kernel_cache: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """First use of an arm: a progress line while its kernels build, then nothing more; the
+    numeric path: one note naming the arm and why."""
+    seeded_cache(kernel_cache, tmp_path / "cache", monkeypatch)
+    step = Path(__file__).resolve().parent.parent / "experiments" / "paper" / "step.toml"
+    arguments = ["run", str(step), "--set", "duration=0.05", "--no-figures", "--force"]
+    first = pdrbf(*arguments, "--out", str(tmp_path / "a"))
+    assert first.returncode == 0, first.stderr
+    assert "pdrbf: generating the dynamics kernels for this arm's tree (2 joints)" in first.stderr
+    assert "numeric Pinocchio" not in first.stderr
+    again = pdrbf(*arguments, "--out", str(tmp_path / "b"))
+    assert "generating" not in again.stderr
+    monkeypatch.setenv("PDRBF_KERNELS", "numeric")
+    numeric = pdrbf(*arguments, "--out", str(tmp_path / "c"))
+    assert numeric.returncode == 0, numeric.stderr
+    notes = [line for line in numeric.stderr.splitlines() if "numeric Pinocchio" in line]
+    assert notes == ["pdrbf: note: dynamics of arm2dof: numeric Pinocchio (PDRBF_KERNELS=numeric)"]

@@ -108,9 +108,11 @@ int pdrbf_gravity_rows(pdrbf_int rows, const double *q, const double *p, pdrbf_i
 }
 """
 
-#: Flags of the kernel's C: -O2, and element-wise arithmetic exactly as CasADi wrote it (no
-#: FMA contraction, as the extension is built: setup.py).
-KERNEL_FLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off")
+#: Flags of the kernel's C: element-wise arithmetic exactly as CasADi wrote it (no FMA
+#: contraction, as the extension is built: setup.py; no -ffast-math), at -O3 and without
+#: errno from the maths library (sin and cos of one angle become one sincos, sqrt an
+#: instruction: the same IEEE results; about 15 % off UR5's ABA, benchmarks/kernels.py).
+KERNEL_FLAGS = ("-O3", "-fno-math-errno", "-fPIC", "-shared", "-ffp-contract=off")
 
 
 class BuildFailure(Exception):
