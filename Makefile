@@ -31,7 +31,7 @@ typecheck: $(STAMP)
 	$(BIN)/mypy
 
 unit: $(STAMP)
-	PDRBF_KERNEL_CACHE=$(KERNELS) $(BIN)/python -m pytest -q
+	PDRBF_KERNEL_CACHE=$(KERNELS) $(BIN)/python -m pytest -q --durations=15
 
 test: lint typecheck unit
 

@@ -1028,7 +1028,9 @@ def generated_paper(paper: ArmModel):
     the cache make builds)."""
     from pdrbf_pin import kernels
 
-    found = kernels.load(paper.model)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.delenv("PDRBF_KERNELS", raising=False)  # the default: generated where it can
+        found = kernels.load(paper.model)
     if found.path != "generated":
         pytest.fail(f"the generated kernels are needed here: {found.reason}")
     return found
