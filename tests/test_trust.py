@@ -352,7 +352,9 @@ def test_ctrl_c_exits_130_with_a_resume_hint(tmp_path, cache):
             assert time.monotonic() < deadline, "no sample within 120 s"
             time.sleep(0.1)
         process.send_signal(signal.SIGINT)
-        _, stderr = process.communicate(timeout=60)
+        # Cold, the interrupt is seen once numba finishes compiling the loop it is in: 50 s
+        # on an idle 2-core machine, more when it is loaded.
+        _, stderr = process.communicate(timeout=300)
     finally:
         if process.poll() is None:
             process.kill()
