@@ -200,11 +200,20 @@ def cluster(workers: int, home: Path) -> Iterator[str]:
     port = free_port()
     address = f"tcp://127.0.0.1:{port}"
     quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    # The workers' own kernel cache, seeded with the tests' tracer (building it takes
+    # minutes; each worker then generates the arm's kernel itself, as a fresh worker does).
+    kernels = home / "kernels"
+    kernels.mkdir()
+    for tracer in Path(os.environ["PDRBF_KERNEL_CACHE"]).glob("tracer-*/"):
+        shutil.copytree(tracer, kernels / tracer.name)
+    for folder in [kernels, *kernels.rglob("*")]:
+        os.chmod(folder, 0o777 if folder.is_dir() else 0o755)
     env = {
         "PATH": os.environ.get("PATH", ""),
         "HOME": str(home),
         "TMPDIR": str(home),
         "NUMBA_CACHE_DIR": str(home / "numba"),
+        "PDRBF_KERNEL_CACHE": str(kernels),
         "OMP_NUM_THREADS": "1",
     }
     scheduler = [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
