@@ -342,8 +342,13 @@ def test_cli_unreachable_dask_scheduler_is_one_line(tmp_path):
         "--set", "duration=0.3", "--dask", "tcp://127.0.0.1:9", "--out", "mc", cwd=tmp_path,
     )  # fmt: skip
     assert result.returncode == 2
-    # The 0.3 s run warns that the second step never comes; the error is one line.
-    lines = [x for x in result.stderr.strip().splitlines() if not x.startswith("pdrbf: warning:")]
+    # The 0.3 s run warns that the second step never comes (and, on the numeric path, a note
+    # says so); the error is one line.
+    lines = [
+        x
+        for x in result.stderr.strip().splitlines()
+        if not x.startswith(("pdrbf: warning:", "pdrbf: note:"))
+    ]
     assert len(lines) == 1, result.stderr
     assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in lines[0]
 
