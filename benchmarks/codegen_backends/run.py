@@ -85,8 +85,6 @@ int pdrbf_gravity_one(const double *q, const double *p, double *out) {
     + _ROWS
 )
 
-_DOUBLE_P = ctypes.POINTER(ctypes.c_double)
-
 
 @dataclass(frozen=True)
 class Backend:
@@ -165,27 +163,18 @@ def tracer(backend: Backend, work: Path) -> tuple[Path, float | None]:
 
 @dataclass
 class Kernel:
+    """One backend's kernel of one arm: the library behind pdrbf_pin's own row calls (both
+    backends export the same ``pdrbf_*_rows`` entry points) and its JSON line."""
+
     backend: str
-    n: int
-    count: int
-    library: ctypes.CDLL
+    functions: kernels.Kernels
     line: dict
 
     def call(self, name: str, arrays: list[np.ndarray], p: np.ndarray) -> np.ndarray:
-        rows = arrays[0].shape[0]
-        p = np.ascontiguousarray(p, dtype=float)
-        stride = 0 if p.ndim == 1 else self.count
-        out = np.empty((rows, self.n))
-        status = getattr(self.library, f"pdrbf_{name}_rows")(
-            ctypes.c_longlong(rows),
-            *(np.ascontiguousarray(a, dtype=float).ctypes.data_as(_DOUBLE_P) for a in arrays),
-            p.ctypes.data_as(_DOUBLE_P),
-            ctypes.c_longlong(stride),
-            out.ctypes.data_as(_DOUBLE_P),
-        )
-        if status != 0:
-            raise SystemExit(f"{self.backend}: pdrbf_{name}_rows failed ({status})")
-        return out
+        if name == "gravity":
+            return self.functions.gravity(arrays[0], p)
+        method = self.functions.aba if name == "aba" else self.functions.rnea
+        return method(arrays[0], arrays[1], arrays[2], p)
 
 
 def make_kernel(backend: Backend, executable: Path, arm: ArmModel, folder: Path) -> Kernel:
@@ -222,7 +211,8 @@ def make_kernel(backend: Backend, executable: Path, arm: ArmModel, folder: Path)
         "so_bytes": (folder / "kernel.so").stat().st_size,
         "tracer_says": says,
     }
-    return Kernel(backend.name, n, count, library, line)
+    functions = kernels.Kernels("generated", "", n, count, "", arm.model.copy(), library)
+    return Kernel(backend.name, functions, line)
 
 
 # ----------------------------------------------------------------------------- measures
@@ -285,18 +275,13 @@ def environment(prefix: Path) -> dict:
         except importlib.metadata.PackageNotFoundError:
             return ""
 
-    cppad = ""
-    configure = prefix / "include/cppad/configure.hpp"
-    if configure.is_file():
-        for text in configure.read_text().splitlines():
-            if "CPPAD_PACKAGE_STRING" in text and '"' in text:
-                cppad = text.split('"')[1]
-    cppadcg = ""
-    cg_configure = prefix / "include/cppad/cg/configure.hpp"
-    if cg_configure.is_file():
-        for text in cg_configure.read_text().splitlines():
-            if "CPPAD_CG_VERSION" in text and '"' in text:
-                cppadcg = text.split('"')[1]
+    def quoted(path: Path, key: str) -> str:
+        """The first quoted string on a line of ``path`` that names ``key`` ("" if none)."""
+        lines = path.read_text().splitlines() if path.is_file() else []
+        return next((t.split('"')[1] for t in lines if key in t and '"' in t), "")
+
+    cppad = quoted(prefix / "include/cppad/configure.hpp", "CPPAD_PACKAGE_STRING")
+    cppadcg = quoted(prefix / "include/cppad/cg/configure.hpp", "CPPAD_CG_VERSION")
     cpu = ""
     if Path("/proc/cpuinfo").is_file():
         for text in Path("/proc/cpuinfo").read_text().splitlines():
