@@ -48,6 +48,7 @@
 #include <stdexcept>
 #include <string>
 #include <thread>
+#include <unordered_map>
 #include <utility>
 #include <vector>
 
@@ -466,12 +467,16 @@ public:
     {
       throw py::value_error("models: expected at least one pinocchio.Model");
     }
+    std::unordered_map<const Model *, std::shared_ptr<const Model>> copies;
+    // Every item stays alive until all are read, so that no two items share an address
+    // (a sequence may make a new pinocchio.Model on each access, freed after it).
+    std::vector<py::object> items;
+    items.reserve(batch);
     for (std::size_t b = 0; b < batch; ++b)
     {
-      // Held for the whole iteration: extract_model's reference points into this object (a
-      // sequence may make a new pinocchio.Model on each access).
-      const py::object item = models[b];
-      const Model & model = extract_model(item);
+      // extract_model's reference points into the item, alive until the loop ends.
+      items.push_back(models[b]);
+      const Model & model = extract_model(items.back());
       if (b == 0)
       {
         n_ = model.nv;
@@ -488,10 +493,18 @@ public:
           "models: model " + std::to_string(b) + " has nq = " + std::to_string(model.nq)
           + " != nv = " + std::to_string(model.nv) + "; the plant integrates q += h v");
       }
-      models_.push_back(std::make_unique<Model>(model));
-      datas_.push_back(std::make_unique<Data>(*models_.back()));
+      // One copy per distinct model: rows of the same pinocchio.Model (a batch of one arm)
+      // share it, read-only; each row's Data is made on its first numeric evaluation
+      // (data_of), so that the generated kernels' rows, which never need one, cost none.
+      auto [copy, added] = copies.try_emplace(&model);
+      if (added)
+      {
+        copy->second = std::make_shared<const Model>(model);
+      }
+      models_.push_back(copy->second);
     }
     batch_ = static_cast<py::ssize_t>(batch);
+    datas_.resize(batch);
     const View view = checked_f64(ndarray(damping, "damping"), "damping", {batch_, n_});
     const auto * values = reinterpret_cast<const double *>(view.data);
     damping_.assign(values, values + batch * static_cast<std::size_t>(n_));
@@ -683,9 +696,9 @@ public:
           effective_torque(offset, tau_data + offset, v_row, tau_eff);
           if (springs_)
           {
-            add_springs(b, *models_[b], *datas_[b], q_row, v_row, step, tau_eff, scratch_[b]);
+            add_springs(b, q_row, v_row, step, tau_eff, scratch_[b]);
           }
-          const double * a = acceleration(b, *models_[b], *datas_[b], q_row, v_row, tau_eff, scratch_[b]);
+          const double * a = acceleration(b, q_row, v_row, tau_eff, scratch_[b]);
           std::copy(a, a + n_, out_data + offset);
         }
       });
@@ -719,7 +732,7 @@ public:
       torque = clipped;
     }
     step_row(
-      b, *models_[b], *datas_[b], q_row, v_row, disturbance, h, substeps, first_step, rk4,
+      b, q_row, v_row, disturbance, h, substeps, first_step, rk4,
       scratch, HeldTorque{torque});
     return row_speed(q_row, v_row, n_);
   }
@@ -739,7 +752,7 @@ public:
     bool rk4)
   {
     step_row(
-      b, *models_[b], *datas_[b], q_row, v_row, disturbance, h, substeps, first_step, rk4,
+      b, q_row, v_row, disturbance, h, substeps, first_step, rk4,
       scratch_[b], law);
     const double speed = row_speed(q_row, v_row, n_);
     for (std::size_t j = 0; j < law.p; ++j)
@@ -796,8 +809,6 @@ private:
   /// Pinocchio's numeric one (into its Data); valid until the row's next evaluation.
   const double * acceleration(
     std::size_t b,
-    const Model & model,
-    Data & data,
     const double * q,
     const double * v,
     const double * te,
@@ -805,7 +816,7 @@ private:
   {
     if (kernel_ == nullptr)
     {
-      return aba(model, data, q, v, te).data();
+      return aba(*models_[b], data_of(b), q, v, te).data();
     }
     double * out = s.generated.data();
     if (kernel_(q, v, te, kernel_parameters_.data() + b * kernel_count_, out) != 0)
@@ -905,8 +916,6 @@ private:
   /// in the numpy fallback's order (plant._SpringTorque).
   void add_springs(
     std::size_t b,
-    const Model & model,
-    Data & data,
     const double * q,
     const double * v,
     std::int64_t step,
@@ -925,8 +934,9 @@ private:
       std::copy(q, q + n, s.spring_q.data());
       // computeFrameJacobian writes only the columns of the frame's supporting joints.
       s.jacobian.setZero();
+      Data & data = data_of(b);
       pinocchio::computeFrameJacobian(
-        model, data, s.spring_q, frame, pinocchio::LOCAL_WORLD_ALIGNED, s.jacobian);
+        *models_[b], data, s.spring_q, frame, pinocchio::LOCAL_WORLD_ALIGNED, s.jacobian);
       const auto & position = data.oMf[frame].translation();
       const double * anchor = spring_anchor_.data() + 3 * at;
       const double * gain = spring_stiffness_.data() + 3 * at;
@@ -990,8 +1000,6 @@ private:
   template <class Drive>
   void step_row(
     std::size_t b,
-    const Model & model,
-    Data & data,
     double * q,
     double * v,
     const double * disturbance,
@@ -1072,13 +1080,13 @@ private:
         effective_torque(offset, u, vs, te);
         if (springs_)
         {
-          add_springs(b, model, data, q_at, vs, first_step + sub, te, s);
+          add_springs(b, q_at, vs, first_step + sub, te, s);
         }
       };
       input(0, q, v, z, k1);
       if (!rk4)
       {
-        const double * a = acceleration(b, model, data, q, v, te, s);
+        const double * a = acceleration(b, q, v, te, s);
         for (Eigen::Index i = 0; i < n; ++i)
         {
           v[i] += h * a[i];
@@ -1091,7 +1099,7 @@ private:
         continue;
       }
       {
-        const double * a = acceleration(b, model, data, q, v, te, s);
+        const double * a = acceleration(b, q, v, te, s);
         std::copy(a, a + n, a1);
       }
       // Stage of RK4: qs = q + c·dq, vs = v + c·dv, zs = z + c·dz, the input there, then
@@ -1109,7 +1117,7 @@ private:
           zs[j] = z[j] + c * dz[j];
         }
         input(node, qs, vs, zs, z_rate);
-        const double * a = acceleration(b, model, data, qs, vs, te, s);
+        const double * a = acceleration(b, qs, vs, te, s);
         if (out)
         {
           std::copy(a, a + n, out);
@@ -1136,8 +1144,22 @@ private:
   std::size_t evaluation_rows_ = kEvaluationRowsPerThread;
   py::ssize_t batch_ = 0;
   py::ssize_t n_ = 0;
-  std::vector<std::unique_ptr<Model>> models_;
-  std::vector<std::unique_ptr<Data>> datas_;
+  /// Row b's model (rows of one source model share one copy) and its Data, made on first
+  /// use by data_of: mutable, as a cache that the const evaluations fill.
+  std::vector<std::shared_ptr<const Model>> models_;
+  mutable std::vector<std::unique_ptr<Data>> datas_;
+
+  /// Row b's Data, made on its first use. Safe under the rows' rule: never two calls on one
+  /// row at once (each slot is written by the one thread that evaluates its row).
+  Data & data_of(std::size_t b) const
+  {
+    std::unique_ptr<Data> & slot = datas_[b];
+    if (!slot)
+    {
+      slot = std::make_unique<Data>(*models_[b]);
+    }
+    return *slot;
+  }
   std::vector<double> damping_;
   std::vector<double> friction_;  // Coulomb friction [N·m]
   std::vector<double> limit_;  // effort limits [N·m] (+inf: none)
@@ -1186,10 +1208,9 @@ public:
     }
     batch_ = batch;
     read_kernel(kernel, kernel_parameters);
-    for (py::ssize_t b = 0; b < batch; ++b)
-    {
-      datas_.push_back(std::make_unique<Data>(*model_));
-    }
+    // Each row's Data is made on its first numeric evaluation (data_of): the generated
+    // kernels' G and RNEA need none.
+    datas_.resize(static_cast<std::size_t>(batch));
   }
 
   /// Whether the generated RNEA and gravity (the constructor's `kernel`) are in use.
@@ -1254,7 +1275,7 @@ public:
       return;
     }
     const ConstMap q_row(q, model_->nq);
-    const Vector & g = pinocchio::computeGeneralizedGravity(*model_, *datas_[b], ConstRef(q_row));
+    const Vector & g = pinocchio::computeGeneralizedGravity(*model_, data_of(b), ConstRef(q_row));
     std::copy(g.data(), g.data() + model_->nv, out);
   }
 
@@ -1272,7 +1293,7 @@ public:
     }
     const ConstMap q_row(q, model_->nq), v_row(v, model_->nv), a_row(a, model_->nv);
     const Vector & tau =
-      pinocchio::rnea(*model_, *datas_[b], ConstRef(q_row), ConstRef(v_row), ConstRef(a_row));
+      pinocchio::rnea(*model_, data_of(b), ConstRef(q_row), ConstRef(v_row), ConstRef(a_row));
     std::copy(tau.data(), tau.data() + model_->nv, out);
   }
 
@@ -1282,7 +1303,7 @@ public:
   {
     const ConstMap q_row(q, model_->nq), v_row(v, model_->nv), a_row(a, model_->nv);
     const auto & y = pinocchio::computeJointTorqueRegressor(
-      *model_, *datas_[b], ConstRef(q_row), ConstRef(v_row), ConstRef(a_row));
+      *model_, data_of(b), ConstRef(q_row), ConstRef(v_row), ConstRef(a_row));
     const Eigen::Index rows = y.rows(), columns = y.cols();
     for (Eigen::Index i = 0; i < rows; ++i)
     {
@@ -1381,6 +1402,17 @@ private:
   std::unique_ptr<Model> model_;
   py::ssize_t batch_ = 0;
   std::vector<std::unique_ptr<Data>> datas_;
+
+  /// Row b's Data, made on its first use (never two calls on one row at once).
+  Data & data_of(std::size_t b)
+  {
+    std::unique_ptr<Data> & slot = datas_[b];
+    if (!slot)
+    {
+      slot = std::make_unique<Data>(*model_);
+    }
+    return *slot;
+  }
   std::mutex mutex_;
   // The generated gravity and RNEA (read_kernel; nullptr: Pinocchio's numeric ones) and the
   // model's parameter vector, shared by every row.

@@ -43,7 +43,9 @@ def _trapezoid(values: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.asarray(np.trapezoid(values, t, axis=0))
 
 
-@dataclass(frozen=True)
+# slots: a sweep's batch makes n + 3 of these per run; without a __dict__ each is one object
+# for the garbage collector to visit, not two.
+@dataclass(frozen=True, slots=True)
 class JointMetrics:
     """Indices of one joint. Units: ITAE rad·s², ISE rad²·s, IAE rad·s, RMSE rad."""
 
@@ -55,7 +57,7 @@ class JointMetrics:
     overshoot_pct: float | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class AggregateMetrics:
     """Indices aggregated over joints (see the module docstring for ``aggregation``)."""
 
@@ -77,7 +79,7 @@ def divergence_note(diverged_at: float | None, reason: str | None) -> str:
     return f"diverged at t = {when} s ({reason or 'unknown reason'})"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Metrics:
     """Per-joint and aggregate indices of one run.
 
@@ -645,20 +647,31 @@ class MetricsStream:
         norms = self._norm_totals + self._norm_compensations
         durations = self.t[np.asarray(last)] - self.t[0]
         joint_rmse = np.sqrt(totals[:, :, 1] / durations[:, None])
-        aggregates = _aggregate_rows(totals, norms, durations, self.aggregation).tolist()
-        penalties = (self._penalty_totals + self._penalty_compensations).tolist()
-        joint_values = np.concatenate([totals, joint_rmse[:, :, None]], axis=-1).tolist()
+        # Flat lists, read by offset: a nested tolist() makes B·(n + 1) lists, which the
+        # garbage collector then visits (at B = 1024 it was half the cost of this method).
+        aggregates = _aggregate_rows(totals, norms, durations, self.aggregation).ravel().tolist()
+        penalties = (self._penalty_totals + self._penalty_compensations).ravel().tolist()
+        joint_values = np.concatenate([totals, joint_rmse[:, :, None]], axis=-1).ravel().tolist()
         settling, overshoot = self._step_indices()
+        n = totals.shape[1]
         out = []
         for b, duration in enumerate(durations.tolist()):
-            joints = tuple(
-                JointMetrics(itae, ise, iae, rmse, settling_time_s=settle, overshoot_pct=over)
-                for (itae, ise, iae, rmse), settle, over in zip(
-                    joint_values[b], settling[b], overshoot[b], strict=True
+            joints = []
+            for j in range(n):
+                at = 4 * (b * n + j)
+                itae, ise, iae, rmse = joint_values[at : at + 4]
+                joints.append(
+                    JointMetrics(
+                        itae,
+                        ise,
+                        iae,
+                        rmse,
+                        settling_time_s=settling[b * n + j],
+                        overshoot_pct=overshoot[b * n + j],
+                    )
                 )
-            )
-            itae, ise, iae, rmse = aggregates[b]
-            effort, excess, speeding, outside = penalties[b]
+            itae, ise, iae, rmse = aggregates[4 * b : 4 * b + 4]
+            effort, excess, speeding, outside = penalties[4 * b : 4 * b + 4]
             aggregate = AggregateMetrics(
                 itae,
                 ise,
@@ -670,13 +683,13 @@ class MetricsStream:
                 speed_excess=speeding,
                 range_excess=outside,
             )
-            out.append(Metrics(joints, aggregate, duration))
+            out.append(Metrics(tuple(joints), aggregate, duration))
         return out if reasons is None else mark_divergence(out, self.t, last, reasons)
 
-    def _step_indices(self) -> tuple[list[list[float | None]], list[list[float | None]]]:
-        """Per run and joint, the settling time [s] and the overshoot [%] (``None``: no step,
-        or it does not settle). A run that starts on the step's target has no step (as
-        :func:`compute_metrics` says)."""
+    def _step_indices(self) -> tuple[list[float | None], list[float | None]]:
+        """Per run and joint (flat, index b·n + j), the settling time [s] and the overshoot
+        [%] (``None``: no step, or it does not settle). A run that starts on the step's target
+        has no step (as :func:`compute_metrics` says)."""
         stepped = self._steps[None, :] & self._seen
         amplitude = np.abs(self._amplitude)
         has_step = stepped & (amplitude != 0.0)
@@ -693,9 +706,10 @@ class MetricsStream:
         )
 
 
-def _masked(values: np.ndarray, keep: np.ndarray) -> list[list[float | None]]:
-    """``values`` ``(B, n)`` as nested lists, ``None`` where ``keep`` is false."""
+def _masked(values: np.ndarray, keep: np.ndarray) -> list[float | None]:
+    """``values`` ``(B, n)`` as one flat list (index b·n + j), ``None`` where ``keep`` is
+    false."""
     return [
-        [value if kept else None for value, kept in zip(row, mask, strict=True)]
-        for row, mask in zip(values.tolist(), keep.tolist(), strict=True)
+        value if kept else None
+        for value, kept in zip(values.ravel().tolist(), keep.ravel().tolist(), strict=True)
     ]
