@@ -683,8 +683,10 @@ class Benchmark:
     cells: list[Cell]
     draws: dict[str, Any] = field(default_factory=dict)
     #: Where the comparison's settings came from (the command sets it): ``study`` (the
-    #: study file's path and SHA-256, or None) and ``settings`` (each setting's
-    #: ``"study"``, ``"command line"`` or ``"default"``).
+    #: study file's path and SHA-256, or None), ``settings`` (each setting's
+    #: ``"study"``, ``"command line"`` or ``"default"``) and ``tests`` (one per test, in
+    #: the order of :attr:`tests`: its ``file`` and its own ``set``, a study's per-test
+    #: overrides).
     origin: dict[str, Any] | None = None
 
     def cell(self, test: str, controller: str) -> Cell:
@@ -742,8 +744,14 @@ def check_benchmark(
                 field="controllers",
             )
     if len(set(tests)) != len(tests):
+        # The results and checkpoints are keyed by the experiment's name.
+        repeated = next(name for name in tests if tests.count(name) > 1)
         raise ConfigError(
-            f"two tests have the same name ({', '.join(tests)})", field="files", value=tests
+            f"two tests are named {repeated!r} ({', '.join(tests)}): the tests are told apart "
+            "by their experiment's name; give each its own (a study file's test may set it: "
+            '{ file = ..., set = ["name=..."] })',
+            field="files",
+            value=tests,
         )
     reference = reference or controllers[0]
     if reference not in controllers:
@@ -1293,6 +1301,11 @@ def _origin_text(result: Benchmark) -> list[str]:
         names = [name for name, origin in settings.items() if where in origin.split(", ")]
         if names:
             lines.append(f"- From {words}: {', '.join(names)}.")
+    tests: list[dict[str, Any]] = result.origin.get("tests", [])
+    for name, test in zip(result.tests, tests, strict=False):
+        if test.get("set"):
+            assignments = ", ".join(f"`{item}`" for item in test["set"])
+            lines.append(f"- Test {name} (`{test['file']}`), its own set: {assignments}.")
     return lines
 
 

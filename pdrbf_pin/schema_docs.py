@@ -329,6 +329,17 @@ STUDY_EXAMPLES: list[dict[str, Any]] = [
         "perturb_only": ["*.mass"],
         "vary": {"events.0.mass": [0.5, 2.0]},
     },
+    {  # one experiment file under three conditions: a table gives a test its own set
+        "tests": [
+            "../realism/step.toml",
+            {
+                "file": "../realism/step.toml",
+                "set": ["name=realism_encoder", "sensing.counts_per_revolution=4096"],
+            },
+            {"file": "../realism/step.toml", "set": ["name=realism_delay", "delay_samples=2"]},
+        ],
+        "tune": False,
+    },
 ]
 
 
@@ -690,6 +701,12 @@ spelling; one line, exit status 2). Its keys are the command's options (`--tunin
 file's value (`--set` is applied after the file's `set`, `--vary` adds to its `vary`), and
 the results' `benchmark.json` and README say which setting came from where, with the study
 file's SHA-256. `experiments/benchmarks/paper_arm.toml` is one.
+
+A test may be a table, `{ file = "FILE", set = ["KEY=VALUE", ...] }`: the same experiment
+file under conditions of its own (friction, a quantised encoder, a delay). Its `set` is
+applied after the study's `set` and before `--set` (the command line wins over the test's
+set, which wins over the study's); each test needs a name of its own (`name=...` in its
+set), and the results record each test's own set.
 """
 
 

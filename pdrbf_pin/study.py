@@ -4,7 +4,11 @@ A study file holds one top-level ``[benchmark]`` table, which is how it is told 
 experiment file (an experiment has no such key: it would be an unknown one)::
 
     [benchmark]
-    tests = ["../paper/step.toml", "../paper/sinusoid.toml"]   # relative to this file
+    tests = [
+        "../paper/step.toml",                                   # relative to this file
+        # the same file again, under its own overrides (and a name of its own)
+        { file = "../paper/step.toml", set = ["name=step_delay", "delay_samples=2"] },
+    ]
     controllers = ["pdg", "pidg_2dof", "pdg_rbfnn"]             # in this order
     reference = "pdg"
     set = ["controllers.pidg_2dof.kp=[49.8072, 18.4379]"]      # applied to every test
@@ -19,8 +23,9 @@ _messages`: one line naming the file and key, the closest valid key for a typo).
 
 :func:`comparison` joins a study (or none) and the command's options into one
 :class:`Comparison`: an option given on the command line replaces the file's value, except
-``--set``, applied after the file's ``set``, and ``--vary``, which adds to the file's
-``vary`` (the same key: replaced). Each setting records where it came from
+``--set``, applied after the file's ``set`` (and after a test's own ``set``: the command
+line wins over a test's set, which wins over the study's), and ``--vary``, which adds to the
+file's ``vary`` (the same key: replaced). Each setting records where it came from
 (:attr:`Comparison.origin`, kept in the results' ``benchmark.json`` and README), and an
 error about a setting the file gave names the file and its key (``paper_arm.toml:
 benchmark.plants: expected at least 6 evaluation plants, got 3``).
@@ -60,16 +65,33 @@ else:  # the choices of pdrbf_pin.tuning, generated
     IndexName = Literal[INDICES]
 
 
+class StudyTest(_Strict):
+    """A test of a study under overrides of its own: ``{ file = "../realism/step.toml",
+    set = ["name=realism_delay", "delay_samples=2"] }`` (a 2 ms delay)."""
+
+    file: Annotated[str, about("the experiment file, relative to the study file")]
+    set: Annotated[
+        list[str] | None,
+        about(
+            "`KEY=VALUE` overrides of this test only, applied after the study's `set` and "
+            "before `--set`"
+        ),
+    ] = None
+
+
 class BenchmarkTable(_Strict):
     """``[benchmark]``: what a study compares and under which protocol; every key but
     ``tests`` is optional, and a command-line option replaces it. ``perturb_only`` and
     ``vary`` choose what each drawn plant varies, as in ``[montecarlo]``."""
 
     tests: Annotated[
-        list[str],
+        list[str | StudyTest],
         about(
             "the experiment files compared (the tests), relative to this file; each has the "
-            "same controllers, or `controllers` chooses them"
+            "same controllers, or `controllers` chooses them. An item may be a table `{ file "
+            '= "FILE", set = ["KEY=VALUE", ...] }`: that test\'s own overrides, applied after '
+            "the study's `set` and before `--set`; the tests are told apart by their "
+            "experiment's `name` (the same file twice: a `name=` in each set)"
         ),
     ]
     controllers: Annotated[
@@ -156,7 +178,7 @@ class BenchmarkTable(_Strict):
 
     @field_validator("tests")
     @classmethod
-    def _some_test(cls, value: list[str]) -> list[str]:
+    def _some_test(cls, value: list[str | StudyTest]) -> list[str | StudyTest]:
         if not value:
             raise ValueError("list at least one experiment file")
         return value
@@ -187,9 +209,21 @@ class Study:
         """The keys the file sets (the rest are defaults)."""
         return frozenset(self.table.model_fields_set)
 
+    def test_files(self) -> list[str]:
+        """The tests' experiment files as the study writes them (relative to it)."""
+        return [test if isinstance(test, str) else test.file for test in self.table.tests]
+
     def tests(self) -> list[Path]:
         """The experiment files, resolved against the study file's folder."""
-        return [(self.source.parent / test).resolve() for test in self.table.tests]
+        return [(self.source.parent / test).resolve() for test in self.test_files()]
+
+    def test_sets(self) -> list[tuple[str, ...]]:
+        """Each test's own ``set`` (its table form's; empty for a test given as a string),
+        in the order of :meth:`tests`."""
+        return [
+            () if isinstance(test, str) or test.set is None else tuple(test.set)
+            for test in self.table.tests
+        ]
 
 
 def is_study(raw: Mapping[str, Any]) -> bool:
@@ -223,12 +257,16 @@ class Comparison:
         files: The tests' experiment files.
         controllers: Only these controllers of the tests, in this order (None: all).
         reference: The controller compared against (None: the first).
-        overrides: ``KEY=VALUE`` assignments applied to every test, in order.
+        overrides: ``KEY=VALUE`` assignments applied to every test, in order: the study's
+            ``set``, then ``--set``.
         protocol: The protocol (not yet checked: :func:`~pdrbf_pin.benchmark.
             check_benchmark` does, :meth:`blamed` names the file's key in its errors).
         settings: Each setting's origin: :data:`FROM_STUDY`, :data:`FROM_OPTION` or
             :data:`FROM_DEFAULT` (``set`` and ``vary`` given in both: both, in that order).
         study: The study file, if any.
+        test_sets: Each test's own ``KEY=VALUE`` assignments (a study's table-form test),
+            one tuple per item of :attr:`files` (empty: none); ``()``: no test has any.
+            :meth:`test_overrides` places them between the study's ``set`` and ``--set``.
     """
 
     files: tuple[Path, ...]
@@ -238,16 +276,45 @@ class Comparison:
     protocol: Protocol
     settings: dict[str, str] = field(default_factory=dict)
     study: Study | None = None
+    test_sets: tuple[tuple[str, ...], ...] = ()
+
+    def _study_set(self) -> tuple[str, ...]:
+        """The study's own ``set``, which :attr:`overrides` begins with (the rest are the
+        command line's)."""
+        if self.study is None or not self.study.table.set or not self._from_study("set"):
+            return ()
+        return tuple(self.study.table.set)
+
+    def _test_set(self, number: int) -> tuple[str, ...]:
+        return self.test_sets[number] if self.test_sets else ()
+
+    def test_overrides(self, number: int) -> tuple[str, ...]:
+        """The ``KEY=VALUE`` assignments test ``number`` (an index of :attr:`files`) is
+        loaded with, in the order applied: the study's ``set``, the test's own, ``--set``
+        (so the command line wins over the test's set, which wins over the study's)."""
+        study_set = self._study_set()
+        return (
+            *self.overrides[: len(study_set)],
+            *self._test_set(number),
+            *self.overrides[len(study_set) :],
+        )
 
     @property
     def origin(self) -> dict[str, Any]:
-        """Where the settings came from (:attr:`~pdrbf_pin.benchmark.Benchmark.origin`)."""
+        """Where the settings came from (:attr:`~pdrbf_pin.benchmark.Benchmark.origin`):
+        ``study`` (its file and SHA-256, or None), ``settings`` (each setting's origin) and
+        ``tests`` (per test, in order: its ``file`` and its own ``set``, a list, empty but
+        for a study's table-form test)."""
         study = self.study
         return {
             "study": None
             if study is None
             else {"file": str(study.source), "sha256": study.sha256},
             "settings": dict(self.settings),
+            "tests": [
+                {"file": str(path), "set": list(self._test_set(number))}
+                for number, path in enumerate(self.files)
+            ],
         }
 
     def _from_study(self, name: str) -> bool:
@@ -271,51 +338,86 @@ class Comparison:
             value=exc.value,
         )
 
-    def _set_blamed(self, exc: ConfigError, path: Path) -> ConfigError:
-        """``exc``, raised loading the test ``path``, as an error of the study's ``set`` when
-        one of its assignments (not replaced by a ``--set``) is at fault; else as it is."""
-        if self.study is None or not self.study.table.set or not self._from_study("set"):
+    def _set_blamed(self, exc: ConfigError, number: int) -> ConfigError:
+        """``exc``, raised loading test ``number``, as an error of the study file when one
+        of its assignments is at fault: of the test's own ``set``
+        (``benchmark.tests.N.set``) or of the study's ``set`` (``benchmark.set``), whichever
+        set the key last and was not replaced by a ``--set``; else as it is."""
+        if self.study is None:
             return exc
-        mine = list(self.study.table.set)
-        given = self.overrides[len(mine) :]
+        study_set = self._study_set()
+        test_set = self._test_set(number)
+        given = self.overrides[len(study_set) :]
 
-        def key(assignment: str) -> str:
-            return assignment.partition("=")[0].strip()
+        def keys(assignments: Sequence[str]) -> set[str]:
+            return {assignment.partition("=")[0].strip() for assignment in assignments}
 
-        at_fault = (exc.field == "overrides" and exc.value in mine) or (
-            exc.field in {key(item) for item in mine} - {key(item) for item in given}
-        )
-        if not at_fault:
+        # A malformed assignment stops the loading where it is applied: the study's set
+        # first. A bad value is the one that stayed: the last set to give the key.
+        if exc.field == "overrides":
+            in_study, in_test = exc.value in study_set, exc.value in test_set
+        else:
+            in_test = exc.field in keys(test_set) - keys(given)
+            in_study = not in_test and exc.field in keys(study_set) - keys(given)
+        if in_study:
+            blamed = f"{STUDY_TABLE}.set"
+        elif in_test:
+            blamed = f"{STUDY_TABLE}.tests.{number}.set"
+        else:
             return exc
         where = "" if exc.field == "overrides" else f"{exc.field}: "
         return type(exc)(
-            f"{where}{exc.message} (in {path.name})",
+            f"{where}{exc.message} (in {self.files[number].name})",
             source=self.study.source,
-            field=f"{STUDY_TABLE}.set",
+            field=blamed,
             value=exc.value,
         )
+
+    def _check_names(self, experiments: Sequence[Experiment]) -> None:
+        """Refuse two tests of a study with the same experiment name: the benchmark tells
+        its tests apart by it (the table's rows, the checkpoints' files)."""
+        if self.study is None:
+            return
+        first: dict[str, int] = {}
+        for number, experiment in enumerate(experiments):
+            earlier = first.setdefault(experiment.name, number)
+            if earlier != number:
+                raise ConfigError(
+                    f"tests {earlier} and {number} are both named {experiment.name!r}; give "
+                    "each a name= in its set (tests = [{ file = ..., set = "
+                    '["name=..."] }])',
+                    source=self.study.source,
+                    field=f"{STUDY_TABLE}.tests",
+                    value=experiment.name,
+                )
 
     def setups(self) -> list[Setup]:
         """The tests, built (their overrides applied, their controllers chosen).
 
+        Each test is loaded with :meth:`test_overrides` (the study's ``set``, the test's
+        own, ``--set``).
+
         Raises:
-            ConfigError: a test file that is missing or does not validate (naming it), or a
-                controller it does not have.
+            ConfigError: a test file that is missing or does not validate (naming it), a
+                controller it does not have, or two tests of a study with the same name.
         """
-        setups = []
+        experiments = []
         for number, path in enumerate(self.files):
             try:
-                experiment = Experiment.load(path, self.overrides)
+                experiments.append(Experiment.load(path, self.test_overrides(number)))
             except MissingFileError as exc:
                 if self.study is None or exc.source != str(path):
                     raise
                 raise MissingFileError(
-                    f"{self.study.table.tests[number]}: file not found",
+                    f"{self.study.test_files()[number]}: file not found",
                     source=self.study.source,
                     field=f"{STUDY_TABLE}.tests",
                 ) from exc
             except ConfigError as exc:
-                raise self._set_blamed(exc, path) from exc
+                raise self._set_blamed(exc, number) from exc
+        self._check_names(experiments)
+        setups = []
+        for path, experiment in zip(self.files, experiments, strict=True):
             if self.controllers is not None:
                 where = self._from_study("controllers")
                 try:
@@ -411,8 +513,11 @@ def comparison(
         overrides += options["set"]
         origins.append(FROM_OPTION)
     settings["set"] = ", ".join(origins) or FROM_DEFAULT
+    test_sets: tuple[tuple[str, ...], ...] = ()
     if study is not None:
         tests, settings["tests"] = tuple(study.tests()), FROM_STUDY
+        if any(study.test_sets()):
+            test_sets = tuple(study.test_sets())
     else:
         tests, settings["tests"] = tuple(Path(path) for path in files), FROM_OPTION
 
@@ -437,4 +542,5 @@ def comparison(
         protocol=protocol,
         settings=settings,
         study=study,
+        test_sets=test_sets,
     )

@@ -17,6 +17,7 @@ from pdrbf_pin import benchmark as bench
 from pdrbf_pin._io import file_sha256
 from pdrbf_pin.benchmark import CHECKPOINTS, Protocol, check_benchmark, run_benchmark
 from pdrbf_pin.cli import benchmark_command, main
+from pdrbf_pin.errors import ConfigError
 from pdrbf_pin.experiments import Experiment
 from pdrbf_pin.schema_docs import STUDY_EXAMPLES, study_schema
 from pdrbf_pin.study import PROTOCOL, StudyFile, comparison, read_study
@@ -36,6 +37,18 @@ def study(tmp_path: Path, body: str = "", *, top: str = "") -> Path:
     path = tmp_path / "study.toml"
     tests = json.dumps([os.path.relpath(STEP, tmp_path)])
     path.write_text(f"{top}[benchmark]\ntests = {tests}\n{body}", encoding="utf-8")
+    return path
+
+
+def table_tests(tmp_path: Path, *sets: list[str], body: str = "") -> Path:
+    """A study file in ``tmp_path`` whose tests are the paper's step, a string first, then
+    one table-form test per item of ``sets`` (its own ``set``)."""
+    step = os.path.relpath(STEP, tmp_path)
+    tests = [json.dumps(step)] + [
+        f"{{ file = {json.dumps(step)}, set = {json.dumps(own)} }}" for own in sets
+    ]
+    path = tmp_path / "study.toml"
+    path.write_text(f"[benchmark]\ntests = [{', '.join(tests)}]\n{body}", encoding="utf-8")
     return path
 
 
@@ -122,6 +135,10 @@ def test_a_bad_study_is_one_line_naming_the_file_and_key(
         ('name = "x"\n[benchmark]\ntests = ["a.toml"]\n', "study.toml: name: unknown key; valid keys here: benchmark"),
         ("[benchmark]\nplants = 6\n", "study.toml: benchmark.tests: required key is missing"),
         ("[benchmark]\ntests = []\n", "study.toml: benchmark.tests: list at least one experiment file"),
+        ('[benchmark]\ntests = [{ fle = "a.toml" }]\n', "study.toml: benchmark.tests[0].fle: unknown key 'fle' (did you mean 'file'?); valid keys here: file, set"),
+        ('[benchmark]\ntests = ["a.toml", { set = ["name=b"] }]\n', "study.toml: benchmark.tests[1].file: required key is missing"),
+        ('[benchmark]\ntests = [{ file = "a.toml", set = "name=b" }]\n', "study.toml: benchmark.tests[0].set: expected a list of strings, got 'name=b'"),
+        ("[benchmark]\ntests = [3]\n", "study.toml: benchmark.tests[0]: expected a string or a table, got 3"),
     ],
 )  # fmt: skip
 def test_a_study_file_is_validated_as_a_whole(tmp_path: Path, text: str, message: str) -> None:
@@ -130,6 +147,90 @@ def test_a_study_file_is_validated_as_a_whole(tmp_path: Path, text: str, message
     result = invoke(path)
     assert result.exit_code == 2
     assert message in result.output
+
+
+def test_a_tests_own_set_comes_between_the_studys_and_the_command_lines(tmp_path: Path) -> None:
+    own = ["name=step_b", "duration=0.4", 'title="test"']
+    path = table_tests(
+        tmp_path, own, body='set = ["duration=0.3", \'title="study"\', \'description="study"\']\n'
+    )
+    plan = comparison([path], {"set": ['title="command line"']}, {"set"})
+    # What every test gets keeps its meaning: the study's set, then --set.
+    assert plan.overrides == ("duration=0.3", 'title="study"', 'description="study"',
+                              'title="command line"')  # fmt: skip
+    assert plan.test_sets == ((), tuple(own))
+    assert plan.test_overrides(1) == (*plan.overrides[:3], *own, plan.overrides[3])
+    first, second = (setup.experiment.config for setup in plan.setups())
+    assert (first.name, first.duration, first.title, first.description) == (
+        "step",
+        0.3,
+        "command line",
+        "study",
+    )
+    assert (second.name, second.duration, second.title, second.description) == (
+        "step_b",
+        0.4,  # the test's set over the study's
+        "command line",  # --set over the test's set
+        "study",
+    )
+    assert [test["set"] for test in plan.origin["tests"]] == [[], own]
+    assert plan.origin["tests"][1]["file"] == str(STEP.resolve())
+
+
+def test_two_tests_of_one_name_are_refused(tmp_path: Path) -> None:
+    plan = comparison([table_tests(tmp_path, ["duration=0.3"])], {}, ())
+    with pytest.raises(
+        ConfigError,
+        match=r"study\.toml: benchmark\.tests: tests 0 and 1 are both named 'step'; give each "
+        r"a name= in its set",
+    ):
+        plan.setups()
+
+
+@pytest.mark.parametrize(
+    ("study_set", "own", "extra", "message"),
+    [
+        ([], ["name=b", "controllers.pdg.kpp=1"], [], "study.toml: benchmark.tests.1.set: controllers.pdg.kpp: unknown key 'kpp' (did you mean 'kp'?); valid keys here: type, label, kp, kd (in step.toml)"),
+        ([], ["name=b", "duration"], [], "study.toml: benchmark.tests.1.set: expected KEY=VALUE, got 'duration' (in step.toml)"),
+        (["duration=0.3"], ["name=b", "duration=long"], [], "study.toml: benchmark.tests.1.set: duration: expected a number, got 'long' (in step.toml)"),
+        (["duration=long"], ["name=b", "duration=0.3"], [], "study.toml: benchmark.set: duration: expected a number, got 'long' (in step.toml)"),
+        ([], ["name=b", "duration=long"], ["duration=0.3"], None),  # --set replaces it
+    ],
+)  # fmt: skip
+def test_a_bad_assignment_of_a_tests_set_is_blamed_on_it(
+    tmp_path: Path, study_set: list[str], own: list[str], extra: list[str], message: str | None
+) -> None:
+    body = f"set = {json.dumps(study_set)}\n" if study_set else ""
+    plan = comparison([table_tests(tmp_path, own, body=body)], {"set": extra}, {"set"})
+    if message is None:
+        assert [setup.name for setup in plan.setups()] == ["step", "b"]
+        return
+    with pytest.raises(ConfigError) as caught:
+        plan.setups()
+    assert str(caught.value).endswith(message), str(caught.value)
+    assert str(caught.value).startswith(str(tmp_path))
+
+
+def test_cli_one_file_under_two_conditions(tmp_path: Path) -> None:
+    path = tmp_path / "study.toml"
+    step = json.dumps(os.path.relpath(STEP, tmp_path))
+    faster = ["name=step_fast", "controllers.pdg.kp=[80.0, 30.0]"]
+    path.write_text(
+        f'[benchmark]\ntests = [\n    {{ file = {step}, set = ["name=step_slow"] }},\n'
+        f"    {{ file = {step}, set = {json.dumps(faster)} }},\n]\n",
+        encoding="utf-8",
+    )
+    out = tmp_path / "bench"
+    result = invoke(path, "--no-tune", "--plants", "6", "--set", SHORT, "--out", out)
+    assert result.exit_code == 0, result.output
+    table = (out / "table.md").read_text()
+    for name in ("step_slow", "step_fast"):  # one row per condition
+        assert name in table, table
+    record = json.loads((out / "benchmark.json").read_text())
+    assert record["tests"] == ["step_slow", "step_fast"]
+    assert [test["set"] for test in record["origin"]["tests"]] == [["name=step_slow"], faster]
+    readme = (out / "README.md").read_text()
+    assert f"- Test step_fast (`{STEP.resolve()}`), its own set: `name=step_fast`, " in readme
 
 
 def test_a_study_file_comes_alone(tmp_path: Path) -> None:

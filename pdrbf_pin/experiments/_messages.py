@@ -174,7 +174,9 @@ class _Place:
                 ),
                 None,
             )
-            if chosen is not None:  # a discriminated union's branch, named by its tag
+            if chosen is None:  # a plain union's table (``str | StudyTest``): by its name
+                chosen = next((model for model in models if model.__name__ == part), None)
+            if chosen is not None:  # a union's branch, named by its tag or its model
                 self.annotation = chosen
                 index += 1
                 continue
@@ -221,11 +223,16 @@ def _table_branch(annotation: Any, part: int | str) -> Any:
 
 def _other_branch(error: Mapping[str, Any]) -> bool:
     """Whether ``error`` only says that the value is not of the union's other branch (a list
-    given where a table is also accepted, or the reverse)."""
+    given where a table is also accepted, or the reverse; a table where a string is)."""
     last = error["loc"][-1] if error["loc"] else None
     return isinstance(last, str) and (
         (error["type"] == "list_type" and last.startswith("list[tagged-union["))
         or (error["type"] == "model_attributes_type" and last.startswith("tagged-union["))
+        or (
+            error["type"] == "string_type"
+            and last == "str"
+            and isinstance(error.get("input"), Mapping)
+        )
     )
 
 
