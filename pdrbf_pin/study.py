@@ -341,7 +341,7 @@ class Comparison:
     def _set_blamed(self, exc: ConfigError, number: int) -> ConfigError:
         """``exc``, raised loading test ``number``, as an error of the study file when one
         of its assignments is at fault: of the test's own ``set``
-        (``benchmark.tests.N.set``) or of the study's ``set`` (``benchmark.set``), whichever
+        (``benchmark.tests[N].set``) or of the study's ``set`` (``benchmark.set``), whichever
         set the key last and was not replaced by a ``--set``; else as it is."""
         if self.study is None:
             return exc
@@ -362,7 +362,7 @@ class Comparison:
         if in_study:
             blamed = f"{STUDY_TABLE}.set"
         elif in_test:
-            blamed = f"{STUDY_TABLE}.tests.{number}.set"
+            blamed = f"{STUDY_TABLE}.tests[{number}].set"
         else:
             return exc
         where = "" if exc.field == "overrides" else f"{exc.field}: "

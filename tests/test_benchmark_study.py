@@ -190,9 +190,9 @@ def test_two_tests_of_one_name_are_refused(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("study_set", "own", "extra", "message"),
     [
-        ([], ["name=b", "controllers.pdg.kpp=1"], [], "study.toml: benchmark.tests.1.set: controllers.pdg.kpp: unknown key 'kpp' (did you mean 'kp'?); valid keys here: type, label, kp, kd (in step.toml)"),
-        ([], ["name=b", "duration"], [], "study.toml: benchmark.tests.1.set: expected KEY=VALUE, got 'duration' (in step.toml)"),
-        (["duration=0.3"], ["name=b", "duration=long"], [], "study.toml: benchmark.tests.1.set: duration: expected a number, got 'long' (in step.toml)"),
+        ([], ["name=b", "controllers.pdg.kpp=1"], [], "study.toml: benchmark.tests[1].set: controllers.pdg.kpp: unknown key 'kpp' (did you mean 'kp'?); valid keys here: type, label, kp, kd (in step.toml)"),
+        ([], ["name=b", "duration"], [], "study.toml: benchmark.tests[1].set: expected KEY=VALUE, got 'duration' (in step.toml)"),
+        (["duration=0.3"], ["name=b", "duration=long"], [], "study.toml: benchmark.tests[1].set: duration: expected a number, got 'long' (in step.toml)"),
         (["duration=long"], ["name=b", "duration=0.3"], [], "study.toml: benchmark.set: duration: expected a number, got 'long' (in step.toml)"),
         ([], ["name=b", "duration=long"], ["duration=0.3"], None),  # --set replaces it
     ],
