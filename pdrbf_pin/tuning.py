@@ -43,7 +43,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -584,8 +584,12 @@ def tune(
         drawn = [draws.draw(original, s) for s in seeds]
         plants = tuple(values for values, _ in drawn)
         varied = tuple(events for _, events in drawn)
-    portable_setup(setup, "tuning")  # refuses a Python reference, which cannot travel
-    only = PortableExperiment.of(setup.experiment.with_controllers([controller]))
+    # Refuses a Python reference, which cannot travel; its dynamics are every worker's.
+    portable = portable_setup(setup, "tuning")
+    only = replace(
+        PortableExperiment.of(setup.experiment.with_controllers([controller])),
+        dynamics=portable.dynamics,
+    )
     space = search_space(setup, controller, params, boxes=boxes, spread=spread, box=box)
     base, dims = space.base, space.dims
     score = functools.partial(

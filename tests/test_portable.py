@@ -151,6 +151,30 @@ def test_a_task_carries_its_files_and_no_client_path(study, tmp_path):
     assert float(worker.stdout) == expected.itae
 
 
+def test_a_worker_on_the_other_dynamics_path_refuses_to_run(study):
+    """A task carries its client's dynamics (generated kernels or numeric Pinocchio); a
+    worker on the other path (no compiler there, another PDRBF_KERNELS) stops with one line
+    instead of mixing into the client's table runs that agree to round-off only."""
+    from dataclasses import replace
+
+    from pdrbf_pin.errors import SimulationError
+    from pdrbf_pin.experiments.portable import portable_setup
+    from pdrbf_pin.plant import dynamics_path
+
+    setup = Experiment.load(study / "mine.toml").build()
+    portable = portable_setup(setup, "a Monte Carlo sweep")
+    here = dynamics_path(setup.plant.model)
+    assert portable.dynamics == here
+    assert portable.setup().plant.n == 2  # the same path: it runs
+    other = "numeric" if here == "generated" else "generated"
+    with pytest.raises(
+        SimulationError,
+        match=rf"mine\.toml: this worker's dynamics are {here}, the runs' are {other}; .*"
+        "PDRBF_KERNELS",
+    ):
+        replace(portable, dynamics=other).setup()
+
+
 def test_a_corrupt_cache_entry_is_rewritten(study, tmp_path, monkeypatch):
     monkeypatch.setenv("TMPDIR", str(tmp_path))
     import tempfile

@@ -33,14 +33,14 @@ import os
 import stat
 import tempfile
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .._io import OutputError, atomic_write_bytes, writing
 from ..controllers.custom import split_spec
 from ..digests import module_file, sha256_bytes, sha256_file
-from ..errors import ConfigError, MissingFileError
+from ..errors import ConfigError, MissingFileError, SimulationError
 
 if TYPE_CHECKING:
     from .config import Experiment, Setup
@@ -66,6 +66,10 @@ def portable_setup(setup: Setup, command: str) -> PortableExperiment:
     """The portable form of ``setup``'s experiment, for ``command`` (e.g. "a Monte Carlo
     sweep"), whose workers rebuild the experiment from it.
 
+    It carries this process's dynamics path (:func:`~pdrbf_pin.plant.dynamics_path`): a
+    worker on the other one (no compiler there, or another ``PDRBF_KERNELS``) refuses to
+    run, rather than mix into one table runs that agree with these to round-off only.
+
     Raises:
         ConfigError: ``setup`` tracks a Python reference (:meth:`Setup.with_reference`): its
             function does not travel, and a worker would silently track the file's.
@@ -78,7 +82,11 @@ def portable_setup(setup: Setup, command: str) -> PortableExperiment:
             "reference instead",
             field="reference",
         )
-    return PortableExperiment.of(setup.experiment)
+    from ..plant import dynamics_path
+
+    return replace(
+        PortableExperiment.of(setup.experiment), dynamics=dynamics_path(setup.plant.model)
+    )
 
 
 @dataclass(frozen=True)
@@ -90,11 +98,14 @@ class PortableExperiment:
             to wherever the inputs are written), with its ``sha256`` beside it.
         files: ``(NAME, content)`` of each file, in a fixed order.
         source: Where the experiment was read (named in error messages; never read).
+        dynamics: ``"generated"`` or ``"numeric"``: the dynamics every process that builds it
+            must run on (:meth:`setup` checks); ``None``: any.
     """
 
     raw: dict[str, Any]
     files: tuple[tuple[str, bytes], ...]
     source: str | None = None
+    dynamics: str | None = None
 
     @classmethod
     def of(cls, experiment: Experiment) -> PortableExperiment:
@@ -155,7 +166,7 @@ class PortableExperiment:
         raw["reference"] = {"kind": "csv", "file": f"{INPUTS}/{name}", "sha256": digest}
         files = dict(self.files)
         files[name] = data
-        return PortableExperiment(raw, tuple(sorted(files.items())), self.source)
+        return PortableExperiment(raw, tuple(sorted(files.items())), self.source, self.dynamics)
 
     @functools.cached_property
     def digest(self) -> str:
@@ -193,7 +204,27 @@ class PortableExperiment:
         return Experiment.from_dict(self.raw, source=source, base=base)
 
     def setup(self) -> Setup:
-        """The experiment built, once per process and digest (see :data:`CACHED_SETUPS`)."""
+        """The experiment built, once per process and digest (see :data:`CACHED_SETUPS`).
+
+        Raises:
+            SimulationError: this process's dynamics are not :attr:`dynamics`.
+        """
+        built = self._built()
+        if self.dynamics is not None:
+            from ..plant import dynamics_path
+
+            here = dynamics_path(built.plant.model)
+            if here != self.dynamics:
+                raise SimulationError(
+                    f"{self.source or 'the experiment'}: this worker's dynamics are {here}, "
+                    f"the runs' are {self.dynamics}; the two agree to round-off, not bit for "
+                    "bit, so one table does not mix them: give every worker the same "
+                    "PDRBF_KERNELS and a C++ compiler, or run with PDRBF_KERNELS=numeric",
+                    field="PDRBF_KERNELS",
+                )
+        return built
+
+    def _built(self) -> Setup:
         built = _SETUPS.get(self.digest)
         if built is None:
             built = self.experiment().build()
