@@ -379,3 +379,45 @@ def test_cli_interrupted_then_resumed(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setattr(bench, "_evaluate_batch", real)
     assert invoke(*args, "--out", out, "--resume").exit_code == 0
     same_results(out, tmp_path / "whole")
+
+
+def test_the_notes_tables_are_the_results_own_numbers(tmp_path: Path) -> None:
+    """experiments/benchmarks/notes_table.py prints docs/paper-notes.md's rows from a
+    results folder: every figure read from benchmark.json (3 significant figures), the
+    second reference's ratio from a --resume --reference copy; a missing folder is one line,
+    exit status 2."""
+    import subprocess
+    import sys
+
+    out, against = tmp_path / "bench", tmp_path / "against"
+    args = [STEP, "--no-tune", "--plants", "6", "--set", SHORT, "--controllers", "pdg,pdg_rbfnn"]
+    assert invoke(*args, "--out", out).exit_code == 0
+    assert invoke(*args, "--out", against, "--reference", "pdg_rbfnn").exit_code == 0
+    script = REPO / "experiments" / "benchmarks" / "notes_table.py"
+    shown = subprocess.run(
+        [sys.executable, script, out, "--against", against, "--test", "step=the step",
+         "--label", "pdg_rbfnn=the RBFNN"],
+        capture_output=True, text=True, check=True,
+    ).stdout.splitlines()  # fmt: skip
+    results = json.loads((out / "benchmark.json").read_text())
+    assert shown[0] == (
+        "| test | controller | median ITAE [95 % CI] | p95 | diverged | ratio to PD+G [95 % CI] "
+        "| ratio to the RBFNN [95 % CI] | tuning seeds' spread |"
+    )
+    cell = results["table"]["step/pdg_rbfnn"]
+    median, ratio = cell["median"], cell["ratio"]
+    other = json.loads((against / "benchmark.json").read_text())["table"]["step/pdg"]["ratio"]
+    assert shown[3] == (
+        f"| the step | the RBFNN | {median['estimate']:.3g} [{median['low']:.3g}, "
+        f"{median['high']:.3g}] | {cell['p95']:.3g} | 0 of 6 | {ratio['estimate']:.3g} "
+        f"[{ratio['low']:.3g}, {ratio['high']:.3g}] | – | – |"
+    )
+    assert shown[2].split(" | ")[6] == (
+        f"{other['estimate']:.3g} [{other['low']:.3g}, {other['high']:.3g}]"
+    )
+    missing = subprocess.run(
+        [sys.executable, script, tmp_path / "none"], capture_output=True, text=True, check=False
+    )
+    assert missing.returncode == 2
+    assert missing.stderr.count("\n") == 1
+    assert "none/benchmark.json: cannot read a benchmark's results" in missing.stderr
