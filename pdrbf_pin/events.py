@@ -234,6 +234,8 @@ def plant_at(arm: ArmModel, events: Sequence[Event], time: float) -> ArmModel:
 def plant_phases(arm: ArmModel, events: Sequence[Event]) -> list[ArmModel]:
     """The plant of each phase: ``arm`` (phase 0), then :func:`plant_at` each of
     :func:`instants` (one arm, ``[arm]``, without events)."""
+    if not events:
+        return [arm]
     return [arm, *(plant_at(arm, events, moment) for moment in instants(events))]
 
 

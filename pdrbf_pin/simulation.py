@@ -352,17 +352,19 @@ def _per_run(events: Sequence[Event] | Sequence[Sequence[Event]], batch: int) ->
                 "items",
                 field="events",
             )
-    for schedule in schedules:
+    first = event_instants(schedules[0])
+    distinct = {id(schedule): schedule for schedule in schedules}  # every run's one list: once
+    for schedule in distinct.values():
         for event in schedule:
             if not isinstance(event, PayloadEvent | SetEvent):
                 raise SimulationError(
                     f"expected a PayloadEvent or SetEvent, got {type(event).__name__}",
                     field="events",
                 )
-        if event_instants(schedule) != event_instants(schedules[0]):
+        if event_instants(schedule) != first:
             raise SimulationError(
                 f"every run's events must be at the same instants: "
-                f"{event_instants(schedules[0])} s and {event_instants(schedule)} s",
+                f"{first} s and {event_instants(schedule)} s",
                 field="events",
             )
     return schedules
