@@ -239,6 +239,13 @@ def cluster(workers: int, home: Path) -> Iterator[str]:
         "NUMBA_CACHE_DIR": str(home / "numba"),
         "PDRBF_KERNEL_CACHE": str(kernels),
         "OMP_NUM_THREADS": "1",
+        # The client's dynamics path: a worker on the other one refuses its tasks (CI runs
+        # the suite once more with PDRBF_KERNELS=numeric).
+        **{
+            name: os.environ[name]
+            for name in ("PDRBF_KERNELS", "PDRBF_NATIVE")
+            if name in os.environ
+        },
     }
     scheduler = [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
                  "--port", str(port), "--no-dashboard"]  # fmt: skip
