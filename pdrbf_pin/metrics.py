@@ -648,7 +648,7 @@ class MetricsStream:
         durations = self.t[np.asarray(last)] - self.t[0]
         joint_rmse = np.sqrt(totals[:, :, 1] / durations[:, None])
         # Flat lists, read by offset: a nested tolist() makes B·(n + 1) lists, which the
-        # garbage collector then visits (at B = 1024 it was half the cost of this method).
+        # garbage collector then visits (at B = 1024, a large part of this method's cost).
         aggregates = _aggregate_rows(totals, norms, durations, self.aggregation).ravel().tolist()
         penalties = (self._penalty_totals + self._penalty_compensations).ravel().tolist()
         joint_values = np.concatenate([totals, joint_rmse[:, :, None]], axis=-1).ravel().tolist()

@@ -39,6 +39,7 @@ import math
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 import pinocchio as pin
@@ -504,13 +505,7 @@ class PlantBatch:
                 kernel = generated.aba_entry
                 # The damping is in τ_eff, as for the numeric ABA: the kernel's own is zero.
                 zero = np.zeros(n)
-                vectors: dict[int, np.ndarray] = {}  # rows often share one model
-                for model in models:
-                    if id(model) not in vectors:
-                        vectors[id(model)] = parameters_of(model, zero)
-                kernel_parameters = np.array(
-                    [vectors[id(model)] for model in models], dtype=np.float64
-                )
+                kernel_parameters = per_object(models, lambda model: parameters_of(model, zero))
             try:
                 self._compiled: _native.PlantBatch | None = _native.PlantBatch(
                     models,
@@ -737,6 +732,21 @@ class PlantBatch:
             f"PlantBatch(batch={self.batch}, n={self.n}, threads={self.threads}, {path}, "
             f"{self.kernels} ABA)"
         )
+
+
+#: A batch's row item (a pinocchio.Model, an ArmModel).
+T = TypeVar("T")
+
+
+def per_object(items: Sequence[T], value: Callable[[T], np.ndarray]) -> np.ndarray:
+    """``value(item)`` of every item, stacked ``(B, ...)`` float64: computed once per distinct
+    object (the rows of a batch often share one model or one arm, and each value converts
+    Pinocchio's vectors)."""
+    rows: dict[int, np.ndarray] = {}
+    for item in items:
+        if id(item) not in rows:
+            rows[id(item)] = np.asarray(value(item), dtype=np.float64)
+    return np.array([rows[id(item)] for item in items], dtype=np.float64)
 
 
 def plant_kernels(

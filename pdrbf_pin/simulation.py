@@ -78,7 +78,7 @@ from .events import Event, PayloadEvent, SetEvent, phase_table, plant_phases
 from .events import instants as event_instants
 from .metrics import MetricsStream
 from .model import ArmModel
-from .plant import PlantBatch
+from .plant import PlantBatch, per_object
 from .references import Reference
 from .sensing import Sensing, Sensors
 
@@ -232,19 +232,19 @@ def simulate(
     else:
         torque_disturbance = np.zeros((plant_times.shape[0], n))
 
-    limits = per_plant(plants, actuators.limits)  # (B, n) [N·m]
-    speed_limits = per_plant(plants, lambda arm: arm.speed_limits)  # (B, n) [rad/s]
-    ranges = per_plant(plants, lambda arm: arm.position_range)  # (B, 2, n) [rad]
+    limits = per_object(plants, actuators.limits)  # (B, n) [N·m]
+    speed_limits = per_object(plants, lambda arm: arm.speed_limits)  # (B, n) [rad/s]
+    ranges = per_object(plants, lambda arm: arm.position_range)  # (B, 2, n) [rad]
     saturation = actuators.saturation and bool(np.isfinite(limits).any())
     # The springs' anchors are taken on the plants at the start: one set for every phase.
     spring_data = spring_rows(springs, plants, start_q, plant_times)
     batches = tuple(
         PlantBatch(
             [arm.model for arm in arms],
-            per_plant(arms, lambda arm: arm.damping),
+            per_object(arms, lambda arm: arm.damping),
             threads=threads,
             native=native,
-            friction=per_plant(arms, lambda arm: np.array(arm.model.friction))
+            friction=per_object(arms, lambda arm: np.array(arm.model.friction))
             if actuators.friction
             else None,
             effort_limit=limits if saturation else None,
@@ -323,17 +323,6 @@ def simulate(
         speed_limit=speed_limits,
         position_range=ranges,
     )
-
-
-def per_plant(plants: Sequence[ArmModel], value: Callable[[ArmModel], np.ndarray]) -> np.ndarray:
-    """``value(arm)`` of every plant, stacked ``(B, ...)``: computed once per distinct
-    :class:`ArmModel` object (a batch of one arm reads its URDF's limits once, not B times:
-    each read converts Pinocchio's vectors)."""
-    rows: dict[int, np.ndarray] = {}
-    for arm in plants:
-        if id(arm) not in rows:
-            rows[id(arm)] = np.asarray(value(arm), dtype=float)
-    return np.array([rows[id(arm)] for arm in plants])
 
 
 def _per_run(events: Sequence[Event] | Sequence[Sequence[Event]], batch: int) -> list[list[Event]]:
