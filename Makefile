@@ -35,10 +35,11 @@ unit: $(STAMP)
 
 test: lint typecheck unit
 
-# Speed: the compiled loop against its floor (JSON lines of ratios), then the engine against
-# a naive numpy loop.
+# Speed: the compiled loop against its floor (JSON lines of ratios) and the law's share of it,
+# then the engine against a naive numpy loop.
 bench: $(STAMP)
 	$(BIN)/python benchmarks/loop.py
+	$(BIN)/python benchmarks/loop_parts.py
 	$(BIN)/python benchmarks/single_run.py
 	$(BIN)/python benchmarks/batch.py
 	$(BIN)/python benchmarks/kernels.py

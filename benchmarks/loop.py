@@ -19,13 +19,15 @@ and the loop on the same path; one JSON line per path and arm, ``"dynamics"`` na
 path: ``single_over_floor``, ``batch64_1thread_over_floor``,
 ``batch1024_1thread_over_floor`` (loop / floor at the same B), the same three over
 ``native_step.py``'s figure (``..._over_native_step``), ``batch1024_2thread_speedup``
-(1-thread time / 2-thread time), and ``batch64_setup_ms``, the fixed cost of one ``simulate``
+(1-thread time / 2-thread time), ``floor1024_2thread_speedup``, the same for the plant step
+alone (what two threads of this machine give to work that shares nothing: the ceiling of
+the loop's), and ``batch64_setup_ms``, the fixed cost of one ``simulate``
 call of 64 runs (a horizon of one sample: building the plants' and the nominal model's rows,
 the metrics); UR5's keys prefixed ``ur5_``. Each ratio's two sides are measured alternately,
 ``--repeat`` times each, and the best of each side is kept, so that a slow spell of a shared
 machine weighs on both sides alike.
 
-    python benchmarks/loop.py [--repeat 3] [--seconds 20] [--batch-seconds 0.5]
+    python benchmarks/loop.py [--repeat 5] [--seconds 20] [--batch-seconds 0.5]
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -60,9 +62,9 @@ def paired(
     return min(firsts), min(seconds)
 
 
-def floor_us(arm: ArmModel, batch: int, steps: int, repeat: int) -> float:
+def floor_us(arm: ArmModel, batch: int, steps: int, repeat: int, threads: int = 1) -> float:
     """µs per run-step of the plant step alone: ``steps`` RK4 sub-steps in one call."""
-    plants = PlantBatch([arm.model] * batch, np.tile(arm.damping, (batch, 1)))
+    plants = PlantBatch([arm.model] * batch, np.tile(arm.damping, (batch, 1)), threads=threads)
     rng = np.random.default_rng(0)
     q0, tau = rng.uniform(-0.5, 0.5, (batch, arm.n)), rng.uniform(-1.0, 1.0, (batch, arm.n))
     alive, speed = np.ones(batch, dtype=bool), np.empty(batch)
@@ -137,6 +139,11 @@ def measure(
         lambda: loop_us(arm, gains, 1024, args.batch_seconds, 2, 1),
         args.repeat,
     )
+    floor1024_1, floor1024_2 = paired(
+        lambda: floor_us(arm, 1024, batch_steps, 1),
+        lambda: floor_us(arm, 1024, batch_steps, 1, threads=2),
+        args.repeat,
+    )
     setup = loop_us(arm, gains, 64, PERIOD, 1, args.repeat) * 64 * 1e-3  # µs/run-step → ms
     figures = {
         "floor_us_per_run_step": floor[1],
@@ -152,35 +159,50 @@ def measure(
         "batch64_1thread_over_native_step": b64 / per_call[64],
         "batch1024_1thread_over_native_step": b1024 / per_call[1024],
         "batch1024_2thread_speedup": b1024_1 / b1024_2,
+        "floor1024_2thread_speedup": floor1024_1 / floor1024_2,
         "batch64_setup_ms": setup,
     }
     return {key: round(value, 4) for key, value in figures.items()}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--seconds", type=float, default=20.0, help="single run [s]")
-    parser.add_argument("--batch-seconds", type=float, default=0.5, help="batched runs [s]")
+def add_kernels_option(parser: argparse.ArgumentParser) -> None:
+    """``--kernels``: the dynamics paths measured (see :func:`arms_on_each_path`)."""
     parser.add_argument(
         "--kernels",
         default="numeric,generated",
         help="the dynamics paths measured, each with its own floor (PDRBF_KERNELS values)",
     )
-    args = parser.parse_args()
-    print(f"plant step: {native_status()}")
+
+
+def arms_on_each_path(
+    kernels: str,
+) -> Iterator[tuple[str, str, ArmModel, tuple[np.ndarray, np.ndarray]]]:
+    """(path, key prefix, arm, (K_p, K_d)) for the paper arm and UR5 on each dynamics path of
+    ``kernels`` (comma-separated ``PDRBF_KERNELS`` values), the variable set meanwhile."""
     paper = ArmModel.from_urdf(URDF)
     ur5 = ArmModel.from_robot("ur5")
     ur5_gains = default_joint_gains(ur5, np.zeros(ur5.n))
-    for path in args.kernels.split(","):
+    for path in kernels.split(","):
         os.environ["PDRBF_KERNELS"] = path
-        for prefix, arm, gains in (
-            ("", paper, (np.array(PAPER_KP), np.array(PAPER_KD))),
-            ("ur5_", ur5, ur5_gains),
-        ):
-            figures = measure(arm, gains, args)
-            line = {f"{prefix}{key}": value for key, value in figures.items()}
-            print(json.dumps({"dynamics": path, **line}))
+        yield path, "", paper, (np.array(PAPER_KP), np.array(PAPER_KD))
+        yield path, "ur5_", ur5, ur5_gains
+
+
+def json_line(path: str, prefix: str, figures: dict[str, float]) -> str:
+    """One output line: the dynamics path, then the figures' keys with the arm's prefix."""
+    return json.dumps({"dynamics": path, **{f"{prefix}{k}": v for k, v in figures.items()}})
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--seconds", type=float, default=20.0, help="single run [s]")
+    parser.add_argument("--batch-seconds", type=float, default=0.5, help="batched runs [s]")
+    add_kernels_option(parser)
+    args = parser.parse_args()
+    print(f"plant step: {native_status()}")
+    for path, prefix, arm, gains in arms_on_each_path(args.kernels):
+        print(json_line(path, prefix, measure(arm, gains, args)))
 
 
 if __name__ == "__main__":

@@ -786,7 +786,7 @@ def plant_kernels(
                     "cannot serve them",
                     field="kernels",
                 )
-    found = load_kernels(first)
+    found = load_kernels(first, text=text)
     if found.path != "generated":
         if required:
             raise SimulationError(

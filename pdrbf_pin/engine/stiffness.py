@@ -5,6 +5,7 @@ disturbances (:class:`~pdrbf_pin.engine.disturbances.SpringDisturbance`) when it
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -50,6 +51,15 @@ class DampingPole:
     springs: tuple[str, ...] = ()
 
 
+#: The joints' poles found so far, per arm (an ``ArmModel``'s model is not mutated) and per
+#: (damping and friction coefficients, q0): ``simulate`` resolves ``plant_step = "auto"`` on
+#: every call, and the 17 mass matrices, inverses and eigenvalues cost more than the rest of
+#: the setup of a 64-run batch. Entries go with their arm.
+_JOINT_POLES: weakref.WeakKeyDictionary[ArmModel, dict[tuple[object, ...], DampingPole]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
 def damping_pole(
     plant: ArmModel,
     actuators: Actuators | None = None,
@@ -64,9 +74,22 @@ def damping_pole(
     rng = np.random.default_rng(0)
     if springs:
         return _spring_pole(plant, coefficients, q0, springs, rng)
+    start = None if q0 is None else np.asarray(q0, float)
+    key = (coefficients.tobytes(), None if start is None else start.tobytes())
+    known = _JOINT_POLES.setdefault(plant, {})
+    if key not in known:
+        known[key] = _joint_pole(plant, coefficients, start, rng)
+    return known[key]
+
+
+def _joint_pole(
+    plant: ArmModel, coefficients: np.ndarray, q0: np.ndarray | None, rng: np.random.Generator
+) -> DampingPole:
+    """:class:`DampingPole` of the joints alone (damping and friction ``coefficients``
+    [N·m·s/rad]) over q0 and the sampled configurations."""
     if not np.any(coefficients):
         return DampingPole(0.0, plant.joint_names[0])
-    configurations = [np.zeros(plant.n) if q0 is None else np.asarray(q0, float)]
+    configurations = [np.zeros(plant.n) if q0 is None else q0]
     configurations += [plant.sample_configuration(rng) for _ in range(POLE_CONFIGURATIONS)]
     rate, joint = 0.0, 0
     for q in configurations:

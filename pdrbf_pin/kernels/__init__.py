@@ -37,9 +37,9 @@ from .build import (
     BuildFailure,
     Progress,
     build_kernel,
-    canonical_tree,
     kernel_path,
     tree_digest,
+    tree_text,
     versions,
 )
 
@@ -66,11 +66,6 @@ def parameters(model: pin.Model, damping: FloatArray) -> FloatArray:
         for j in range(1, model.njoints)
     ]
     return np.concatenate([*rows, np.asarray(damping, dtype=float).reshape(-1)])
-
-
-def tree_text(model: pin.Model) -> str:
-    """What one kernel bakes in, as text: two models with the same text share a kernel."""
-    return str(canonical_tree(model).saveToString())
 
 
 def mode() -> str:
@@ -246,17 +241,20 @@ def _open(path: os.PathLike[str] | str, digest: str) -> ctypes.CDLL | None:
     return library
 
 
-def load(model: pin.Model, *, progress: Progress | None = None) -> Kernels:
+def load(
+    model: pin.Model, *, progress: Progress | None = None, text: str | None = None
+) -> Kernels:
     """The kernels of ``model``'s tree: from this process's table, from the cache, or built
     now (``progress`` receives a line before each slow step); the numeric path when that is
-    asked for or cannot be had (see the module's docstring)."""
+    asked for or cannot be had (see the module's docstring). ``text``: the tree's
+    :func:`tree_text`, when the caller has made it already."""
     wanted = mode()
     tree = model.copy()
     n, count = int(model.nv), (model.njoints - 1) * PER_BODY + int(model.nv)
     if wanted == "numeric":
         return Kernels("numeric", "PDRBF_KERNELS=numeric", n, count, "", tree)
     found = versions()
-    digest = tree_digest(model, found)
+    digest = tree_digest(model, found, text=text)
     with _lock:
         if digest in _loaded:
             return _loaded[digest]

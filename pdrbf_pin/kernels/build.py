@@ -179,15 +179,29 @@ def _digest(*parts: str | bytes) -> str:
 
 def tracer_key(found: dict[str, str]) -> str:
     """Digest of the tracer's source and the releases it is built from."""
-    return _digest(TRACER_SOURCE.read_bytes(), *(f"{k}={v}" for k, v in sorted(found.items())))
+    return _tracer_key(tuple(sorted(found.items())))
 
 
-def tree_digest(model: pin.Model, found: dict[str, str] | None = None) -> str:
+@functools.cache
+def _tracer_key(found: tuple[tuple[str, str], ...]) -> str:
+    # Once per process and set of releases: every plant batch asks, and the source is the
+    # installed package's.
+    return _digest(TRACER_SOURCE.read_bytes(), *(f"{k}={v}" for k, v in found))
+
+
+def tree_digest(
+    model: pin.Model, found: dict[str, str] | None = None, *, text: str | None = None
+) -> str:
     """Digest of ``model``'s canonical tree, the tracer and :data:`WRAPPER`: the name of its
-    kernel in the cache."""
+    kernel in the cache. ``text``: the tree's text (:func:`tree_text`) when already made."""
     found = versions() if found is None else found
-    text = canonical_tree(model).saveToString()
+    text = tree_text(model) if text is None else text
     return _digest(text, tracer_key(found), WRAPPER, " ".join(KERNEL_FLAGS))
+
+
+def tree_text(model: pin.Model) -> str:
+    """What one kernel bakes in, as text: two models with the same text share a kernel."""
+    return str(canonical_tree(model).saveToString())
 
 
 # ----------------------------------------------------------------------------- toolchain
