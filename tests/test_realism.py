@@ -176,7 +176,7 @@ def test_auto_step_makes_a_stiff_arm_stable():
         resolve_plant_step(xarm, SimulationSettings(0.2), 1e-3)
 
 
-def test_the_pole_of_an_arm_is_found_once_and_goes_with_it(paper_arm):
+def test_the_pole_of_an_arm_is_found_once_and_goes_with_it(paper_arm, monkeypatch):
     import gc
     import weakref
 
@@ -190,16 +190,13 @@ def test_the_pole_of_an_arm_is_found_once_and_goes_with_it(paper_arm):
         calls.append(args)
         return original(*args)  # type: ignore[arg-type]
 
-    stiffness._joint_pole = counted  # type: ignore[assignment]
-    try:
-        assert damping_pole(paper_arm) is pole  # the same arm, coefficients and q0
-        assert damping_pole(paper_arm, q0=np.array([0.5, -0.2])).joint  # another q0: anew
-        mass = 1.5 * paper_arm.parameters()["link1.mass"]
-        perturbed = paper_arm.perturbed({"link1.mass": mass})
-        assert damping_pole(perturbed).rate != pole.rate  # another arm, another pole
-        assert len(calls) == 2
-    finally:
-        stiffness._joint_pole = original  # type: ignore[assignment]
+    monkeypatch.setattr(stiffness, "_joint_pole", counted)
+    assert damping_pole(paper_arm) is pole  # the same arm, coefficients and q0
+    damping_pole(paper_arm, q0=np.array([0.5, -0.2]))  # another q0: found anew
+    mass = 1.5 * paper_arm.parameters()["link1.mass"]
+    perturbed = paper_arm.perturbed({"link1.mass": mass})
+    assert damping_pole(perturbed).rate != pole.rate  # another arm, another pole
+    assert len(calls) == 2
     entry = weakref.ref(perturbed)
     del perturbed
     calls.clear()  # (they hold the arm too)

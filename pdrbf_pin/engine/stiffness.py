@@ -71,28 +71,31 @@ def damping_pole(
     coefficients = np.array(plant.damping, dtype=float)
     if actuators.friction:
         coefficients = coefficients + np.array(plant.model.friction) / actuators.friction_velocity
-    rng = np.random.default_rng(0)
-    if springs:
-        return _spring_pole(plant, coefficients, q0, springs, rng)
     start = None if q0 is None else np.asarray(q0, float)
+    if springs:
+        return _spring_pole(plant, coefficients, start, springs)
     key = (coefficients.tobytes(), None if start is None else start.tobytes())
     known = _JOINT_POLES.setdefault(plant, {})
     if key not in known:
-        known[key] = _joint_pole(plant, coefficients, start, rng)
+        known[key] = _joint_pole(plant, coefficients, start)
     return known[key]
 
 
-def _joint_pole(
-    plant: ArmModel, coefficients: np.ndarray, q0: np.ndarray | None, rng: np.random.Generator
-) -> DampingPole:
+def _configurations(plant: ArmModel, q0: np.ndarray | None) -> list[np.ndarray]:
+    """The configurations a pole is checked at: q0 (default zero), then
+    :data:`POLE_CONFIGURATIONS` sampled ones (seeded: the same for every call)."""
+    rng = np.random.default_rng(0)
+    configurations = [np.zeros(plant.n) if q0 is None else q0]
+    return configurations + [plant.sample_configuration(rng) for _ in range(POLE_CONFIGURATIONS)]
+
+
+def _joint_pole(plant: ArmModel, coefficients: np.ndarray, q0: np.ndarray | None) -> DampingPole:
     """:class:`DampingPole` of the joints alone (damping and friction ``coefficients``
-    [N·m·s/rad]) over q0 and the sampled configurations."""
+    [N·m·s/rad]) over the checked configurations."""
     if not np.any(coefficients):
         return DampingPole(0.0, plant.joint_names[0])
-    configurations = [np.zeros(plant.n) if q0 is None else q0]
-    configurations += [plant.sample_configuration(rng) for _ in range(POLE_CONFIGURATIONS)]
     rate, joint = 0.0, 0
-    for q in configurations:
+    for q in _configurations(plant, q0):
         inverse = np.linalg.inv(plant.mass_matrix(q))
         # D⁻¹B is similar to B^½ D⁻¹ B^½ (symmetric, PSD): real, non-negative eigenvalues.
         root = np.sqrt(coefficients)
@@ -107,15 +110,12 @@ def _spring_pole(
     coefficients: np.ndarray,
     q0: np.ndarray | None,
     springs: Sequence[SpringDisturbance],
-    rng: np.random.Generator,
 ) -> DampingPole:
     """:class:`DampingPole` of the joints with ``springs``: the largest |pole| of the
     linearised plant over the checked configurations (q0 and the sampled ones)."""
     n = plant.n
-    configurations = [np.zeros(n) if q0 is None else np.asarray(q0, float)]
-    configurations += [plant.sample_configuration(rng) for _ in range(POLE_CONFIGURATIONS)]
     rate, joint = 0.0, 0
-    for q in configurations:
+    for q in _configurations(plant, q0):
         stiffness, damping = np.zeros((n, n)), np.diag(coefficients)
         for spring in springs:
             spring_stiffness, spring_damping = spring.joint_matrices(plant, q)
