@@ -40,6 +40,7 @@ test: lint typecheck unit
 bench: $(STAMP)
 	$(BIN)/python benchmarks/loop.py
 	$(BIN)/python benchmarks/loop_parts.py
+	$(BIN)/python benchmarks/batch_memory.py
 	$(BIN)/python benchmarks/single_run.py
 	$(BIN)/python benchmarks/batch.py
 	$(BIN)/python benchmarks/kernels.py

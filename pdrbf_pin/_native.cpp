@@ -16,9 +16,12 @@
 // Arithmetic: element-wise, in the order written (no FMA contraction: -ffp-contract=off), the
 // same operations as the numpy fallback in plant.py, so both give the same bits.
 //
-// Threads: rows are split in contiguous chunks, one per thread; each row has its own
-// pinocchio::Data and its own arithmetic, so results do not depend on the thread count. The
-// GIL is released while rows are computed.
+// Threads: rows are split in contiguous chunks, one per thread; the thread of chunk i uses
+// the object's slot i (slot_count): one pinocchio::Data per distinct model and the scratch
+// vectors, shared by every row it evaluates, one after another. Pinocchio's algorithms
+// overwrite what they read, and each row's arithmetic is its own, so results depend neither
+// on the thread count nor on which rows shared a Data. The GIL is released while rows are
+// computed.
 
 // Pinocchio first: its fwd.hpp configures Boost.MPL before any other Boost header is seen.
 #include <pinocchio/fwd.hpp>
@@ -297,6 +300,28 @@ std::size_t checked_threads(int threads)
   return static_cast<std::size_t>(threads);
 }
 
+/// The slots of an object of `batch` rows and `threads` threads: a slot is the Data and
+/// scratch that one thread uses at a time. A call on rows [begin, end) from the thread of
+/// chunk `index` (parallel_rows, or the compiled loop's chunks of whole runs: at most
+/// min(threads, batch) of them) uses slot `index`, so that no two threads share one.
+std::size_t slot_count(std::size_t threads, std::size_t batch)
+{
+  return std::max<std::size_t>(1, std::min(threads, batch));
+}
+
+/// Slot `slot` of `slots`, or an exception for a slot out of range (the compiled loop's
+/// call then makes its run's state NaN; it never reads out of bounds).
+template <class Slots>
+auto & slot_at(Slots & slots, std::int64_t slot)
+{
+  if (slot < 0 || static_cast<std::size_t>(slot) >= slots.size())
+  {
+    throw std::out_of_range(
+      "slot " + std::to_string(slot) + " of " + std::to_string(slots.size()));
+  }
+  return slots[static_cast<std::size_t>(slot)];
+}
+
 // ----------------------------------------------------------------------------- dynamics
 
 /// The integrators' codes (Integrator.code in pdrbf_pin/integrators.py, the registry).
@@ -360,10 +385,11 @@ std::vector<double> kernel_parameter_rows(
   return std::vector<double>(values, values + size);
 }
 
-/// Per-thread scratch vectors of one plant step.
+/// One slot's workspace (a slot: what one thread uses at a time, see slot_count): the
+/// scratch vectors of a plant step and the Data of each model copy the slot has evaluated.
 struct Scratch
 {
-  explicit Scratch(Eigen::Index n)
+  Scratch(Eigen::Index n, std::size_t copies)
   : u(n)
   , tau_eff(n)
   , q_stage(n)
@@ -378,6 +404,7 @@ struct Scratch
   , spring_q(n)
   , jacobian(6, n)
   , generated(n)
+  , datas(copies)
   {
   }
   Vector u, tau_eff, q_stage, v2, v3, v4, a1, a2, a3, applied, law_tau;
@@ -387,6 +414,10 @@ struct Scratch
   Data::Matrix6x jacobian;
   // The generated kernel's output (Pinocchio's numeric ABA writes into its Data instead).
   Vector generated;
+  // Copy c's Data, made on the slot's first numeric evaluation of a row of copy c (the
+  // generated kernels need none): Pinocchio's algorithms overwrite what they read, so one
+  // Data serves every row of its model, one evaluation after another.
+  std::vector<std::unique_ptr<Data>> datas;
 };
 
 /// A continuous-time law at one integrator stage (a numba cfunc of
@@ -467,7 +498,8 @@ public:
     {
       throw py::value_error("models: expected at least one pinocchio.Model");
     }
-    std::unordered_map<const Model *, std::shared_ptr<const Model>> copies;
+    // Each distinct pinocchio.Model's copy and its index among the copies.
+    std::unordered_map<const Model *, std::pair<std::shared_ptr<const Model>, std::size_t>> copies;
     // Every item stays alive until all are read, so that no two items share an address
     // (a sequence may make a new pinocchio.Model on each access, freed after it).
     std::vector<py::object> items;
@@ -494,17 +526,16 @@ public:
           + " != nv = " + std::to_string(model.nv) + "; the plant integrates q += h v");
       }
       // One copy per distinct model: rows of the same pinocchio.Model (a batch of one arm)
-      // share it, read-only; each row's Data is made on its first numeric evaluation
-      // (data_of), so that the generated kernels' rows, which never need one, cost none.
+      // share it, read-only, and its Data in each slot (data_of).
       auto [copy, added] = copies.try_emplace(&model);
       if (added)
       {
-        copy->second = std::make_shared<const Model>(model);
+        copy->second = {std::make_shared<const Model>(model), copies.size() - 1};
       }
-      models_.push_back(copy->second);
+      models_.push_back(copy->second.first);
+      copy_of_.push_back(copy->second.second);
     }
     batch_ = static_cast<py::ssize_t>(batch);
-    datas_.resize(batch);
     const View view = checked_f64(ndarray(damping, "damping"), "damping", {batch_, n_});
     const auto * values = reinterpret_cast<const double *>(view.data);
     damping_.assign(values, values + batch * static_cast<std::size_t>(n_));
@@ -533,11 +564,13 @@ public:
     friction_velocity_ = friction_velocity;
     read_springs(spring_frames, spring_anchor, spring_stiffness, spring_damping, spring_steps);
     read_kernel(kernel, kernel_parameters);
-    // Scratch per row, not per thread: a row may be stepped from any thread (the compiled
-    // loop's threads own rows for the whole horizon), never from two at once.
-    for (std::size_t b = 0; b < batch; ++b)
+    // Scratch and Data per slot, not per row: a batch of one arm does not grow with its
+    // rows (benchmarks/batch_memory.py).
+    const std::size_t slots = slot_count(threads_, batch);
+    scratch_.reserve(slots);
+    for (std::size_t slot = 0; slot < slots; ++slot)
     {
-      scratch_.emplace_back(n_);
+      scratch_.emplace_back(n_, copies.size());
     }
   }
 
@@ -615,13 +648,13 @@ public:
     const auto * alive_data = reinterpret_cast<const std::uint8_t *>(av.data);
     double * speed_data = reinterpret_cast<double *>(sv.data);
 
-    // GIL first, then the object's lock (Data and scratch are per object): a second Python
+    // GIL first, then the object's lock (Data and scratch are the object's): a second Python
     // thread calling in waits on the lock without holding the GIL.
     py::gil_scoped_release release;
     std::lock_guard<std::mutex> lock(mutex_);
     parallel_rows(
       static_cast<std::size_t>(batch_), threads_, step_rows_,
-      [&](std::size_t, std::size_t begin, std::size_t end) {
+      [&](std::size_t slot, std::size_t begin, std::size_t end) {
         for (std::size_t b = begin; b < end; ++b)
         {
           if (!alive_data[b])
@@ -630,7 +663,7 @@ public:
           }
           const std::size_t offset = b * static_cast<std::size_t>(n_);
           speed_data[b] = step_one(
-            b, q_data + offset, v_data + offset, tau_data + offset, dist_data, h, substeps, rk4,
+            b, static_cast<std::int64_t>(slot), q_data + offset, v_data + offset, tau_data + offset, dist_data, h, substeps, rk4,
             applied_data ? applied_data + offset : nullptr, first_step);
         }
       });
@@ -682,23 +715,24 @@ public:
     std::lock_guard<std::mutex> lock(mutex_);
     parallel_rows(
       static_cast<std::size_t>(batch_), threads_, evaluation_rows_,
-      [&](std::size_t, std::size_t begin, std::size_t end) {
+      [&](std::size_t slot, std::size_t begin, std::size_t end) {
+        Scratch & s = scratch_[slot];
         for (std::size_t b = begin; b < end; ++b)
         {
           if (!alive_data[b])
           {
             continue;
           }
-          double * tau_eff = scratch_[b].tau_eff.data();
+          double * tau_eff = s.tau_eff.data();
           const std::size_t offset = b * static_cast<std::size_t>(n_);
           const double * v_row = v_data + offset;
           const double * q_row = q_data + offset;
           effective_torque(offset, tau_data + offset, v_row, tau_eff);
           if (springs_)
           {
-            add_springs(b, q_row, v_row, step, tau_eff, scratch_[b]);
+            add_springs(b, q_row, v_row, step, tau_eff, s);
           }
-          const double * a = acceleration(b, q_row, v_row, tau_eff, scratch_[b]);
+          const double * a = acceleration(b, q_row, v_row, tau_eff, s);
           std::copy(a, a + n_, out_data + offset);
         }
       });
@@ -708,10 +742,12 @@ public:
   /// `applied` when given), then `substeps` plant steps of q, v (n,) in place with that
   /// torque held plus disturbance (substeps, n) (or none), and the springs (read_springs)
   /// whose window holds the run's sub-step first_step + s. Returns max |v| after the last
-  /// sub-step, +inf for a non-finite state. Row b's Data and scratch: never two calls on one
-  /// row at once; calls on different rows are independent (any threads).
+  /// sub-step, +inf for a non-finite state. Uses slot `slot`'s Data and scratch (see
+  /// slot_count): never two calls on one slot at once; calls on different slots are
+  /// independent (any threads, any rows).
   double step_one(
     std::size_t b,
+    std::int64_t slot,
     double * q_row,
     double * v_row,
     const double * tau,
@@ -722,7 +758,7 @@ public:
     double * applied,
     std::int64_t first_step)
   {
-    Scratch & scratch = scratch_[b];
+    Scratch & scratch = slot_at(scratch_, slot);
     const std::size_t offset = b * static_cast<std::size_t>(n_);
     const double * torque = tau;
     if (saturates_ || applied)
@@ -739,9 +775,10 @@ public:
 
   /// Row b under a continuous-time law: `substeps` plant steps of q, v (n,) and the law's
   /// state z (p,) together, the law evaluated (then the actuators applied) at every stage.
-  /// Returns as step_one, +inf also for a non-finite z.
+  /// Returns as step_one, +inf also for a non-finite z; slot: as for step_one.
   double step_law_one(
     std::size_t b,
+    std::int64_t slot,
     double * q_row,
     double * v_row,
     const LawAtStages & law,
@@ -753,7 +790,7 @@ public:
   {
     step_row(
       b, q_row, v_row, disturbance, h, substeps, first_step, rk4,
-      scratch_[b], law);
+      slot_at(scratch_, slot), law);
     const double speed = row_speed(q_row, v_row, n_);
     for (std::size_t j = 0; j < law.p; ++j)
     {
@@ -805,8 +842,9 @@ private:
     kernel_ = reinterpret_cast<GeneratedAba>(aba_address);
   }
 
-  /// q̈ (n,) = ABA(q, v, te) of row b: the generated kernel's (into the row's scratch) or
-  /// Pinocchio's numeric one (into its Data); valid until the row's next evaluation.
+  /// q̈ (n,) = ABA(q, v, te) of row b: the generated kernel's (into the slot's scratch s) or
+  /// Pinocchio's numeric one (into the slot's Data of the row's model); valid until the
+  /// slot's next evaluation.
   const double * acceleration(
     std::size_t b,
     const double * q,
@@ -816,7 +854,7 @@ private:
   {
     if (kernel_ == nullptr)
     {
-      return aba(*models_[b], data_of(b), q, v, te).data();
+      return aba(*models_[b], data_of(b, s), q, v, te).data();
     }
     double * out = s.generated.data();
     if (kernel_(q, v, te, kernel_parameters_.data() + b * kernel_count_, out) != 0)
@@ -934,7 +972,7 @@ private:
       std::copy(q, q + n, s.spring_q.data());
       // computeFrameJacobian writes only the columns of the frame's supporting joints.
       s.jacobian.setZero();
-      Data & data = data_of(b);
+      Data & data = data_of(b, s);
       pinocchio::computeFrameJacobian(
         *models_[b], data, s.spring_q, frame, pinocchio::LOCAL_WORLD_ALIGNED, s.jacobian);
       const auto & position = data.oMf[frame].translation();
@@ -1144,21 +1182,20 @@ private:
   std::size_t evaluation_rows_ = kEvaluationRowsPerThread;
   py::ssize_t batch_ = 0;
   py::ssize_t n_ = 0;
-  /// Row b's model (rows of one source model share one copy) and its Data, made on first
-  /// use by data_of: mutable, as a cache that the const evaluations fill.
+  /// Row b's model (rows of one source model share one copy) and the index of that copy.
   std::vector<std::shared_ptr<const Model>> models_;
-  mutable std::vector<std::unique_ptr<Data>> datas_;
+  std::vector<std::size_t> copy_of_;
 
-  /// Row b's Data, made on its first use. Safe under the rows' rule: never two calls on one
-  /// row at once (each slot is written by the one thread that evaluates its row).
-  Data & data_of(std::size_t b) const
+  /// The Data of row b's model in the slot whose scratch is s, made on the slot's first use
+  /// of that model. Safe under the slots' rule: never two calls on one slot at once.
+  Data & data_of(std::size_t b, Scratch & s) const
   {
-    std::unique_ptr<Data> & slot = datas_[b];
-    if (!slot)
+    std::unique_ptr<Data> & data = s.datas[copy_of_[b]];
+    if (!data)
     {
-      slot = std::make_unique<Data>(*models_[b]);
+      data = std::make_unique<Data>(*models_[b]);
     }
-    return *slot;
+    return *data;
   }
   std::vector<double> damping_;
   std::vector<double> friction_;  // Coulomb friction [N·m]
@@ -1178,7 +1215,8 @@ private:
   GeneratedAba kernel_ = nullptr;
   std::vector<double> kernel_parameters_;
   std::size_t kernel_count_ = 0;
-  std::vector<Scratch> scratch_;
+  /// Per slot (slot_count): mutable, as a cache that the const evaluations fill.
+  mutable std::vector<Scratch> scratch_;
   std::mutex mutex_;
 };
 
@@ -1208,9 +1246,9 @@ public:
     }
     batch_ = batch;
     read_kernel(kernel, kernel_parameters);
-    // Each row's Data is made on its first numeric evaluation (data_of): the generated
-    // kernels' G and RNEA need none.
-    datas_.resize(static_cast<std::size_t>(batch));
+    // One Data per slot (slot_count), made on the slot's first numeric evaluation (data_of):
+    // the generated kernels' G and RNEA need none.
+    datas_.resize(slot_count(threads_, static_cast<std::size_t>(batch)));
   }
 
   /// Whether the generated RNEA and gravity (the constructor's `kernel`) are in use.
@@ -1249,10 +1287,10 @@ public:
     std::lock_guard<std::mutex> lock(mutex_);
     parallel_rows(
       static_cast<std::size_t>(batch_), threads_, evaluation_rows_,
-      [&](std::size_t, std::size_t begin, std::size_t end) {
+      [&](std::size_t slot, std::size_t begin, std::size_t end) {
         for (std::size_t b = begin; b < end; ++b)
         {
-          gravity_one(b, q_data + b * nq_, out_data + b * nv);
+          gravity_one(static_cast<std::int64_t>(slot), q_data + b * nq_, out_data + b * nv);
         }
       });
   }
@@ -1263,8 +1301,9 @@ public:
     state_rows(q, v, a, out, 1, &ModelBatch::inverse_dynamics_one);
   }
 
-  /// Row b: out (nv,) = G(q) (nq,). Row b's Data: never two calls on one row at once.
-  void gravity_one(std::size_t b, const double * q, double * out)
+  /// out (nv,) = G(q) (nq,) with slot `slot`'s Data: never two calls on one slot at once
+  /// (see slot_count). Every row has the same model, so the row does not matter here.
+  void gravity_one(std::int64_t slot, const double * q, double * out)
   {
     if (gravity_kernel_ != nullptr)
     {
@@ -1275,13 +1314,14 @@ public:
       return;
     }
     const ConstMap q_row(q, model_->nq);
-    const Vector & g = pinocchio::computeGeneralizedGravity(*model_, data_of(b), ConstRef(q_row));
+    const Vector & g =
+      pinocchio::computeGeneralizedGravity(*model_, data_of(slot), ConstRef(q_row));
     std::copy(g.data(), g.data() + model_->nv, out);
   }
 
-  /// Row b: out (nv,) = RNEA(q, v, a), no damping.
+  /// out (nv,) = RNEA(q, v, a), no damping; slot: as for gravity_one.
   void inverse_dynamics_one(
-    std::size_t b, const double * q, const double * v, const double * a, double * out)
+    std::int64_t slot, const double * q, const double * v, const double * a, double * out)
   {
     if (rnea_kernel_ != nullptr)
     {
@@ -1293,17 +1333,18 @@ public:
     }
     const ConstMap q_row(q, model_->nq), v_row(v, model_->nv), a_row(a, model_->nv);
     const Vector & tau =
-      pinocchio::rnea(*model_, data_of(b), ConstRef(q_row), ConstRef(v_row), ConstRef(a_row));
+      pinocchio::rnea(*model_, data_of(slot), ConstRef(q_row), ConstRef(v_row), ConstRef(a_row));
     std::copy(tau.data(), tau.data() + model_->nv, out);
   }
 
-  /// Row b: out (nv, 10·nv), row-major = Pinocchio's joint-torque regressor Y(q, v, a).
+  /// out (nv, 10·nv), row-major = Pinocchio's joint-torque regressor Y(q, v, a); slot: as
+  /// for gravity_one.
   void regressor_one(
-    std::size_t b, const double * q, const double * v, const double * a, double * out)
+    std::int64_t slot, const double * q, const double * v, const double * a, double * out)
   {
     const ConstMap q_row(q, model_->nq), v_row(v, model_->nv), a_row(a, model_->nv);
     const auto & y = pinocchio::computeJointTorqueRegressor(
-      *model_, data_of(b), ConstRef(q_row), ConstRef(v_row), ConstRef(a_row));
+      *model_, data_of(slot), ConstRef(q_row), ConstRef(v_row), ConstRef(a_row));
     const Eigen::Index rows = y.rows(), columns = y.cols();
     for (Eigen::Index i = 0; i < rows; ++i)
     {
@@ -1327,7 +1368,7 @@ public:
 
 private:
   using RowFunction =
-    void (ModelBatch::*)(std::size_t, const double *, const double *, const double *, double *);
+    void (ModelBatch::*)(std::int64_t, const double *, const double *, const double *, double *);
 
   /// out[b] = one(b, q[b], v[b], a[b]) for every row: q (B, nq), v, a (B, nv), out (B, nv)
   /// or, with `width` > 1, (B, nv, width), all checked first.
@@ -1357,10 +1398,12 @@ private:
     std::lock_guard<std::mutex> lock(mutex_);
     parallel_rows(
       static_cast<std::size_t>(batch_), threads_, evaluation_rows_,
-      [&](std::size_t, std::size_t begin, std::size_t end) {
+      [&](std::size_t slot, std::size_t begin, std::size_t end) {
         for (std::size_t b = begin; b < end; ++b)
         {
-          (this->*one)(b, q_data + b * nq_, v_data + b * nv, a_data + b * nv, out_data + b * block);
+          (this->*one)(
+            static_cast<std::int64_t>(slot), q_data + b * nq_, v_data + b * nv, a_data + b * nv,
+            out_data + b * block);
         }
       });
   }
@@ -1401,17 +1444,17 @@ private:
   std::size_t evaluation_rows_ = kEvaluationRowsPerThread;
   std::unique_ptr<Model> model_;
   py::ssize_t batch_ = 0;
-  std::vector<std::unique_ptr<Data>> datas_;
+  std::vector<std::unique_ptr<Data>> datas_;  // per slot
 
-  /// Row b's Data, made on its first use (never two calls on one row at once).
-  Data & data_of(std::size_t b)
+  /// Slot `slot`'s Data, made on its first use (never two calls on one slot at once).
+  Data & data_of(std::int64_t slot)
   {
-    std::unique_ptr<Data> & slot = datas_[b];
-    if (!slot)
+    std::unique_ptr<Data> & data = slot_at(datas_, slot);
+    if (!data)
     {
-      slot = std::make_unique<Data>(*model_);
+      data = std::make_unique<Data>(*model_);
     }
-    return *slot;
+    return *data;
   }
   std::mutex mutex_;
   // The generated gravity and RNEA (read_kernel; nullptr: Pinocchio's numeric ones) and the
@@ -1424,7 +1467,8 @@ private:
 // ---------------------------------------------------------------- the compiled loop's entry
 
 // C entry points for the compiled closed loop (pdrbf_pin/engine/compiled.py), which numba
-// calls through their addresses (ENTRY_POINTS) with the objects' addresses (`.address`).
+// calls through their addresses (ENTRY_POINTS) with the objects' addresses (`.address`) and
+// the calling thread's slot (slot_count: the index of the chunk of runs it owns).
 // The Python objects own what the addresses point to and outlive the loop's call. A C++
 // exception must not cross into numba's frames: it becomes a NaN state (a diverged run).
 extern "C" {
@@ -1432,6 +1476,7 @@ extern "C" {
 double pdrbf_plant_step_row(
   void * plant,
   std::int64_t row,
+  std::int64_t slot,
   double * q,
   double * v,
   const double * tau,
@@ -1450,7 +1495,7 @@ double pdrbf_plant_step_row(
       throw std::invalid_argument("unknown integrator code");
     }
     return batch->step_one(
-      static_cast<std::size_t>(row), q, v, tau, disturbance, h, static_cast<int>(substeps),
+      static_cast<std::size_t>(row), slot, q, v, tau, disturbance, h, static_cast<int>(substeps),
       integrator == kRk4, applied, first_step);
   }
   catch (...)
@@ -1465,6 +1510,7 @@ double pdrbf_plant_step_row(
 double pdrbf_plant_step_law_row(
   void * plant,
   std::int64_t row,
+  std::int64_t slot,
   double * q,
   double * v,
   double * z,
@@ -1487,7 +1533,7 @@ double pdrbf_plant_step_law_row(
     }
     const LawAtStages drive{law, context, z, static_cast<std::size_t>(z_size), work};
     return batch->step_law_one(
-      static_cast<std::size_t>(row), q, v, drive, disturbance, h, static_cast<int>(substeps),
+      static_cast<std::size_t>(row), slot, q, v, drive, disturbance, h, static_cast<int>(substeps),
       first_step, integrator == kRk4);
   }
   catch (...)
@@ -1503,11 +1549,12 @@ void pdrbf_actuators_row(void * plant, std::int64_t row, const double * tau, dou
   static_cast<PlantBatch *>(plant)->actuate_one(static_cast<std::size_t>(row), tau, out);
 }
 
-void pdrbf_gravity_row(void * model, std::int64_t row, const double * q, double * out) noexcept
+// The nominal model's entry points take a slot, not a row: every row has the same model.
+void pdrbf_gravity_slot(void * model, std::int64_t slot, const double * q, double * out) noexcept
 {
   try
   {
-    static_cast<ModelBatch *>(model)->gravity_one(static_cast<std::size_t>(row), q, out);
+    static_cast<ModelBatch *>(model)->gravity_one(slot, q, out);
   }
   catch (...)
   {
@@ -1515,13 +1562,13 @@ void pdrbf_gravity_row(void * model, std::int64_t row, const double * q, double 
   }
 }
 
-void pdrbf_inverse_dynamics_row(
-  void * model, std::int64_t row, const double * q, const double * v, const double * a,
+void pdrbf_inverse_dynamics_slot(
+  void * model, std::int64_t slot, const double * q, const double * v, const double * a,
   double * out) noexcept
 {
   try
   {
-    static_cast<ModelBatch *>(model)->inverse_dynamics_one(static_cast<std::size_t>(row), q, v, a, out);
+    static_cast<ModelBatch *>(model)->inverse_dynamics_one(slot, q, v, a, out);
   }
   catch (...)
   {
@@ -1529,14 +1576,14 @@ void pdrbf_inverse_dynamics_row(
   }
 }
 
-void pdrbf_regressor_row(
-  void * model, std::int64_t row, const double * q, const double * v, const double * a,
+void pdrbf_regressor_slot(
+  void * model, std::int64_t slot, const double * q, const double * v, const double * a,
   double * out) noexcept
 {
   auto * batch = static_cast<ModelBatch *>(model);
   try
   {
-    batch->regressor_one(static_cast<std::size_t>(row), q, v, a, out);
+    batch->regressor_one(slot, q, v, a, out);
   }
   catch (...)
   {
@@ -1579,10 +1626,10 @@ PYBIND11_MODULE(_native, m)
   entry_points["plant_step_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_plant_step_row);
   entry_points["plant_step_law_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_plant_step_law_row);
   entry_points["actuators_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_actuators_row);
-  entry_points["gravity_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_gravity_row);
-  entry_points["inverse_dynamics_row"] =
-    reinterpret_cast<std::uintptr_t>(&pdrbf_inverse_dynamics_row);
-  entry_points["regressor_row"] = reinterpret_cast<std::uintptr_t>(&pdrbf_regressor_row);
+  entry_points["gravity_slot"] = reinterpret_cast<std::uintptr_t>(&pdrbf_gravity_slot);
+  entry_points["inverse_dynamics_slot"] =
+    reinterpret_cast<std::uintptr_t>(&pdrbf_inverse_dynamics_slot);
+  entry_points["regressor_slot"] = reinterpret_cast<std::uintptr_t>(&pdrbf_regressor_slot);
   m.attr("ENTRY_POINTS") = entry_points;
   // The stage rows per plant step a continuous-time law's callback is given (its `stage`).
   m.attr("STAGE_NODES") = kStageNodes;

@@ -2,13 +2,16 @@
 gravity on B rows, in a compiled extension when one is installed, else in numpy.
 
 :class:`PlantBatch` steps B plants (one ``pinocchio.Model`` each, same ``nv``) in lock-step;
-:class:`ModelBatch` evaluates one model (e.g. a controller's nominal model) on B rows. Each
-row has its own ``pinocchio.Data``. Both run in ``pdrbf_pin._native`` (C++, built against the
-installed ``pin`` wheel, linked to ``libpinocchio_default``) when it loads, else in numpy with
-``pin.aba`` per row. The two give the same bits: the same Pinocchio algorithms (ABA in the
-LOCAL convention, ``pin.aba``'s default) and the same element-wise arithmetic, in the same
-order, as :func:`rk4` and :func:`semi_implicit_euler` here. The compiled path splits rows
-across ``threads`` (contiguous chunks, GIL released); results do not depend on the count.
+:class:`ModelBatch` evaluates one model (e.g. a controller's nominal model) on B rows. The
+compiled path keeps one ``pinocchio.Data`` per thread and distinct model, shared by the rows
+that thread evaluates one after another, so that a batch of one arm does not grow with B
+(``benchmarks/batch_memory.py``); the numpy fallback keeps one per row. Both run in
+``pdrbf_pin._native`` (C++, built against the installed ``pin`` wheel, linked to
+``libpinocchio_default``) when it loads, else in numpy with ``pin.aba`` per row. The two
+give the same bits: the same Pinocchio algorithms (ABA in the LOCAL convention,
+``pin.aba``'s default) and the same element-wise arithmetic, in the same order, as
+:func:`rk4` and :func:`semi_implicit_euler` here. The compiled path splits rows across
+``threads`` (contiguous chunks, GIL released); results do not depend on the count.
 
 Plant step (per row, per sub-step s, torque held): u = τ + τ_dist[s] and
 τ_eff(q', v') = u - b ⊙ v' + Σ J'ᵀF' (viscous damping b [N·m·s/rad]; the spring-dampers of
@@ -806,7 +809,8 @@ def dynamics_path(model: pin.Model) -> str:
 
 
 class ModelBatch:
-    """One model (e.g. a controller's nominal model) evaluated on B rows; one Data per row.
+    """One model (e.g. a controller's nominal model) evaluated on B rows (one Data per thread
+    on the compiled path, per row on the numpy fallback's).
 
     Args:
         model: The ``pinocchio.Model`` (copied).

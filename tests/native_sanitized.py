@@ -172,7 +172,7 @@ def test_the_sanitized_build_is_the_one_loaded(native) -> None:
     if SANITIZED:
         assert Path(native.__file__).resolve() == Path(SANITIZED).resolve()
     assert pin.__version__ == native.PINOCCHIO_VERSION
-    assert {"plant_step_row", "gravity_row", "inverse_dynamics_row"} <= set(native.ENTRY_POINTS)
+    assert {"plant_step_row", "gravity_slot", "inverse_dynamics_slot"} <= set(native.ENTRY_POINTS)
     assert all(isinstance(a, int) and a > 0 for a in native.ENTRY_POINTS.values())
 
 
@@ -711,7 +711,7 @@ def test_model_batch_arguments(native, arm: ArmModel, method: str) -> None:
 
 def test_model_batch_regressor(native, arm: ArmModel) -> None:
     """ModelBatch.regressor (where the build has it): out (B, n, 10 n), checked like the rest;
-    two threads on 1100 rows, and the regressor_row entry point, give the same bits."""
+    two threads on 1100 rows, and the regressor_slot entry point, give the same bits."""
     if not hasattr(native.ModelBatch, "regressor"):
         pytest.skip("this build has no ModelBatch.regressor")
     rows, n = 4, arm.n
@@ -763,13 +763,13 @@ def test_model_batch_regressor(native, arm: ArmModel) -> None:
         batch.regressor(**dict(good, out=readonly))
     assert unchanged(good, before)
 
-    if "regressor_row" in native.ENTRY_POINTS:
+    if "regressor_slot" in native.ENTRY_POINTS:
         row = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int64, _P, _P, _P, _P)(
-            native.ENTRY_POINTS["regressor_row"]
+            native.ENTRY_POINTS["regressor_slot"]
         )
         got = np.full_like(good["out"], np.nan)
-        for b in range(rows):
-            row(batch.address, b, *(pointer(good[k][b]) for k in ("q", "v", "a")), pointer(got[b]))
+        for b in range(rows):  # slot 0, the only one of a 1-thread batch
+            row(batch.address, 0, *(pointer(good[k][b]) for k in ("q", "v", "a")), pointer(got[b]))
         batch.regressor(**good)
         assert np.array_equal(got, good["out"])
 
@@ -870,12 +870,15 @@ def test_small_batches_on_many_threads(native, ur5: ArmModel, threads: int) -> N
 
 def test_entry_points_called_directly(native, arm: ArmModel) -> None:
     """Each C entry point, as the compiled loop calls it (row views' data pointers), equals
-    the batched call on the same row."""
+    the batched call on the same row, on either slot of a 2-thread object (each its own Data
+    and scratch, shared by every row); a slot out of range makes the row's state (or the
+    output) NaN, and nothing is read or written out of bounds."""
     rows, n = 3, arm.n
     entry = native.ENTRY_POINTS
     step_row = ctypes.CFUNCTYPE(
         ctypes.c_double,
         ctypes.c_void_p,
+        ctypes.c_int64,
         ctypes.c_int64,
         _P,
         _P,
@@ -887,17 +890,18 @@ def test_entry_points_called_directly(native, arm: ArmModel) -> None:
         ctypes.c_int64,
         _P,
     )(entry["plant_step_row"])
-    gravity_row = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int64, _P, _P)(
-        entry["gravity_row"]
+    gravity_slot = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int64, _P, _P)(
+        entry["gravity_slot"]
     )
-    inverse_row = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int64, _P, _P, _P, _P)(
-        entry["inverse_dynamics_row"]
+    inverse_slot = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int64, _P, _P, _P, _P)(
+        entry["inverse_dynamics_slot"]
     )
     limits = np.full((rows, n), 2.0)
     last = arm.model.nframes - 1  # a spring on the last frame, on the sub-steps 1 and 2
     batch = native.PlantBatch(
         [arm.model] * rows,
         np.tile(arm.damping, (rows, 1)),
+        threads=2,
         effort_limit=limits,
         spring_frames=np.full((rows, 1), last, dtype=np.int64),
         spring_anchor=np.full((rows, 1, 3), 0.2),
@@ -920,6 +924,7 @@ def test_entry_points_called_directly(native, arm: ArmModel) -> None:
             speed = step_row(
                 batch.address,
                 b,
+                b % 2,
                 pointer(direct["q"][b]),
                 pointer(direct["v"][b]),
                 pointer(direct["tau"][b]),
@@ -933,27 +938,39 @@ def test_entry_points_called_directly(native, arm: ArmModel) -> None:
             assert speed == arguments["speed"][b]
         for name in ("q", "v", "applied") if use_applied else ("q", "v"):
             assert np.array_equal(direct[name], arguments[name]), name
+    for slot in (-1, 2):  # a 2-thread object of 3 rows has slots 0 and 1
+        q, v, tau = (np.zeros(n) for _ in range(3))
+        pointers = (pointer(x) for x in (q, v, tau))
+        speed = step_row(batch.address, 0, slot, *pointers, None, 1e-3, 1, 0, 1, None)
+        assert speed == np.inf
+        assert np.isnan(q).all()
+        assert np.isnan(v).all()
 
-    model = native.ModelBatch(arm.model, rows)
+    model = native.ModelBatch(arm.model, rows, threads=2)
     values = model_arguments(arm, rows, seed=22)
     for method in ("gravity", "inverse_dynamics"):
         want, got = np.full((rows, n), np.nan), np.full((rows, n), np.nan)
         if method == "gravity":
             model.gravity(values["q"], want)
             for b in range(rows):
-                gravity_row(model.address, b, pointer(values["q"][b]), pointer(got[b]))
+                gravity_slot(model.address, b % 2, pointer(values["q"][b]), pointer(got[b]))
         else:
             model.inverse_dynamics(values["q"], values["v"], values["a"], want)
             for b in range(rows):
-                inverse_row(
+                inverse_slot(
                     model.address,
-                    b,
+                    b % 2,
                     pointer(values["q"][b]),
                     pointer(values["v"][b]),
                     pointer(values["a"][b]),
                     pointer(got[b]),
                 )
         assert np.array_equal(got, want), method
+    out = np.zeros(n)
+    for slot in (-1, 2):
+        gravity_slot(model.address, slot, pointer(values["q"][0]), pointer(out))
+        assert np.isnan(out).all()
+        out[:] = 0.0
 
 
 # ----------------------------------------------------------- the compiled loop (numba → C)
@@ -982,7 +999,7 @@ def test_compiled_loop_equals_python_loop(
 ) -> None:
     """The compiled loop calls pdrbf_plant_step_row (or, for the continuous-time law,
     pdrbf_plant_step_law_row, which calls the law's cfunc back at every stage) and
-    pdrbf_gravity_row through ENTRY_POINTS with PlantBatch.address and ModelBatch.address,
+    pdrbf_gravity_slot through ENTRY_POINTS with PlantBatch.address and ModelBatch.address,
     on 2 threads; on the generated kernels (the default: the plant's ABA and the nominal
     model's G) and on numeric Pinocchio."""
     monkeypatch.setenv("PDRBF_KERNELS", kernels)

@@ -357,7 +357,7 @@ def test_the_other_threads_finish_before_an_error_is_raised(monkeypatch):
 
     finished = []
 
-    def rows(begin, end, first, stop, *arguments):
+    def rows(begin, end, slot, first, stop, *arguments):
         if threading.current_thread() is threading.main_thread():
             raise KeyboardInterrupt
         time.sleep(0.3)

@@ -59,11 +59,11 @@ from .borrow import borrowed
 from .native_calls import (
     actuators_row,
     float64_pointer,
-    gravity_row,
+    gravity_slot,
     int64_pointer,
     plant_step_law_row,
     plant_step_row,
-    state_row,
+    state_slot,
 )
 from .run import PROGRESS_UPDATES, Run, divergence_reason
 
@@ -88,7 +88,7 @@ FRAME_FIELDS = (
     "inverse_dynamics",
     "regressor",
     "model",
-    "row",
+    "slot",
     "state_size",
 )
 (
@@ -110,7 +110,7 @@ FRAME_FIELDS = (
     F_INVERSE_DYNAMICS,
     F_REGRESSOR,
     F_MODEL,
-    F_ROW,
+    F_SLOT,
     F_STATE_SIZE,
 ) = range(len(FRAME_FIELDS))
 FRAME_SIZE = len(FRAME_FIELDS)
@@ -121,6 +121,7 @@ STAGES_PER_STEP = len(integrators.STAGE_NODES)
 @njit(cache=True)
 def _run_row(
     b: int,
+    slot: int,
     first: int,
     stop: int,
     plant: tuple[Any, ...],
@@ -139,7 +140,9 @@ def _run_row(
     outcome: tuple[np.ndarray, ...],
 ) -> None:
     """Samples first … stop - 1 of run b (all of them: 0 … N, unless the sensors' noise comes
-    in blocks), or up to its divergence; see the module docstring."""
+    in blocks), or up to its divergence, on the calling thread's ``slot`` (the plants' and
+    the nominal model's Data and scratch it uses, see :mod:`.native_calls`); see the module
+    docstring."""
     step_address, law_step_address, actuators_address, plant_addresses, phase = plant[:5]
     integrator, h, substeps, max_speed = plant[5:]
     kind, ints, reals, memory, period, signal_width, requests = law
@@ -171,6 +174,8 @@ def _run_row(
     samples = q_d.shape[0] - 1
     q_b, v_b, tau_b = q[b], v[b], tau[b]
     applied_b, memory_b = borrowed(applied)[b], borrowed(memory)[b]
+    if varies:  # the stage callback's calls use this thread's slot too
+        frames[b, F_SLOT] = slot
     for k in range(first, stop):
         plant_address = plant_addresses[phase[k]]  # the plant of this sample's phase
         if full:
@@ -190,15 +195,15 @@ def _run_row(
             )
             q_m, v_m = measured_q[b], measured_v[b]
         if delay > 0:
-            slot = k % (delay + 1)
+            written = k % (delay + 1)
             for i in range(n):
-                history_q[b, slot, i] = q_m[i]
-                history_v[b, slot, i] = v_m[i]
+                history_q[b, written, i] = q_m[i]
+                history_v[b, written, i] = v_m[i]
             seen = (k - delay) % (delay + 1) if k >= delay else 0
             q_m, v_m = history_q[b, seen], history_v[b, seen]
         law_prepare(kind, ints, reals, memory_b, q_m, v_m, q_d[k], v_d[k], a_d[k])
         if requests.shape[0]:
-            _serve(b, services, requests, memory_b, q_m, v_m)
+            _serve(slot, services, requests, memory_b, q_m, v_m)
         law_torque(kind, ints, reals, memory_b, q_m, v_m, q_d[k], v_d[k], a_d[k], tau_b)
         if saturating:  # what the plant receives: its actuators' (C++) saturation
             actuators_row(actuators_address, plant_address, b, tau_b, applied_b)
@@ -216,6 +221,7 @@ def _run_row(
                 law_step_address,
                 plant_address,
                 b,
+                slot,
                 q_b,
                 v_b,
                 memory_b[state_at : state_at + state_size],
@@ -234,6 +240,7 @@ def _run_row(
                 step_address,
                 plant_address,
                 b,
+                slot,
                 q_b,
                 v_b,
                 applied_b if saturating else tau_b,
@@ -258,15 +265,15 @@ def _run_row(
 
 @njit(cache=True, inline="always")
 def _serve(
-    b: int,
+    slot: int,
     services: tuple[int, int, int, int],
     requests: np.ndarray,
     memory_b: np.ndarray,
     q_m: np.ndarray,
     v_m: np.ndarray,
 ) -> None:
-    """Run b's model requests (see :mod:`pdrbf_pin.laws.program`), each one C call into the
-    nominal model's row b: Ĝ, RNEA or the regressor."""
+    """A run's model requests (see :mod:`pdrbf_pin.laws.program`), each one C call into the
+    nominal model (with the caller's ``slot``): Ĝ, RNEA or the regressor."""
     gravity_address, rnea_address, regressor_address, model = services
     n = q_m.shape[0]
     for r in range(requests.shape[0]):
@@ -274,15 +281,15 @@ def _serve(
         a_at, out_at = requests[r, 3], requests[r, 4]
         q_in = q_m if q_at == MEASURED else memory_b[q_at : q_at + n]
         if service == SERVICE_GRAVITY:
-            gravity_row(gravity_address, model, b, q_in, memory_b[out_at : out_at + n])
+            gravity_slot(gravity_address, model, slot, q_in, memory_b[out_at : out_at + n])
             continue
         v_in = v_m if v_at == MEASURED else memory_b[v_at : v_at + n]
         a_in = memory_b[a_at : a_at + n]
         if service == SERVICE_INVERSE_DYNAMICS:
-            state_row(rnea_address, model, b, q_in, v_in, a_in, memory_b[out_at : out_at + n])
+            state_slot(rnea_address, model, slot, q_in, v_in, a_in, memory_b[out_at : out_at + n])
         else:
             out = memory_b[out_at : out_at + 10 * n * n]
-            state_row(regressor_address, model, b, q_in, v_in, a_in, out)
+            state_slot(regressor_address, model, slot, q_in, v_in, a_in, out)
 
 
 def _law_at_stage(context: Any, stage: int, q: Any, v: Any, z: Any, tau: Any, z_rate: Any) -> None:
@@ -312,7 +319,7 @@ def _law_at_stage(context: Any, stage: int, q: Any, v: Any, z: Any, tau: Any, z_
             frame[F_REGRESSOR],
             frame[F_MODEL],
         )
-        _serve(frame[F_ROW], services, requests, memory_b, q_s, v_s)
+        _serve(frame[F_SLOT], services, requests, memory_b, q_s, v_s)
     law_rates(
         kind,
         ints,
@@ -401,11 +408,12 @@ def _log_controls(
 
 
 @njit(cache=True, nogil=True)
-def _run_rows(begin: int, end: int, first: int, stop: int, *arguments: Any) -> None:
+def _run_rows(begin: int, end: int, slot: int, first: int, stop: int, *arguments: Any) -> None:
     """Samples first … stop - 1 of runs begin … end - 1, one run after the other, without
-    the GIL."""
+    the GIL, on ``slot`` (the index of the range among the call's chunks: no other thread
+    uses it meanwhile)."""
     for b in range(begin, end):
-        _run_row(b, first, stop, *arguments)
+        _run_row(b, slot, first, stop, *arguments)
 
 
 class _Pool:
@@ -465,17 +473,20 @@ def run_blocks(
     """
     ranges = chunks(batch, threads)
     if len(ranges) == 1:
-        _run_rows(0, batch, first, stop, *arguments)
+        _run_rows(0, batch, 0, first, stop, *arguments)
         return
 
-    def work(begin: int, end: int, keep: tuple[object, ...] = owners) -> None:
-        _run_rows(begin, end, first, stop, *arguments)
+    def work(begin: int, end: int, slot: int, keep: tuple[object, ...] = owners) -> None:
+        _run_rows(begin, end, slot, first, stop, *arguments)
 
     pool = _POOL.executor(len(ranges) - 1)
-    futures = [pool.submit(work, begin, end) for begin, end in ranges[1:]]
+    futures = [
+        pool.submit(work, begin, end, slot)
+        for slot, (begin, end) in enumerate(ranges[1:], start=1)
+    ]
     error: BaseException | None = None
-    try:  # the calling thread takes the first range
-        _run_rows(ranges[0][0], ranges[0][1], first, stop, *arguments)
+    try:  # the calling thread takes the first range (slot 0)
+        _run_rows(ranges[0][0], ranges[0][1], 0, first, stop, *arguments)
     except BaseException as exc:  # re-raised below, once the other threads are done
         error = exc
     pending = set(futures)
@@ -550,15 +561,23 @@ def _continuous_arguments(
     frames[:, F_Q_D], frames[:, F_V_D], frames[:, F_A_D] = (
         part.ctypes.data for part in (q_d, v_d, a_d)
     )
-    frames[:, F_GRAVITY] = entry["gravity_row"]
-    frames[:, F_INVERSE_DYNAMICS] = entry["inverse_dynamics_row"]
-    frames[:, F_REGRESSOR] = entry["regressor_row"]
+    frames[:, F_GRAVITY] = entry["gravity_slot"]
+    frames[:, F_INVERSE_DYNAMICS] = entry["inverse_dynamics_slot"]
+    frames[:, F_REGRESSOR] = entry["regressor_slot"]
     frames[:, F_MODEL] = 0 if model is None else model.address
-    frames[:, F_ROW] = np.arange(batch)
+    frames[:, F_SLOT] = 0  # each run's thread's, set when its samples start (_run_row)
     frames[:, F_STATE_SIZE] = law.state[1]
     work = np.zeros((batch, 5 * law.state[1]))
     arguments = (True, law.state[0], law.state[1], frames, work, stage_law_address())
     return arguments, (q_d, v_d, a_d)
+
+
+def _check_slots(slots: int, objects: tuple[Any, ...]) -> None:
+    """Refuse a loop of more threads than an object it calls has slots (min(threads, B) of
+    its own, see :mod:`.native_calls`): an engine error, not an input's."""
+    for rows in objects:
+        if rows is not None and min(rows.threads, rows.batch) < slots:
+            raise RuntimeError(f"{rows!r} has fewer slots than the loop's {slots} threads")
 
 
 def run_compiled(run: Run) -> None:
@@ -600,9 +619,9 @@ def run_compiled(run: Run) -> None:
             float(settings.max_speed),
         ),
         (
-            entry["gravity_row"],
-            entry["inverse_dynamics_row"],
-            entry["regressor_row"],
+            entry["gravity_slot"],
+            entry["inverse_dynamics_slot"],
+            entry["regressor_slot"],
             0 if model is None else model.address,
         ),
         (
@@ -633,6 +652,7 @@ def run_compiled(run: Run) -> None:
         (run.last, run.adaptation, speed_at),
     )
     owners = (run.plants, model, law, controller.memory, stage_rows)
+    _check_slots(len(chunks(batch, run.threads)), (*run.plants, model))
     blocks = _sensor_blocks(run.sensors, count, batch, n, reporting=run.progress is not None)
     for first, stop, sensing in blocks:
         run_blocks(batch, run.threads, first, stop, (*arguments, sensing, *rest), owners)

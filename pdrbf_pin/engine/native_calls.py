@@ -5,6 +5,11 @@ The compiled loop (:mod:`pdrbf_pin.engine.compiled`) receives the entry points' 
 ``ModelBatch.address``) as integers, so that nothing process-specific is baked into numba's
 on-disk cache. Each intrinsic below casts its address to the C signature of the entry point in
 ``_native.cpp`` and calls it; arrays are passed as data pointers of row views.
+
+Every call names the caller's *slot*: the index of the chunk of runs its thread owns
+(:func:`pdrbf_pin.engine.compiled.chunks`). An object keeps its Pinocchio ``Data`` and
+scratch per slot, not per row, so that its memory does not grow with the batch; two threads
+never share a slot.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ def _plant_step_row(
     function: Any,
     plant: Any,
     row: Any,
+    slot: Any,
     q: Any,
     v: Any,
     tau: Any,
@@ -57,11 +63,13 @@ def _plant_step_row(
     use_applied: Any,
 ) -> Any:
     """``pdrbf_plant_step_row``: q, v (n,) of row ``row`` advanced in place by ``substeps``
-    plant steps, the run's sub-steps ``first_step`` … (the springs' windows); returns the
-    speed (max |q̇|, +inf when not finite). ``disturbance`` (substeps, n) and ``applied`` (n,)
-    are passed only when their flag is true (else a null pointer)."""
+    plant steps on the caller's ``slot``, the run's sub-steps ``first_step`` … (the springs'
+    windows); returns the speed (max |q̇|, +inf when not finite). ``disturbance``
+    (substeps, n) and ``applied`` (n,) are passed only when their flag is true (else a null
+    pointer)."""
     _contiguous_float64(q=q, v=v, tau=tau, disturbance=disturbance, applied=applied)
     signature = types.float64(
+        types.int64,
         types.int64,
         types.int64,
         types.int64,
@@ -79,18 +87,19 @@ def _plant_step_row(
     )
 
     def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
-        (address, plant_address, row_index, q_v, v_v, tau_v, dist_v, dist_on) = args[:8]
-        h_v, substeps_v, first_v, integrator_v, applied_v, applied_on = args[8:]
+        (address, plant_address, row_index, slot_index, q_v, v_v, tau_v, dist_v) = args[:8]
+        dist_on, h_v, substeps_v, first_v, integrator_v, applied_v, applied_on = args[8:]
         arrays = sig.args
         null = ir.Constant(_DOUBLE_POINTER, None)
-        dist_pointer = builder.select(dist_on, _data(context, builder, arrays[6], dist_v), null)
+        dist_pointer = builder.select(dist_on, _data(context, builder, arrays[7], dist_v), null)
         applied_pointer = builder.select(
-            applied_on, _data(context, builder, arrays[12], applied_v), null
+            applied_on, _data(context, builder, arrays[13], applied_v), null
         )
         function_type = ir.FunctionType(
             _DOUBLE,
             [
                 _POINTER,
+                _INT64,
                 _INT64,
                 _DOUBLE_POINTER,
                 _DOUBLE_POINTER,
@@ -109,9 +118,10 @@ def _plant_step_row(
             [
                 builder.inttoptr(plant_address, _POINTER),
                 row_index,
-                _data(context, builder, arrays[3], q_v),
-                _data(context, builder, arrays[4], v_v),
-                _data(context, builder, arrays[5], tau_v),
+                slot_index,
+                _data(context, builder, arrays[4], q_v),
+                _data(context, builder, arrays[5], v_v),
+                _data(context, builder, arrays[6], tau_v),
                 dist_pointer,
                 h_v,
                 substeps_v,
@@ -129,6 +139,7 @@ def _plant_step_law_row(
     function: Any,
     plant: Any,
     row: Any,
+    slot: Any,
     q: Any,
     v: Any,
     z: Any,
@@ -143,14 +154,16 @@ def _plant_step_law_row(
     context: Any,
 ) -> Any:
     """``pdrbf_plant_step_law_row``: q, v (n,) and a continuous-time law's state z (p,) of row
-    ``row`` advanced in place, the law (the cfunc at address ``law``, given the data pointer
-    of ``context``, an int64 array) evaluated at every stage; ``work`` (5p,) is its scratch.
+    ``row`` advanced in place on the caller's ``slot``, the law (the cfunc at address
+    ``law``, given the data pointer of ``context``, an int64 array) evaluated at every
+    stage; ``work`` (5p,) is its scratch.
     ``first_step``: as for :func:`_plant_step_row`. Returns the speed as
     :func:`_plant_step_row` (+inf also for a non-finite z)."""
     _contiguous_float64(q=q, v=v, z=z, work=work, disturbance=disturbance)
     if not (isinstance(context, types.Array) and context.dtype == types.int64):
         raise TypingError(f"context: expected an int64 array, got {context}")
     signature = types.float64(
+        types.int64,
         types.int64,
         types.int64,
         types.int64,
@@ -169,17 +182,18 @@ def _plant_step_law_row(
     )
 
     def codegen(context_: Any, builder: Any, sig: Any, args: Any) -> Any:
-        address, plant_address, row_index, q_v, v_v, z_v, work_v, dist_v, dist_on = args[:9]
-        h_v, substeps_v, first_v, integrator_v, law_address, frame_v = args[9:]
+        address, plant_address, row_index, slot_index, q_v, v_v, z_v, work_v = args[:8]
+        dist_v, dist_on, h_v, substeps_v, first_v, integrator_v, law_address, frame_v = args[8:]
         arrays = sig.args
         null = ir.Constant(_DOUBLE_POINTER, None)
-        dist_pointer = builder.select(dist_on, _data(context_, builder, arrays[7], dist_v), null)
-        z_struct = cgutils.create_struct_proxy(arrays[5])(context_, builder, value=z_v)
-        frame = cgutils.create_struct_proxy(arrays[14])(context_, builder, value=frame_v)
+        dist_pointer = builder.select(dist_on, _data(context_, builder, arrays[8], dist_v), null)
+        z_struct = cgutils.create_struct_proxy(arrays[6])(context_, builder, value=z_v)
+        frame = cgutils.create_struct_proxy(arrays[15])(context_, builder, value=frame_v)
         function_type = ir.FunctionType(
             _DOUBLE,
             [
                 _POINTER,
+                _INT64,
                 _INT64,
                 _DOUBLE_POINTER,
                 _DOUBLE_POINTER,
@@ -201,11 +215,12 @@ def _plant_step_law_row(
             [
                 builder.inttoptr(plant_address, _POINTER),
                 row_index,
-                _data(context_, builder, arrays[3], q_v),
-                _data(context_, builder, arrays[4], v_v),
-                _data(context_, builder, arrays[5], z_v),
+                slot_index,
+                _data(context_, builder, arrays[4], q_v),
+                _data(context_, builder, arrays[5], v_v),
+                _data(context_, builder, arrays[6], z_v),
                 z_struct.nitems,
-                _data(context_, builder, arrays[6], work_v),
+                _data(context_, builder, arrays[7], work_v),
                 dist_pointer,
                 h_v,
                 substeps_v,
@@ -239,15 +254,15 @@ def _int64_pointer(typingctx: Any, address: Any) -> Any:
     return signature, codegen
 
 
-def _row_map(typingctx: Any, function: Any, model: Any, row: Any, q: Any, out: Any) -> Any:
-    """An entry point ``void(void* object, int64 row, const double* x, double* out)`` of the
-    object's row ``row``: ``pdrbf_gravity_row`` (out (n,) = Ĝ(q) of a model) or
-    ``pdrbf_actuators_row`` (out (n,) = τ through a plant's actuators)."""
+def _index_map(typingctx: Any, function: Any, owner: Any, index: Any, q: Any, out: Any) -> Any:
+    """An entry point ``void(void* object, int64 index, const double* x, double* out)``:
+    ``pdrbf_gravity_slot`` (out (n,) = Ĝ(q) of the nominal model, index: the caller's slot)
+    or ``pdrbf_actuators_row`` (out (n,) = τ through a plant's actuators, index: the row)."""
     _contiguous_float64(q=q, out=out)
     signature = types.void(types.int64, types.int64, types.int64, q, out)
 
     def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
-        address, model_address, row_index, q_v, out_v = args
+        address, owner_address, index_v, q_v, out_v = args
         function_type = ir.FunctionType(
             ir.VoidType(), [_POINTER, _INT64, _DOUBLE_POINTER, _DOUBLE_POINTER]
         )
@@ -255,8 +270,8 @@ def _row_map(typingctx: Any, function: Any, model: Any, row: Any, q: Any, out: A
         builder.call(
             callee,
             [
-                builder.inttoptr(model_address, _POINTER),
-                row_index,
+                builder.inttoptr(owner_address, _POINTER),
+                index_v,
                 _data(context, builder, sig.args[3], q_v),
                 _data(context, builder, sig.args[4], out_v),
             ],
@@ -266,16 +281,17 @@ def _row_map(typingctx: Any, function: Any, model: Any, row: Any, q: Any, out: A
     return signature, codegen
 
 
-def _state_row(
-    typingctx: Any, function: Any, model: Any, row: Any, q: Any, v: Any, a: Any, out: Any
+def _state_slot(
+    typingctx: Any, function: Any, model: Any, slot: Any, q: Any, v: Any, a: Any, out: Any
 ) -> Any:
-    """An entry point of (q, v, a) of the model's row ``row``: ``pdrbf_inverse_dynamics_row``
-    (out (n,) = RNEA(q, v, a)) or ``pdrbf_regressor_row`` (out (n·10n,) = Y(q, v, a))."""
+    """An entry point of (q, v, a) of the nominal model, for the caller's ``slot``:
+    ``pdrbf_inverse_dynamics_slot`` (out (n,) = RNEA(q, v, a)) or ``pdrbf_regressor_slot``
+    (out (n·10n,) = Y(q, v, a))."""
     _contiguous_float64(q=q, v=v, a=a, out=out)
     signature = types.void(types.int64, types.int64, types.int64, q, v, a, out)
 
     def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
-        address, model_address, row_index, q_v, v_v, a_v, out_v = args
+        address, model_address, slot_index, q_v, v_v, a_v, out_v = args
         function_type = ir.FunctionType(
             ir.VoidType(),
             [_POINTER, _INT64, _DOUBLE_POINTER, _DOUBLE_POINTER, _DOUBLE_POINTER, _DOUBLE_POINTER],
@@ -285,7 +301,7 @@ def _state_row(
             callee,
             [
                 builder.inttoptr(model_address, _POINTER),
-                row_index,
+                slot_index,
                 *(
                     _data(context, builder, sig.args[i], value)
                     for i, value in zip(range(3, 7), (q_v, v_v, a_v, out_v), strict=True)
@@ -310,10 +326,10 @@ float64_pointer: Any = intrinsic(_float64_pointer)
 int64_pointer: Any = intrinsic(_int64_pointer)
 
 
-#: The intrinsics (callable from numba only); see :func:`_row_map`.
-gravity_row: Any = intrinsic(_row_map)
-actuators_row: Any = gravity_row
+#: The intrinsics (callable from numba only); see :func:`_index_map`.
+gravity_slot: Any = intrinsic(_index_map)
+actuators_row: Any = gravity_slot
 
 
-#: The intrinsic (callable from numba only); see :func:`_state_row`.
-state_row: Any = intrinsic(_state_row)
+#: The intrinsic (callable from numba only); see :func:`_state_slot`.
+state_slot: Any = intrinsic(_state_slot)
