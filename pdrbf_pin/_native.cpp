@@ -586,6 +586,11 @@ public:
   {
     return static_cast<int>(threads_);
   }
+  /// The slots a caller may name (slot_count).
+  py::ssize_t slots() const
+  {
+    return static_cast<py::ssize_t>(scratch_.size());
+  }
   /// Whether the generated ABA (read_kernel) is in use.
   bool generated() const
   {
@@ -663,7 +668,8 @@ public:
           }
           const std::size_t offset = b * static_cast<std::size_t>(n_);
           speed_data[b] = step_one(
-            b, static_cast<std::int64_t>(slot), q_data + offset, v_data + offset, tau_data + offset, dist_data, h, substeps, rk4,
+            b, static_cast<std::int64_t>(slot), q_data + offset, v_data + offset,
+            tau_data + offset, dist_data, h, substeps, rk4,
             applied_data ? applied_data + offset : nullptr, first_step);
         }
       });
@@ -1273,6 +1279,11 @@ public:
   {
     return static_cast<int>(threads_);
   }
+  /// The slots a caller may name (slot_count).
+  py::ssize_t slots() const
+  {
+    return static_cast<py::ssize_t>(datas_.size());
+  }
 
   void gravity(const py::object & q, const py::object & out)
   {
@@ -1650,6 +1661,7 @@ PYBIND11_MODULE(_native, m)
     .def_property_readonly("generated", &PlantBatch::generated)
     .def_property_readonly("n", &PlantBatch::n)
     .def_property_readonly("threads", &PlantBatch::threads)
+    .def_property_readonly("slots", &PlantBatch::slots)
     .def_property_readonly("address", &PlantBatch::address)
     .def(
       "step", &PlantBatch::step, py::arg("q"), py::arg("v"), py::arg("tau"),
@@ -1673,6 +1685,7 @@ PYBIND11_MODULE(_native, m)
     .def_property_readonly("n", &ModelBatch::n)
     .def_property_readonly("nq", &ModelBatch::nq)
     .def_property_readonly("threads", &ModelBatch::threads)
+    .def_property_readonly("slots", &ModelBatch::slots)
     .def_property_readonly("address", &ModelBatch::address)
     .def("gravity", &ModelBatch::gravity, py::arg("q"), py::arg("out"))
     .def(

@@ -387,6 +387,16 @@ def _check_model(model: object, where: str, field: str) -> pin.Model:
 # ------------------------------------------------------------------------------- classes
 
 
+_Compiled = TypeVar("_Compiled")
+
+
+def _compiled(compiled: _Compiled | None) -> _Compiled:
+    """A batch's compiled object, or the error of asking the numpy fallback for one."""
+    if compiled is None:
+        raise SimulationError("the numpy fallback has no compiled object", field="native")
+    return compiled
+
+
 class PlantBatch:
     """B plants (one pin.Model each, same nv) stepped in lock-step.
 
@@ -552,9 +562,13 @@ class PlantBatch:
     def address(self) -> int:
         """The compiled object's address, for the compiled loop's calls into it (native only;
         valid while this object lives)."""
-        if self._compiled is None:
-            raise SimulationError("the numpy fallback has no compiled object", field="native")
-        return int(self._compiled.address)
+        return int(_compiled(self._compiled).address)
+
+    @property
+    def slots(self) -> int:
+        """The compiled object's slots: the threads that may call into it at once, each
+        with its own ``pinocchio.Data`` and scratch (native only)."""
+        return int(_compiled(self._compiled).slots)
 
     def step(
         self,
@@ -874,9 +888,12 @@ class ModelBatch:
     @property
     def address(self) -> int:
         """The compiled object's address (see :attr:`PlantBatch.address`)."""
-        if self._compiled is None:
-            raise SimulationError("the numpy fallback has no compiled object", field="native")
-        return int(self._compiled.address)
+        return int(_compiled(self._compiled).address)
+
+    @property
+    def slots(self) -> int:
+        """The compiled object's slots (see :attr:`PlantBatch.slots`)."""
+        return int(_compiled(self._compiled).slots)
 
     def gravity(self, q: np.ndarray, out: np.ndarray) -> None:
         """out[b] = G(q[b]) [N·m] (``computeGeneralizedGravity``), ``(B, n)``."""

@@ -938,7 +938,8 @@ def test_entry_points_called_directly(native, arm: ArmModel) -> None:
             assert speed == arguments["speed"][b]
         for name in ("q", "v", "applied") if use_applied else ("q", "v"):
             assert np.array_equal(direct[name], arguments[name]), name
-    for slot in (-1, 2):  # a 2-thread object of 3 rows has slots 0 and 1
+    assert batch.slots == 2  # a 2-thread object of 3 rows
+    for slot in (-1, batch.slots):
         q, v, tau = (np.zeros(n) for _ in range(3))
         pointers = (pointer(x) for x in (q, v, tau))
         speed = step_row(batch.address, 0, slot, *pointers, None, 1e-3, 1, 0, 1, None)
@@ -967,7 +968,8 @@ def test_entry_points_called_directly(native, arm: ArmModel) -> None:
                 )
         assert np.array_equal(got, want), method
     out = np.zeros(n)
-    for slot in (-1, 2):
+    assert model.slots == 2
+    for slot in (-1, model.slots):
         gravity_slot(model.address, slot, pointer(values["q"][0]), pointer(out))
         assert np.isnan(out).all()
         out[:] = 0.0

@@ -573,10 +573,10 @@ def _continuous_arguments(
 
 
 def _check_slots(slots: int, objects: tuple[Any, ...]) -> None:
-    """Refuse a loop of more threads than an object it calls has slots (min(threads, B) of
-    its own, see :mod:`.native_calls`): an engine error, not an input's."""
+    """Refuse a loop of more threads than an object it calls has slots (see
+    :mod:`.native_calls`): an engine error, not an input's."""
     for rows in objects:
-        if rows is not None and min(rows.threads, rows.batch) < slots:
+        if rows is not None and rows.slots < slots:
             raise RuntimeError(f"{rows!r} has fewer slots than the loop's {slots} threads")
 
 
