@@ -4,8 +4,8 @@ In one run of this script, on one machine: ``pdrbf reproduce`` (the paper's tabl
 sensitivity study and round-off ensembles) and ``pdrbf sweep montecarlo
 experiments/paper/step.toml --count COUNT --perturb 0.2 --seed 1``, each on the working tree
 (uncommitted edits included) and on ``--baseline`` (a detached ``git worktree`` in a
-temporary folder, its C++ extension built in place there with this interpreter; removed at
-the end, on error too). Each tree runs ``python -m pdrbf_pin.cli`` with its own root as
+temporary folder, its C++ extension built by ``pip wheel`` and put in place there; removed
+at the end, on error too). Each tree runs ``python -m pdrbf_pin.cli`` with its own root as
 ``PYTHONPATH`` and working directory, so it imports its own ``pdrbf_pin`` (checked before
 anything is timed). One untimed warm-up of each command per tree fills numba's caches (the
 whole reproduce, or with ``--short-warmup`` reproduce without its sensitivity study; a
@@ -13,12 +13,12 @@ whole reproduce, or with ``--short-warmup`` reproduce without its sensitivity st
 run during which numba wrote to the tree's cache (it compiled) lists the files. Every run
 writes to a fresh folder. Figures: wall and CPU seconds (the command's processes, workers
 included), the 1-minute load average before each run (other work on the machine), and the
-speed-up baseline / current of the best wall times; a non-zero exit is an error, not a
-timing. The working tree's HEAD and package files are compared before and after: edits made
-meanwhile are listed. Outputs of the last timed runs are compared: ``report.md``'s table rows (and
-``reproduction.json``'s values, output folders aside), the sweep's ``summary.md``,
-``summary.json`` and ``samples.csv`` (largest relative difference of the numbers). Last
-stdout line: a JSON object; exit 1 when a command failed.
+speed-ups baseline / current of the best and of the median wall times; a non-zero exit is an
+error, not a timing. The working tree's HEAD and package files are compared before and
+after: edits made meanwhile are listed. Outputs of the last timed runs are compared:
+``report.md``'s table rows (and ``reproduction.json``'s values, output folders aside), the
+sweep's ``summary.md``, ``summary.json`` and ``samples.csv`` (largest relative difference of
+the numbers). Last stdout line: a JSON object; exit 1 when a command failed.
 
     python benchmarks/against_commit.py [--baseline 1bb7d61] [--repeat 1] [--count 1000]
 """
@@ -33,11 +33,14 @@ import math
 import os
 import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
+import zipfile
 from dataclasses import dataclass
+from importlib.machinery import EXTENSION_SUFFIXES
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +49,7 @@ PYTHON = sys.executable
 SWEEP_FILE = "experiments/paper/step.toml"
 SHOWN_DIFFS = 8  # differing lines (or values) printed per comparison
 TAIL = 2000  # characters of a failed command's stderr kept
+EXTENSION = "pdrbf_pin/_native"  # the compiled extension's path in a wheel, less its suffix
 IMPORT_CHECK = """
 import json, pdrbf_pin, pdrbf_pin.cli
 info = {"package": pdrbf_pin.__file__}
@@ -318,16 +322,31 @@ def make_baseline(revision: str, scratch: Path) -> Tree:
     return Tree("baseline", root, commit)
 
 
-def build_extension(tree: Tree) -> None:
+def build_extension(tree: Tree, scratch: Path) -> None:
+    """Build the tree's wheel with pip, in an isolated environment of the tree's own
+    ``[build-system] requires`` (pybind11 is not among .venv's packages), and put its
+    extension into the tree's ``pdrbf_pin/``, where ``build_ext --inplace`` would."""
     print(f"{tree.name} {tree.commit[:10]}: worktree {tree.root}; building the extension")
+    wheels = scratch / f"{tree.name}-wheel"
     build = subprocess.run(
-        [PYTHON, "setup.py", "build_ext", "--inplace"],
+        [PYTHON, "-m", "pip", "wheel", "--quiet", "--no-deps", "--wheel-dir", str(wheels), "."],
         cwd=tree.root,
         capture_output=True,
         text=True,
     )
     if build.returncode != 0:
         raise RuntimeError(f"{tree.name} extension build failed:\n{build.stderr[-TAIL:]}")
+    (wheel,) = wheels.glob("*.whl")
+    with zipfile.ZipFile(wheel) as archive:
+        built = [
+            name
+            for name in archive.namelist()
+            if name.startswith(EXTENSION) and name.endswith(tuple(EXTENSION_SUFFIXES))
+        ]
+        if not built:
+            raise RuntimeError(f"{tree.name}: {wheel.name} holds no {EXTENSION}*")
+        for name in built:
+            (tree.root / name).write_bytes(archive.read(name))
 
 
 def fail(tree: Tree, label: str, outcome: Outcome) -> dict[str, Any]:
@@ -377,7 +396,7 @@ def main() -> None:
     baseline: Tree | None = None
     try:
         baseline = make_baseline(args.baseline, scratch)
-        build_extension(baseline)
+        build_extension(baseline, scratch)
         report["baseline"] = {"revision": args.baseline, "commit": baseline.commit}
         trees = [baseline, current]
         for tree in trees:
@@ -440,14 +459,22 @@ def main() -> None:
             for tree in trees:
                 walls = entry[tree.name]["wall_s"]
                 entry[tree.name]["best_wall_s"] = min(walls) if walls else None
+                entry[tree.name]["median_wall_s"] = statistics.median(walls) if walls else None
             best = [entry[t.name]["best_wall_s"] for t in trees]
+            middle = [entry[t.name]["median_wall_s"] for t in trees]
             entry["speedup"] = best[0] / best[1] if None not in best else None
+            # The medians' ratio beside the best's: on a shared machine one quick or slow
+            # run moves the best, and the two disagreeing says the difference is noise.
+            entry["median_speedup"] = middle[0] / middle[1] if None not in middle else None
             shown = " vs ".join(
                 f"{t.name} {b:.1f} s" if b is not None else f"{t.name} failed"
                 for t, b in zip(trees, best, strict=True)
             )
             ratio = (
-                f"; speed-up baseline/current {entry['speedup']:.2f}×" if entry["speedup"] else ""
+                f"; speed-up baseline/current {entry['speedup']:.2f}× (best), "
+                f"{entry['median_speedup']:.2f}× (median)"
+                if entry["speedup"] and entry["median_speedup"]
+                else ""
             )
             print(f"{name}: {shown}{ratio}")
             folders = last_out.get((name, "baseline")), last_out.get((name, "current"))
