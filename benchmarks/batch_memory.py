@@ -60,7 +60,7 @@ def heap_kib() -> float:
 
 
 def kib_per_row(make: Callable[[], object], rows: int) -> float:
-    """Resident KiB that ``make()`` (which evaluates ``rows`` rows) keeps, per row."""
+    """Heap KiB in use that ``make()`` (which evaluates ``rows`` rows) keeps, per row."""
     before = heap_kib()
     kept = make()
     grown = heap_kib() - before
